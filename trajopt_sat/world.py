@@ -175,8 +175,10 @@ class World:
         """Row and column indices ``(i, j)`` of points ``(..., 2)``, clipped to the grid."""
         xy = np.asarray(xy)
         inv = 1.0 / self.cell_size
-        j = (xy[..., 0] * inv).astype(np.int64)
-        i = (xy[..., 1] * inv).astype(np.int64)
+        # np.asarray: for a single point the products are numpy scalars, and
+        # np.clip(..., out=scalar) fails
+        j = np.asarray(xy[..., 0] * inv).astype(np.int64)
+        i = np.asarray(xy[..., 1] * inv).astype(np.int64)
         np.clip(j, 0, self.terrain.shape[1] - 1, out=j)
         np.clip(i, 0, self.terrain.shape[0] - 1, out=i)
         return i, j
