@@ -369,17 +369,22 @@ def generate_park_map(seed: int = 5, *, cells: int = 120) -> World:
     A square :data:`PARK_WIDTH` (60 statute miles) wide with ``cells x cells``
     cells (0.5 mile at the default 120).
 
-    * **Forest** everywhere not otherwise marked, with a few **open** meadows.
+    * **Forest** everywhere not otherwise marked.
     * **Water**: two lakes (smooth-noise blobs a few miles across) and a
       meandering river from the boundary into the larger lake.
-    * **Campsites**: seven clusters of 1 to 4 cells: the main campsite /
+    * **Open** meadows: a few patches where smooth noise is high.
+    * **Campsites**: eight clusters of 1 to 4 cells: the main campsite /
       trailhead at :data:`PARK_MAIN_CAMP` (fixed, so :data:`PARK_STARTS` fits
-      any seed) and six more at least 12 miles apart, clear of the lakes.
+      any seed) and seven more at least 12 miles apart (best-candidate
+      sampling), clear of the water.
     * **Trails** (the road network): least-cost routes over a smooth random
-      cost field between campsites -- a minimum spanning tree of their
-      Delaunay graph plus the shortest remaining Delaunay edges until the
-      total reaches about 280 miles -- smoothed, never through a lake (rivers
-      may be crossed, at a cost). Every campsite is on the network.
+      cost field between the campsites, a viewpoint on each lake shore and a
+      trailhead on each side of the boundary -- a minimum spanning tree of
+      their Delaunay graph, then the cheapest remaining Delaunay edges until
+      the total reaches about 280 miles. Routes join existing trails at
+      junctions (no trail is doubled), are smoothed, and never enter a lake
+      or the cell next to one (rivers may be crossed, at a cost). Every
+      campsite is on one connected network.
     * **Altitude**: plausible rolling terrain of about 1,000-2,500 m (not used
       by the Chapter 5 sensor); water sits at the low end.
 
@@ -556,7 +561,8 @@ def generate_park_map(seed: int = 5, *, cells: int = 120) -> World:
     hills = _unit(_smooth_noise(rng, shape, 10 * k) + 0.3 * _smooth_noise(rng, shape, 3 * k))
     valley = np.exp(-ndimage.distance_transform_edt(~water) * cs / (4.0 * MILE))
     alt = 1000.0 + 1500.0 * _unit(hills * (1.0 - 0.8 * valley))
-    alt[lake] = float(alt[lake].min()) if lake.any() else alt[lake]
+    if lake.any():
+        alt[lake] = float(alt[lake].min())  # flat lake surfaces
     alt = ndimage.gaussian_filter(alt, 1.0, mode="nearest")
 
     return World(terrain=terrain, altitude=alt, cell_size=cs, roads=tuple(trails), name="park")
