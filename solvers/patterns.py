@@ -1,0 +1,141 @@
+"""Search patterns: ladders (Section 3.6.7) and trail following (Figure 5.4).
+
+Ladder: the search box is split between the UAVs into equal strips; each
+UAV flies a back-and-forth (boustrophedon) pattern over its strip, lanes
+along the strip's long side. The lane spacing is chosen so the pattern
+covers the strip once in the mission time, but never closer than one sensor
+sweep width (2 x the mean footprint radius over the box), i.e.
+``spacing = max(sweep width, strip area / flight length)``. With the prior,
+the box is the weighted 5-95 % quantile box of the prior density (where it
+puts most targets: the mountain region on the Chapter 3 map); without it,
+the whole region.
+
+Every pattern is flown by :func:`trajopt_sat.vehicles.follow_route`, so it
+obeys the turn-rate limit and stays in the region.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajopt_sat.scenario import Scenario
+from trajopt_sat.vehicles import Plan, follow_route
+
+from .base import Planner, PlanningProblem, PlanResult, Status, register
+
+
+def prior_box(scenario: Scenario, lo: float = 0.05, hi: float = 0.95) -> tuple[float, float, float, float]:
+    """Weighted quantile box ``(xmin, xmax, ymin, ymax)`` m of the prior density."""
+    d = scenario.density()
+    w = scenario.world
+    xs = (np.arange(w.shape[1]) + 0.5) * w.cell_size
+    ys = (np.arange(w.shape[0]) + 0.5) * w.cell_size
+    cx = np.cumsum(d.sum(axis=0))
+    cy = np.cumsum(d.sum(axis=1))
+    x0, x1 = np.interp([lo, hi], cx, xs)
+    y0, y1 = np.interp([lo, hi], cy, ys)
+    return float(x0), float(x1), float(y0), float(y1)
+
+
+def mean_footprint_radius(scenario: Scenario, box) -> float:
+    w = scenario.world
+    x0, x1, y0, y1 = box
+    j0, j1 = int(x0 // w.cell_size), int(math.ceil(x1 / w.cell_size))
+    i0, i1 = int(y0 // w.cell_size), int(math.ceil(y1 / w.cell_size))
+    alt = w.altitude[i0:i1, j0:j1]
+    h = float(np.mean([v.altitude for v in scenario.vehicles]))
+    return float(np.mean(scenario.sensor.detection_range(h - alt)))
+
+
+def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list[np.ndarray]:
+    """Waypoint routes (one per UAV) of a ladder over ``box``."""
+    U = len(scenario.vehicles)
+    x0, x1, y0, y1 = box
+    r = mean_footprint_radius(scenario, box)
+    routes = []
+    split_x = (x1 - x0) >= (y1 - y0) or True  # strips side by side along x (UAVs start along the south edge)
+    order = np.argsort([v.start[0] for v in scenario.vehicles]) if split_x else np.arange(U)
+    strips = np.linspace(x0, x1, U + 1)
+    out: list[np.ndarray | None] = [None] * U
+    for slot, u in enumerate(order):
+        v = scenario.vehicles[u]
+        sx0, sx1 = strips[slot], strips[slot + 1]
+        width, height = sx1 - sx0, y1 - y0
+        length = v.speed * scenario.duration
+        long_y = height >= width
+        span_short = width if long_y else height
+        sp = spacing if spacing is not None else max(2 * r, span_short * (width if not long_y else height) / length)
+        sp = max(sp, 2.05 * v.turn_radius)
+        n_lanes = max(1, int(math.floor(span_short / sp)) + 1)
+        inset = 0.5 * (span_short - (n_lanes - 1) * sp) if n_lanes > 1 else 0.5 * span_short
+        lanes = []
+        for i in range(n_lanes):
+            c = (sx0 if long_y else y0) + inset + i * sp
+            a, b = ((y0 + r * 0.5, y1 - r * 0.5) if long_y else (sx0 + r * 0.5, sx1 - r * 0.5))
+            ends = [(c, a), (c, b)] if long_y else [(a, c), (b, c)]
+            if i % 2 == 1:
+                ends = ends[::-1]
+            lanes.extend(ends)
+        pts = np.array(lanes, dtype=float)
+        # start from the end of the pattern nearest the UAV
+        s = np.asarray(v.start)
+        cands = [pts, pts[::-1]]
+        if long_y:
+            mirrored = pts.copy()
+            mirrored[:, 1] = y0 + y1 - mirrored[:, 1]
+            cands += [mirrored, mirrored[::-1]]
+        best = min(cands, key=lambda p: float(np.hypot(*(p[0] - s))))
+        out[u] = best
+    routes = [r_ for r_ in out if r_ is not None]
+    return routes
+
+
+def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | None = None,
+                box: tuple[float, float, float, float] | None = None) -> Plan:
+    """A flyable ladder plan on ``scenario``'s grid (with or without the prior box)."""
+    if box is None:
+        box = prior_box(scenario) if use_prior else scenario.bounds
+    routes = ladder_routes(scenario, box, spacing)
+    paths = tuple(
+        follow_route(v, route, scenario.n_steps, scenario.dt, scenario.bounds)
+        for v, route in zip(scenario.vehicles, routes)
+    )
+    return Plan(paths, tuple(v.name for v in scenario.vehicles))
+
+
+@register
+class LadderPlanner(Planner):
+    """Ladder pattern with the prior (``use_prior=True``) or over the whole region."""
+
+    name = "ladder"
+
+    @dataclass(frozen=True)
+    class Options:
+        use_prior: bool = True
+        spacing: float | None = None
+
+    def _validate(self, o) -> None:
+        if o.spacing is not None and not (o.spacing > 0 and math.isfinite(o.spacing)):
+            raise ValueError(f"option spacing must be positive (m), got {o.spacing!r}")
+
+    def plan(self, problem: PlanningProblem, *, rng=None, warm_start=None, progress=None) -> PlanResult:
+        t0 = time.perf_counter()
+        plan = ladder_plan(problem.scenario, use_prior=self.options.use_prior, spacing=self.options.spacing)
+        res = self._finish(self.name, problem, plan, Status.SUCCESS, [], t0, 0, 0)
+        return PlanResult(res.plan, res.status, res.score, (res.score,), res.stats)
+
+
+@register
+class LadderNoPriorPlanner(LadderPlanner):
+    """Ladder over the whole region (the seed's 'ladder without prior')."""
+
+    name = "ladder-noprior"
+
+    @dataclass(frozen=True)
+    class Options:
+        use_prior: bool = False
+        spacing: float | None = None

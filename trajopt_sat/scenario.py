@@ -1,0 +1,214 @@
+"""Scenarios: the world, the team, the sensor, the prior, threats and the clock.
+
+Built-in scenarios (all SI inside; the seed's units converted here):
+
+* ``"ch3"`` -- Section 3.6: 60 nmi square map, two UAVs from (1.25, 1.25) nmi
+  and (58.75, 1.25) nmi, 9,842.5 ft (3,000 m) above sea level, 100 kt,
+  turn rate <= 2 deg/s, camera every 10 s, a 2-hour mission at 360
+  samples/h, targets per Tables 3.2-3.3.
+* ``"ch3-threats"`` -- the same with six SAM sites (kill radius 3 nmi,
+  G_m = 20,000) in the low-lying target-rich parts (eq. 3.2, Figure 3.13).
+* ``"park"`` -- Section 5.4: the 60 x 60 mile park, two helicopters at
+  50 mph for 2 hours, certain detection within 2 miles, a stationary hiker
+  (trails 85 %, forest 11 %, campsites 4 %).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from . import units
+from .sensors import CameraSensor, DiskSensor
+from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
+from .vehicles import Vehicle
+from .world import World
+
+
+@dataclass(frozen=True)
+class Threat:
+    """A threat site: certain kill within ``radius`` m of ``position``; losing a UAV costs ``cost``."""
+
+    position: tuple[float, float]
+    radius: float
+    cost: float = 20_000.0
+    appears_at: float = 0.0
+
+    def __post_init__(self) -> None:
+        p = tuple(float(c) for c in self.position)
+        if len(p) != 2 or not all(math.isfinite(c) for c in p):
+            raise ValueError(f"threat position must be two finite coordinates, got {self.position!r}")
+        if not (self.radius > 0 and math.isfinite(self.radius)):
+            raise ValueError(f"threat radius must be positive, got {self.radius!r}")
+        if not (self.cost >= 0 and math.isfinite(self.cost)):
+            raise ValueError(f"threat cost must be >= 0, got {self.cost!r}")
+        object.__setattr__(self, "position", p)
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """Everything a planner and the evaluator need to know about a mission (immutable).
+
+    duration : s; dt : s between samples (the sensor period by default).
+    The time grid is ``t_k = k*dt``, ``k = 0..K-1`` with ``K = round(duration/dt)``.
+    """
+
+    name: str
+    world: World
+    vehicles: tuple[Vehicle, ...]
+    sensor: CameraSensor | DiskSensor
+    prior: Prior
+    motion: Motion
+    duration: float
+    dt: float
+    threats: tuple[Threat, ...] = ()
+    accel_var: float = (units.NMI ** 2) / units.HOUR ** 4  # Q = I nmi^2/h^4, in m^2/s^4
+    velocity_prior_std: float = 10.0  # m/s, velocity std per axis right after a first detection
+    length_unit: str = "m"  # display unit for tables and figures
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.vehicles:
+            raise ValueError("a scenario needs at least one vehicle")
+        for name, v in (("duration", self.duration), ("dt", self.dt)):
+            if not (math.isfinite(float(v)) and float(v) > 0):
+                raise ValueError(f"scenario {name} must be positive and finite, got {v!r}")
+        ratio = self.duration / self.dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
+            raise ValueError(f"scenario duration {self.duration!r} s must be a whole number (>= 2) of dt = {self.dt!r} s")
+        for v in self.vehicles:
+            v.check_start(self.world.bounds)
+        names = [v.name for v in self.vehicles]
+        if len(set(names)) != len(names):
+            raise ValueError(f"vehicle names must be distinct, got {names}")
+        if not (self.accel_var >= 0 and math.isfinite(self.accel_var)):
+            raise ValueError(f"accel_var must be >= 0, got {self.accel_var!r}")
+        if not (self.velocity_prior_std > 0 and math.isfinite(self.velocity_prior_std)):
+            raise ValueError(f"velocity_prior_std must be positive, got {self.velocity_prior_std!r}")
+        object.__setattr__(self, "vehicles", tuple(self.vehicles))
+        object.__setattr__(self, "threats", tuple(self.threats))
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.dt * np.arange(self.n_steps)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        return self.world.bounds
+
+    def with_rate(self, samples_per_hour: float) -> "Scenario":
+        """The same scenario sampled at ``samples_per_hour`` (e.g. 120 while optimising)."""
+        if not (samples_per_hour > 0 and math.isfinite(samples_per_hour)):
+            raise ValueError(f"samples_per_hour must be positive, got {samples_per_hour!r}")
+        return replace(self, dt=units.HOUR / samples_per_hour, _cache={})
+
+    def with_threats(self, threats: Sequence[Threat]) -> "Scenario":
+        return replace(self, threats=tuple(threats), _cache={})
+
+    def with_vehicles(self, vehicles: Sequence[Vehicle]) -> "Scenario":
+        return replace(self, vehicles=tuple(vehicles), _cache={})
+
+    def replace(self, **changes) -> "Scenario":
+        changes.setdefault("_cache", {})
+        return replace(self, **changes)
+
+    def density(self) -> np.ndarray:
+        """(H, W) prior probability mass per cell (sums to 1)."""
+        if "density" not in self._cache:
+            self._cache["density"] = self.prior.density(self.world)
+        return self._cache["density"]
+
+    def sample_targets(self, n: int, rng, *, id_offset: int = 0) -> TargetSet:
+        """``n`` targets from the prior, moved over this scenario's time grid."""
+        return sample_targets(self.world, n, self.times, rng, prior=self.prior, motion=self.motion,
+                              id_offset=id_offset)
+
+    def sample_runs(self, runs: int, n: int, seed: int) -> TargetSet:
+        """``runs`` independent sets of ``n`` targets as one set (split with ``.split(runs)``)."""
+        return self.sample_targets(runs * n, np.random.default_rng(seed))
+
+    def max_detection_range(self) -> float:
+        alt = max(v.altitude for v in self.vehicles)
+        return self.sensor.max_range(alt, float(self.world.altitude.min()))
+
+    def length_factor(self) -> float:
+        return units.length_factor(self.length_unit)
+
+
+def ch3_vehicles() -> tuple[Vehicle, ...]:
+    from .maps import CH3_STARTS
+
+    alt = 3000.0  # 9,842.5 ft
+    return tuple(
+        Vehicle(name=f"uav{i + 1}", speed=100 * units.KNOT, max_turn_rate=2 * units.DEG, altitude=alt,
+                start=tuple(s[:2]), heading=float(s[2]) if len(s) > 2 else math.pi / 2)
+        for i, s in enumerate(CH3_STARTS)
+    )
+
+
+def ch3_scenario(*, threats: bool = False, samples_per_hour: float = 360.0, duration_h: float = 2.0) -> Scenario:
+    """The Chapter 3 search-and-track scenario (Section 3.6)."""
+    from .maps import builtin_map, threat_sites_ch3
+
+    world = builtin_map("ch3")
+    th: tuple[Threat, ...] = ()
+    if threats:
+        th = tuple(Threat(tuple(p), radius=3 * units.NMI, cost=20_000.0) for p in threat_sites_ch3(world, 6))
+    return Scenario(
+        name="ch3-threats" if threats else "ch3",
+        world=world,
+        vehicles=ch3_vehicles(),
+        sensor=CameraSensor(),
+        prior=Prior(),
+        motion=Motion(),
+        duration=duration_h * units.HOUR,
+        dt=units.HOUR / samples_per_hour,
+        threats=th,
+        length_unit="nmi",
+    )
+
+
+def park_scenario(*, samples_per_hour: float = 360.0, duration_h: float = 2.0) -> Scenario:
+    """The Chapter 5 lost-hiker scenario (Section 5.4)."""
+    from .maps import PARK_STARTS, builtin_map
+
+    world = builtin_map("park")
+    vehicles = tuple(
+        Vehicle(name=f"heli{i + 1}", speed=50 * units.MPH, max_turn_rate=6 * units.DEG, altitude=1000.0,
+                start=tuple(s[:2]), heading=float(s[2]) if len(s) > 2 else math.pi / 2)
+        for i, s in enumerate(PARK_STARTS)
+    )
+    return Scenario(
+        name="park",
+        world=world,
+        vehicles=vehicles,
+        sensor=DiskSensor(radius=2 * units.MILE, period=units.HOUR / samples_per_hour),
+        prior=Prior(dict(HIKER_PRIOR)),
+        motion=STATIONARY,
+        duration=duration_h * units.HOUR,
+        dt=units.HOUR / samples_per_hour,
+        length_unit="mi",
+    )
+
+
+BUILTIN = {
+    "ch3": lambda **kw: ch3_scenario(**kw),
+    "ch3-threats": lambda **kw: ch3_scenario(threats=True, **kw),
+    "park": lambda **kw: park_scenario(**kw),
+}
+
+
+def builtin_scenario(name: str, **kwargs) -> Scenario:
+    """A built-in scenario by name: ``ch3``, ``ch3-threats`` or ``park``."""
+    try:
+        make = BUILTIN[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; built-in scenarios: {sorted(BUILTIN)}") from None
+    return make(**kwargs)
