@@ -408,3 +408,9 @@ def test_accumulate_rejects_bad_inputs(args: tuple, kw: dict, name: str) -> None
     kwargs = {"dt": 1.0, "accel_var": 1.0, "p0_vel_var": 1.0, **kw}
     with pytest.raises(ValueError, match=name):
         accumulate_information(*args, **kwargs)
+
+
+@pytest.mark.parametrize("shape", [(0,), (0, 3), (4, 0)])
+def test_information_traces_empty_shapes(shape: tuple[int, ...]) -> None:
+    out = information_traces(np.zeros(shape, dtype=bool), **GOOD)
+    assert out.shape == shape

@@ -203,7 +203,10 @@ def _weights(counts: NDArray[np.int64], meas_var: ArrayLike) -> tuple[NDArray[np
         raise ValueError(f"meas_var must be positive and finite, got {bad!r}")
     K = counts.shape[0]
     seen = counts > 0
-    first = np.where(seen.any(axis=0), seen.argmax(axis=0), K).astype(np.int64)
+    if K == 0:
+        first = np.zeros(counts.shape[1:], dtype=np.int64)
+    else:
+        first = np.where(seen.any(axis=0), seen.argmax(axis=0), K).astype(np.int64)
     eff = counts.astype(float)
     if eff.ndim == 1:
         if first < K:
