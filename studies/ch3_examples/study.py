@@ -17,10 +17,13 @@ Conventions (the seed leaves them open):
 * Initial covariance ``p0`` (per axis, right after the first look): two-point
   differencing, the textbook initialisation of a CV track from the first two
   position measurements (Bar-Shalom, Li & Kirubarajan, *Estimation with
-  Applications to Tracking and Navigation*, §5.5.3):
+  Applications to Tracking and Navigation*, 2001):
   ``[[R, R/T], [R/T, 2R/T²]]`` = ``[[4, 40], [40, 800]]`` (m, m/s)².  The
   position variance is R, as after one look.  :func:`p0_sensitivity` scores
-  the early/late pair under other natural choices.
+  the early/late pair under other natural choices (diagonal p0 with the
+  two-point, a diffuse, or a small velocity variance, and half-open windows);
+  across them G moves by about 0.3 %, and the early/late gap (~790) hardly
+  at all, because the filter forgets p0 within a few dozen samples.
 * Time factor (Figure 3.2): a linear ramp :math:`\lambda_k = k/K`, rising
   from ~0 to 1 over the mission.
 * Decaying importance (Figure 3.6): the seed's α of Section 3.6.7,
