@@ -236,13 +236,21 @@ def sample_targets(
         else:
             home[m] = TERRAIN_NAMES[c]
             pos[m] = _sample_in_cells(world, masks[c], cnt, rng)
+    # order targets as [moving off-road | moving on-road | stationary] so every
+    # per-step write below is a contiguous slice
+    kind = np.where(speed == 0, 2, np.where(is_road, 1, 0))
+    order = np.argsort(kind, kind="stable")
+    cls, pos, heading, is_road, speed, home = cls[order], pos[order], heading[order], is_road[order], speed[order], home[order]
+    road_id, road_s, road_dir = road_id[order], road_s[order], road_dir[order]
+    n_off = int((kind == 0).sum())
+    n_road = int((kind == 1).sum())
     K = times.size
     P = np.empty((K, n, 2), dtype=np.float32)
+    P[:] = pos[None].astype(np.float32)
     T = np.empty((K, n), dtype=np.int8)
-    P[0] = pos
-    T[0] = world.terrain_at(pos)
-    off = np.flatnonzero(~is_road & (speed > 0))
-    road = np.flatnonzero(is_road & (speed > 0))
+    T[:] = world.terrain_at(pos)[None]
+    off = slice(0, n_off)
+    road = slice(n_off, n_off + n_road)
     Lr = world.road_lengths
     xo, yo = pos[off, 0].copy(), pos[off, 1].copy()
     ho = heading[off]
@@ -250,20 +258,25 @@ def sample_targets(
     cos_o, sin_o = np.cos(ho), np.sin(ho)
     home_o = home[off]
     terrain_flat = world.terrain.ravel()
-    W = world.shape[1]
+    H_, W = world.shape
     inv = 1.0 / world.cell_size
     xmax, ymax = world.width, world.height
     rs, rdir, rid = road_s[road], road_dir[road], road_id[road]
     rstep = speed[road] * dt
-    static_T = T[0].copy()
+
+    def cell_of(x, y):
+        i = (y * inv).astype(np.int64)
+        j = (x * inv).astype(np.int64)
+        np.clip(i, 0, H_ - 1, out=i)
+        np.clip(j, 0, W - 1, out=j)
+        return i * W + j
+
     for k in range(1, K):
-        if off.size:
+        if n_off:
             nx = xo + step_o * cos_o
             ny = yo + step_o * sin_o
-            inside = (nx >= 0) & (nx < xmax) & (ny >= 0) & (ny < ymax)
-            ci = (np.clip(ny * inv, 0, world.shape[0] - 1).astype(np.int64) * W
-                  + np.clip(nx * inv, 0, W - 1).astype(np.int64))
-            ok = inside & (terrain_flat[ci] == home_o)
+            ok = (nx >= 0) & (nx < xmax) & (ny >= 0) & (ny < ymax)
+            ok &= terrain_flat[cell_of(nx, ny)] == home_o
             bad = np.flatnonzero(~ok)
             for _ in range(max_retries):
                 if bad.size == 0:
@@ -272,35 +285,27 @@ def sample_targets(
                 cos_o[bad], sin_o[bad] = np.cos(h), np.sin(h)
                 bx = xo[bad] + step_o[bad] * cos_o[bad]
                 by = yo[bad] + step_o[bad] * sin_o[bad]
-                ins = (bx >= 0) & (bx < xmax) & (by >= 0) & (by < ymax)
-                bci = (np.clip(by * inv, 0, world.shape[0] - 1).astype(np.int64) * W
-                       + np.clip(bx * inv, 0, W - 1).astype(np.int64))
-                good = ins & (terrain_flat[bci] == home_o[bad])
+                good = (bx >= 0) & (bx < xmax) & (by >= 0) & (by < ymax)
+                good &= terrain_flat[cell_of(bx, by)] == home_o[bad]
                 nx[bad[good]] = bx[good]
                 ny[bad[good]] = by[good]
-                ok[bad[good]] = True
                 bad = bad[~good]
-            if bad.size:  # could not find a valid heading this step: stay put
+            if bad.size:  # no valid heading found this step: stay put
                 nx[bad] = xo[bad]
                 ny[bad] = yo[bad]
             xo, yo = nx, ny
             P[k, off, 0] = xo
             P[k, off, 1] = yo
-        if road.size:
+        if n_road:
             rs = rs + rdir * rstep
             L = Lr[rid]
             over = rs > L
             under = rs < 0
             rs = np.where(over, 2 * L - rs, np.where(under, -rs, rs))
             rdir = np.where(over | under, -rdir, rdir)
-            P[k, road] = _road_point(world, rid, rs)
-        P_k = P[k]
-        stationary = (speed == 0)
-        if stationary.any():
-            P_k[stationary] = pos[stationary]
-        T[k] = static_T
-        if road.size:
-            T[k, road] = world.terrain_at(P[k, road])
+            rp = _road_point(world, rid, rs)
+            P[k, road] = rp
+            T[k, road] = terrain_flat[cell_of(rp[:, 0], rp[:, 1])]
     ids = np.arange(n, dtype=np.int64) + int(id_offset)
     return TargetSet(times=times, positions=P, terrain=T, on_road=is_road, ids=ids, speeds=speed,
                      classes=classes, class_index=cls.astype(np.int8))

@@ -1,0 +1,34 @@
+"""Shared fixtures: small, fast scenarios built from the shipped maps."""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+matplotlib.use("Agg")
+
+
+@pytest.fixture(scope="session")
+def ch3():
+    from trajopt_sat.scenario import builtin_scenario
+
+    return builtin_scenario("ch3")
+
+
+@pytest.fixture(scope="session")
+def ch3_short():
+    """The Chapter 3 scenario cut to 20 minutes at 120 samples/h (40 steps)."""
+    from trajopt_sat import units
+    from trajopt_sat.scenario import builtin_scenario
+
+    return builtin_scenario("ch3", samples_per_hour=120).replace(duration=20 * units.MIN)
+
+
+@pytest.fixture(scope="session")
+def park():
+    from trajopt_sat.scenario import builtin_scenario
+
+    return builtin_scenario("park")
