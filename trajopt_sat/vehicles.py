@@ -316,7 +316,7 @@ class Plan:
             lines = [f"# {PLAN_FORMAT} length={length_unit} time=s angle=rad", "uav,t,x,y,heading"]
             for n, p in zip(self.names, self.paths):
                 for t, (x, y), h in zip(p.times, p.positions, p.headings):
-                    lines.append(f"{n},{t!r},{x / f!r},{y / f!r},{h!r}")
+                    lines.append(f"{n},{float(t)!r},{float(x) / f!r},{float(y) / f!r},{float(h)!r}")
             path.write_text("\n".join(lines) + "\n")
         else:
             path.write_text(json.dumps(self.to_dict(length_unit)))
