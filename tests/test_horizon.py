@@ -51,7 +51,9 @@ def test_rho_value():
     assert abs(rho - 1.1462) < 1e-4
     assert rho == pytest.approx(math.log(2 + rho), abs=1e-13)
     assert derivative_numerator(rho) == pytest.approx(0.0, abs=1e-14)
-    assert optimal_horizon_factor() is optimal_horizon_factor() or optimal_horizon_factor() == rho
+    hits = optimal_horizon_factor.cache_info().hits
+    assert optimal_horizon_factor() == rho
+    assert optimal_horizon_factor.cache_info().hits == hits + 1  # cached, not recomputed
 
 
 @pytest.mark.parametrize("tau,rate", PAIRS)

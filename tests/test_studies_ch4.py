@@ -127,7 +127,7 @@ def test_straight_prey_is_intercepted_exactly():
     prey = PreyHistories(200, model.turn_rate, np.random.default_rng(0))
     res = simulate_block(prey, 100.0, 1.0, model)  # τ = 1e9 s: the first plan is the intercept
     h = prey.headings[:, 0]
-    ux, uy = 2.0 * np.cos(h), 2.0 * np.sin(h)
+    ux = 2.0 * np.cos(h)
     # t*: |r + u t*| = vp t* with r = (100, 0); on the collision course the distance falls
     # linearly, 100 (1 − s/t*), so it reaches R = 1 m at s = t* (1 − 1/100)
     a = 4.0 - 6.25
