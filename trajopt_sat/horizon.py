@@ -57,6 +57,7 @@ __all__ = [
     "optimal_horizon",
     "optimal_horizon_factor",
     "derivative_numerator",
+    "planning_error",
     "simulate_planning_error",
 ]
 
@@ -237,6 +238,8 @@ def planning_error(tau: float, event_time: ArrayLike) -> NDArray[np.float64]:
     the boundary t = kτ the event is counted as interrupting plan k (overshoot
     τ); this is a set of probability zero for continuous event times.
     """
+    if np.ndim(tau) != 0:
+        raise ValueError(f"tau must be a scalar, got shape {np.shape(tau)}")
     tau_f = _positive_finite("tau", tau)
     t = np.asarray(event_time, dtype=float)
     if np.any(~np.isfinite(t) | (t < 0)):
@@ -288,6 +291,8 @@ def simulate_planning_error(
     PlanningErrorEstimate
         Mean, standard error (s) and ``n``.
     """
+    if np.ndim(tau) != 0 or (rate is not None and np.ndim(rate) != 0):
+        raise ValueError("tau and rate must be scalars; call once per (tau, rate) pair")
     tau_f = _positive_finite("tau", tau)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
         raise ValueError(f"n must be an integer >= 2, got {n!r}")
