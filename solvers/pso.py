@@ -1,0 +1,491 @@
+"""Particle swarm optimisation of search paths (eq. 5.1-5.4) and the modified PSO (eq. 5.5).
+
+Particles
+---------
+A particle is the time-stamped waypoint sequence of the whole team: an array
+``(U, J, 2)`` metres, waypoint ``j`` of UAV ``u`` due at step ``s_j`` of the
+scenario grid, ``s_j = min(e*(j+1), K-1)`` for ``e = waypoint_every`` (so the
+last waypoint is due at the last step). The swarm is an array ``(P, U, J, 2)``
+and its velocities have the same shape; everything below is vectorised over
+particles.
+
+Update (one iteration)
+----------------------
+With ``r1, r2, r3`` uniform(0, 1) draws from the planner's Generator (``r1``,
+``r2`` per particle, waypoint and coordinate; ``r3`` per particle and
+waypoint)::
+
+    v <- w_I v + w_GB r1 (gbest - p) + w_LB r2 (pbest - p) [+ r3 a(p)]     (5.2, 5.5)
+    |v| clipped per waypoint to max_velocity * ell
+    p <- repair(p + v)                                                     (5.1)
+    v <- p_new - p_old          (the velocity is the move actually made)
+
+``ell`` is the distance a UAV flies between two waypoints (speed x
+``waypoint_every`` x dt). The defaults ``w_I = 0.7298``, ``w_GB = w_LB =
+1.49618`` are Clerc and Kennedy's constriction coefficients (chi = 0.7298,
+c1 = c2 = 2.05) written in inertia form; they are options because the seed
+leaves the choice of weights to future work.
+
+The modified term a(p) (eq. 5.5, the sum over guide targets of w_t v_t):
+every waypoint, due at step ``s_j``, is pulled toward each guide target's
+sampled position at the same step with a magnitude proportional to 1/d^2,
+softened by a length ``eps`` (default: the sensor's largest footprint
+radius) so a target under the waypoint does not give an infinite pull::
+
+    g(x) = A / (pi T) * sum_t (y_t - x) / |y_t - x| / (|y_t - x|^2 + eps^2)
+    a(x) = min(w_target * ell * |g|, attraction_cap * ell) * g / |g|
+
+``A`` is the region's area and ``T`` the number of guide targets, so ``g`` is
+dimensionless and independent of the sample size (the pull of a uniform
+prior of one target per ``A/T``, in units of footprints); the cap keeps one
+close target from throwing a waypoint across the map. Only the guide
+targets' positions at the waypoint steps are used (J positions per target,
+not K).
+
+Repair
+------
+Before scoring, each particle's waypoints are flown by
+:func:`trajopt_sat.vehicles.steer_to_waypoints` (constant speed, turn rate
+clipped, kept inside the region) and the waypoints are replaced by the
+flown positions at the waypoint steps, so particles stay on flyable paths
+(``repair="geometric"``). ``repair="nlp"`` calls
+``solvers.nlp.repair_positions(scenario, waypoints, wp_steps)`` instead
+(imported lazily; an error says so when it is not available).
+
+Scoring (the seed's scheme, made fair)
+--------------------------------------
+Every candidate is scored by the evaluator
+(:meth:`PlanningProblem.score_positions`). The initial swarm is scored on
+all score sets. Each iteration draws ONE score set ``s`` at random; the
+particles are scored on ``s`` and each is compared with its personal best
+scored on the *same* set ``s`` (common random numbers: the comparison is not
+noise). Personal-best scores are cached per set, so a personal best is
+scored on a set at most once. The global best is the best of the
+``gbest_candidates`` personal bests on ``s``, re-scored on *all* score sets
+and accepted only when its mean beats the current global best's mean; the
+history is that mean (what :meth:`PlanningProblem.score_positions` returns),
+so it never decreases, and ``history[0]`` is the initial swarm's best.
+
+The same initial swarm for both variants: pass ``initial=`` (an array
+``(P, U, J, 2)``, e.g. from :func:`initial_swarm`) to :meth:`PSOPlanner.plan`,
+or set the option ``init_seed`` (the initial swarm is then drawn from
+``numpy.random.default_rng(init_seed)``, independent of ``rng``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from trajopt_sat.scenario import Scenario
+from trajopt_sat.vehicles import Path, Plan, steer_to_waypoints
+
+from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative, positive_int, register
+
+RepairFn = Callable[[Scenario, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+#: Clerc-Kennedy constriction coefficients in inertia form.
+CONSTRICTION_INERTIA = 0.7298
+CONSTRICTION_ACCEL = 1.49618
+
+
+# ---------------------------------------------------------------------------
+# small functions (the pieces of the loop)
+
+
+def waypoint_steps(n_steps: int, every: int) -> np.ndarray:
+    """(J,) steps at which the waypoints are due: ``min(every*(j+1), n_steps-1)``, no duplicates."""
+    every = positive_int("waypoint_every", every)
+    if n_steps < 2:
+        raise ValueError(f"the scenario grid needs at least 2 steps, got {n_steps}")
+    s = np.arange(every, n_steps - 1 + every, every)
+    s = np.minimum(s, n_steps - 1)
+    return np.unique(s).astype(np.int64)
+
+
+def waypoint_spacing(scenario: Scenario, every: int) -> np.ndarray:
+    """(U,) metres each UAV flies between two waypoints (speed x every x dt)."""
+    return np.array([v.speed * every * scenario.dt for v in scenario.vehicles])
+
+
+def softening_length(scenario: Scenario) -> float:
+    """Default softening length of the attraction: the sensor's largest footprint radius, m."""
+    return float(scenario.max_detection_range())
+
+
+def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fly waypoints (B, U, J, 2) m with :func:`steer_to_waypoints`.
+
+    Returns positions (B, U, K, 2) m and headings (B, U, K) rad of flyable
+    paths from each vehicle's start state.
+    """
+    wps = np.asarray(waypoints, dtype=float)
+    B, U, J, _ = wps.shape
+    veh = scenario.vehicles
+    if U != len(veh):
+        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(veh)}")
+    start = np.tile(np.array([v.start for v in veh], dtype=float), (B, 1))
+    head = np.tile(np.array([v.heading for v in veh], dtype=float), B)
+    speed = np.tile(np.array([v.speed for v in veh], dtype=float), B)
+    rate = np.tile(np.array([v.max_turn_rate for v in veh], dtype=float), B)
+    H, P = steer_to_waypoints(start, head, wps.reshape(B * U, J, 2), wp_steps, scenario.n_steps,
+                              speed=speed, max_turn_rate=rate, dt=scenario.dt, bounds=scenario.bounds)
+    return P.reshape(B, U, scenario.n_steps, 2), H.reshape(B, U, scenario.n_steps)
+
+
+def nlp_repair() -> RepairFn:
+    """``solvers.nlp.repair_positions``, imported lazily; a clear error when it is not available."""
+    try:
+        from . import nlp  # noqa: PLC0415 - optional back end, imported on demand
+    except ModuleNotFoundError as exc:
+        raise ValueError("repair='nlp' needs the module solvers.nlp, which is not available "
+                         f"({exc}); use repair='geometric'") from None
+    fn = getattr(nlp, "repair_positions", None)
+    if fn is None:
+        raise ValueError("repair='nlp' needs solvers.nlp.repair_positions(scenario, waypoints, wp_steps), "
+                         "which this build of solvers.nlp does not provide; use repair='geometric'")
+    return fn
+
+
+def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
+                     *, chunk_pairs: int = 500_000) -> np.ndarray:
+    """The dimensionless 1/d^2 pull ``g`` of guide targets on every waypoint.
+
+    waypoints : (P, U, J, 2) m; guide_xy : (J, T, 2) m, each guide target's
+    position at the step each waypoint is due; softening : eps, m; area : the
+    region's area, m^2. Returns (P, U, J, 2)::
+
+        g = area / (pi T) * sum_t (y_t - x) / |y_t - x| / (|y_t - x|^2 + eps^2)
+
+    Computed in chunks of about ``chunk_pairs`` (waypoint, target) pairs.
+    """
+    x = np.asarray(waypoints, dtype=float)
+    y = np.asarray(guide_xy)
+    P, U, J, _ = x.shape
+    if y.ndim != 3 or y.shape[0] != J or y.shape[2] != 2:
+        raise ValueError(f"guide_xy must have shape ({J}, T, 2), got {y.shape}")
+    T = y.shape[1]
+    # float32 arithmetic (relative error ~1e-5 of the field, far below the
+    # randomness of the update) is ~20x faster than float64 here
+    x32 = x.astype(np.float32)
+    y32 = y.astype(np.float32)
+    eps2 = np.float32(float(softening) ** 2)
+    tiny = np.float32(1e-30)
+    out = np.empty_like(x)
+    step = max(1, int(chunk_pairs // max(U * J * T, 1)))
+    yx = y32[None, None, :, :, 0]  # (1, 1, J, T)
+    yy = y32[None, None, :, :, 1]
+    for p0 in range(0, P, step):
+        xs = x32[p0:p0 + step]
+        dx = yx - xs[..., 0, None]  # (c, U, J, T)
+        dy = yy - xs[..., 1, None]
+        d2 = dx * dx
+        d2 += dy * dy
+        # w = 1 / (d (d^2 + eps^2)); a target exactly on the waypoint has dx = dy = 0 and adds nothing
+        w = np.sqrt(d2)
+        w *= d2 + eps2
+        np.maximum(w, tiny, out=w)
+        np.reciprocal(w, out=w)
+        out[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
+        out[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
+    return out * (area / (math.pi * T))
+
+
+def attraction_step(g: np.ndarray, spacing: np.ndarray, w_target: float, cap: float) -> np.ndarray:
+    """Attraction displacement (P, U, J, 2) m from the field ``g`` (P, U, J, 2).
+
+    Magnitude ``min(w_target * ell_u * |g|, cap * ell_u)`` along ``g``, with
+    ``spacing`` (U,) the distance ``ell_u`` flown between waypoints.
+    """
+    ell = np.asarray(spacing, dtype=float)[None, :, None]
+    mag = np.hypot(g[..., 0], g[..., 1])
+    want = np.minimum(w_target * ell * mag, cap * ell)
+    scale = np.where(mag > 0, want / np.maximum(mag, 1e-300), 0.0)
+    return g * scale[..., None]
+
+
+def clip_velocity(v: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Clip each waypoint's velocity (P, U, J, 2) to magnitude vmax (U,) m."""
+    m = np.hypot(v[..., 0], v[..., 1])
+    lim = np.asarray(vmax, dtype=float)[None, :, None]
+    f = np.where(m > lim, lim / np.maximum(m, 1e-300), 1.0)
+    return v * f[..., None]
+
+
+def velocity_update(v: np.ndarray, p: np.ndarray, pbest: np.ndarray, gbest: np.ndarray, rng: np.random.Generator,
+                    *, inertia: float, w_global: float, w_local: float,
+                    attraction: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 5.2 (and 5.5 with ``attraction``): the new velocity (P, U, J, 2) m.
+
+    v, p, pbest : (P, U, J, 2); gbest : (U, J, 2); attraction : (P, U, J, 2)
+    displacement already weighted (e.g. :func:`attraction_step`), multiplied
+    here by a uniform r3 per particle and waypoint.
+    """
+    r1 = rng.random(p.shape)
+    r2 = rng.random(p.shape)
+    out = inertia * v + w_global * r1 * (gbest[None] - p) + w_local * r2 * (pbest - p)
+    if attraction is not None:
+        r3 = rng.random(p.shape[:-1] + (1,))
+        out = out + r3 * attraction
+    return out
+
+
+def initial_swarm(problem: PlanningProblem | Scenario, n_particles: int, rng: np.random.Generator | int | None,
+                  *, waypoint_every: int = 6) -> np.ndarray:
+    """A random initial swarm (P, U, J, 2) m of flyable waypoint sequences.
+
+    Each UAV's waypoints are a correlated random walk from its start: the
+    heading changes by a normal step (standard deviation drawn per particle
+    and UAV, uniform in 0.15-1.0 rad per waypoint) and each leg is 60-100 %
+    of the distance flown between waypoints; legs that would leave the
+    region turn back inward. The walk is then flown by
+    :func:`repair_geometric` and the flown positions at the waypoint steps
+    are returned, so every particle is a flyable path. Deterministic in
+    ``rng``; give the result to both PSO variants as ``initial=``.
+    """
+    scenario = problem.scenario if isinstance(problem, PlanningProblem) else problem
+    n = positive_int("particles", n_particles)
+    rng = np.random.default_rng(rng)
+    steps = waypoint_steps(scenario.n_steps, waypoint_every)
+    J = steps.size
+    U = len(scenario.vehicles)
+    for v in scenario.vehicles:
+        v.check_start(scenario.bounds)
+    ell = np.array([v.speed * scenario.dt for v in scenario.vehicles])[None, :] * np.diff(np.r_[0, steps])[:, None, None]
+    xmin, xmax, ymin, ymax = scenario.bounds
+    pos = np.broadcast_to(np.array([v.start for v in scenario.vehicles], dtype=float), (n, U, 2)).copy()
+    head = np.broadcast_to(np.array([v.heading for v in scenario.vehicles], dtype=float), (n, U)).copy()
+    sigma = rng.uniform(0.15, 1.0, size=(n, U))
+    wps = np.empty((n, U, J, 2))
+    cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+    for j in range(J):
+        head = head + sigma * rng.standard_normal((n, U))
+        leg = ell[j] * rng.uniform(0.6, 1.0, size=(n, U))
+        nxt = pos + leg[..., None] * np.stack([np.cos(head), np.sin(head)], axis=-1)
+        out = (nxt[..., 0] < xmin) | (nxt[..., 0] > xmax) | (nxt[..., 1] < ymin) | (nxt[..., 1] > ymax)
+        if out.any():
+            inward = np.arctan2(cy - pos[..., 1], cx - pos[..., 0]) + rng.uniform(-0.8, 0.8, size=(n, U))
+            head = np.where(out, inward, head)
+            nxt = pos + leg[..., None] * np.stack([np.cos(head), np.sin(head)], axis=-1)
+        nxt[..., 0] = np.clip(nxt[..., 0], xmin, xmax)
+        nxt[..., 1] = np.clip(nxt[..., 1], ymin, ymax)
+        wps[:, :, j] = nxt
+        pos = nxt
+    P_, _ = repair_geometric(scenario, wps, steps)
+    return P_[:, :, steps]
+
+
+# ---------------------------------------------------------------------------
+# planners
+
+
+@dataclass(frozen=True)
+class PSOOptions:
+    """Options of the PSO planners (see the module docstring for the maths).
+
+    particles : swarm size P; iterations : number of updates after the
+        initial swarm; waypoint_every : steps between waypoints (J =
+        ceil((K-1)/waypoint_every));
+    inertia, w_global, w_local : w_I, w_GB, w_LB (>= 0);
+    guide : add the modified term of eq. 5.5 (needs guide sets);
+    w_target : weight of the attraction (dimensionless, >= 0);
+    attraction_cap : the attraction step is at most this many waypoint
+        spacings; softening : eps in metres (None: the largest footprint
+        radius);
+    max_velocity : a waypoint moves at most this many waypoint spacings per
+        iteration;
+    repair : ``"geometric"`` (steer_to_waypoints) or ``"nlp"``;
+    init_seed : draw the initial swarm from this seed (None: from ``rng``);
+    gbest_candidates : personal bests re-scored on all score sets per
+        iteration as global-best candidates;
+    time_limit : stop after this many seconds (None: no limit).
+    """
+
+    particles: int = 256
+    iterations: int = 20
+    waypoint_every: int = 6
+    inertia: float = CONSTRICTION_INERTIA
+    w_global: float = CONSTRICTION_ACCEL
+    w_local: float = CONSTRICTION_ACCEL
+    guide: bool = False
+    w_target: float = 1.0
+    attraction_cap: float = 0.5
+    softening: float | None = None
+    max_velocity: float = 2.0
+    repair: str = "geometric"
+    init_seed: int | None = None
+    gbest_candidates: int = 4
+    time_limit: float | None = None
+
+
+@dataclass(frozen=True)
+class MPSOOptions(PSOOptions):
+    """Options of the modified PSO: :class:`PSOOptions` with ``guide=True``."""
+
+    guide: bool = True
+
+
+@register
+class PSOPlanner(Planner):
+    """Particle swarm optimisation of the team's waypoints (eq. 5.1-5.4); ``guide=True`` adds eq. 5.5."""
+
+    name = "pso"
+    Options = PSOOptions
+
+    def _validate(self, o: PSOOptions) -> None:
+        positive_int("particles", o.particles)
+        if isinstance(o.iterations, bool) or not isinstance(o.iterations, (int, np.integer)) or o.iterations < 0:
+            raise ValueError(f"option iterations must be a non-negative integer, got {o.iterations!r}")
+        positive_int("waypoint_every", o.waypoint_every)
+        positive_int("gbest_candidates", o.gbest_candidates)
+        for name in ("inertia", "w_global", "w_local", "w_target", "attraction_cap"):
+            nonnegative(name, getattr(o, name))
+        if not (float(o.max_velocity) > 0 and math.isfinite(float(o.max_velocity))):
+            raise ValueError(f"option max_velocity must be positive (waypoint spacings), got {o.max_velocity!r}")
+        if o.softening is not None and not (float(o.softening) > 0 and math.isfinite(float(o.softening))):
+            raise ValueError(f"option softening must be a positive length in metres, got {o.softening!r}")
+        if o.repair not in ("geometric", "nlp"):
+            raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
+        if o.time_limit is not None and not (float(o.time_limit) > 0):
+            raise ValueError(f"option time_limit must be positive (s), got {o.time_limit!r}")
+        if not isinstance(o.guide, (bool, np.bool_)):
+            raise ValueError(f"option guide must be True or False, got {o.guide!r}")
+
+    def repair_function(self) -> RepairFn:
+        """The repair used by this planner (``repair_geometric`` or the NLP one)."""
+        return repair_geometric if self.options.repair == "geometric" else nlp_repair()
+
+    def plan(self, problem: PlanningProblem, *, rng: np.random.Generator | int | None = None,
+             warm_start: Plan | None = None, progress: Callable[[int, float], None] | None = None,
+             initial: np.ndarray | None = None) -> PlanResult:
+        """Run the swarm; ``initial`` (P, U, J, 2) m replaces the random initial swarm.
+
+        rng : Generator or seed of every random draw (same seed, same plan).
+        warm_start : a plan on the problem's grid; its positions at the
+            waypoint steps become particle 0.
+        progress : called as ``progress(iteration, best_score)`` after the
+            initial swarm (iteration 0) and after every iteration.
+        """
+        t0 = time.perf_counter()
+        o = self.options
+        sc = problem.scenario
+        for v in sc.vehicles:
+            v.check_start(sc.bounds)
+        if o.guide and not problem.guide_sets:
+            raise ValueError(f"planner {self.name!r} (guide=True) needs guide target sets: the problem has none "
+                             "(build it with PlanningProblem.sample(..., n_guide>=1))")
+        repair = self.repair_function()
+        rng = np.random.default_rng(rng)
+        steps = waypoint_steps(sc.n_steps, o.waypoint_every)
+        J, U, K = steps.size, len(sc.vehicles), sc.n_steps
+        spacing = waypoint_spacing(sc, o.waypoint_every)
+        if initial is not None:
+            swarm = np.array(initial, dtype=float)
+            if swarm.ndim != 4 or swarm.shape[1:] != (U, J, 2):
+                raise ValueError(f"initial swarm must have shape (P, {U}, {J}, 2) for waypoint_every="
+                                 f"{o.waypoint_every}, got {swarm.shape}")
+            if not np.all(np.isfinite(swarm)):
+                raise ValueError("initial swarm contains NaN or infinite values")
+        else:
+            init_rng = rng if o.init_seed is None else np.random.default_rng(o.init_seed)
+            swarm = initial_swarm(sc, o.particles, init_rng, waypoint_every=o.waypoint_every)
+        if warm_start is not None:
+            ws = np.asarray(warm_start.positions, dtype=float)
+            if ws.shape != (U, K, 2):
+                raise ValueError(f"warm start has positions of shape {ws.shape}; the problem grid needs ({U}, {K}, 2)")
+            swarm = swarm.copy()
+            swarm[0] = ws[:, steps]
+        history: list[float] = []
+        evaluations = 0
+        S = len(problem.score_sets)
+
+        def score(pos: np.ndarray, s: int | None) -> np.ndarray:
+            nonlocal evaluations
+            evaluations += pos.shape[0] * (S if s is None else 1)
+            return problem.score_positions(pos, s)
+
+        # --- iteration 0: the initial swarm on every score set
+        pos, head = repair(sc, swarm, steps)
+        p = pos[:, :, steps]
+        P = p.shape[0]
+        v = np.zeros_like(p)
+        cache = np.column_stack([score(pos, s) for s in range(S)])  # (P, S) pbest scores per set
+        pb_w, pb_pos, pb_head = p.copy(), pos.copy(), head.copy()
+        mean0 = cache.mean(axis=1)
+        g = int(np.argmax(mean0))
+        g_w, g_pos, g_head, g_score = p[g].copy(), pos[g].copy(), head[g].copy(), float(mean0[g])
+        history.append(g_score)
+        if progress is not None:
+            progress(0, g_score)
+
+        guide_xy = [np.asarray(gs.positions[steps], dtype=float) for gs in problem.guide_sets] if o.guide else []
+        eps = softening_length(sc) if o.softening is None else float(o.softening)
+        xmin, xmax, ymin, ymax = sc.bounds
+        area = (xmax - xmin) * (ymax - ymin)
+        vmax = o.max_velocity * spacing
+        status = Status.SUCCESS
+        done = 0
+        for it in range(1, o.iterations + 1):
+            if o.time_limit is not None and time.perf_counter() - t0 > o.time_limit:
+                status = Status.TIME_LIMIT
+                break
+            att = None
+            if o.guide:
+                gi = int(rng.integers(len(guide_xy)))
+                field_ = attraction_field(p, guide_xy[gi], eps, area)
+                att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
+            s = int(rng.integers(S))
+            v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,
+                                    w_local=o.w_local, attraction=att)
+            v_new = clip_velocity(v_new, vmax)
+            pos, head = repair(sc, p + v_new, steps)
+            p_new = pos[:, :, steps]
+            v = p_new - p
+            p = p_new
+            cur = score(pos, s)
+            missing = np.flatnonzero(np.isnan(cache[:, s]))
+            if missing.size:
+                cache[missing, s] = score(pb_pos[missing], s)
+            better = cur > cache[:, s]
+            if better.any():
+                pb_w[better], pb_pos[better], pb_head[better] = p[better], pos[better], head[better]
+                cache[better] = np.nan
+                cache[better, s] = cur[better]
+            # global best: the top personal bests on set s, judged on all sets
+            k = min(o.gbest_candidates, P)
+            cand = np.argsort(-cache[:, s], kind="stable")[:k]
+            for ss in range(S):
+                miss = cand[np.isnan(cache[cand, ss])]
+                if miss.size:
+                    cache[miss, ss] = score(pb_pos[miss], ss)
+            means = cache[cand].mean(axis=1)
+            c = int(cand[int(np.argmax(means))])
+            if float(cache[c].mean()) > g_score:
+                g_w, g_pos, g_head, g_score = pb_w[c].copy(), pb_pos[c].copy(), pb_head[c].copy(), float(cache[c].mean())
+            history.append(g_score)
+            done = it
+            if progress is not None:
+                progress(it, g_score)
+        times = sc.times
+        plan = Plan(tuple(Path(times, g_pos[u], g_head[u]) for u in range(U)), tuple(vh.name for vh in sc.vehicles))
+        return self._finish(self.name, problem, plan, status, history, t0, evaluations, done,
+                            particles=P, waypoints=J, guide=bool(o.guide))
+
+
+@register
+class MPSOPlanner(PSOPlanner):
+    """The modified PSO (eq. 5.5): PSO plus the 1/d^2 attraction toward guide targets."""
+
+    name = "mpso"
+    Options = MPSOOptions
+
+
+__all__ = [
+    "PSOOptions", "MPSOOptions", "PSOPlanner", "MPSOPlanner", "initial_swarm", "waypoint_steps",
+    "waypoint_spacing", "softening_length", "repair_geometric", "nlp_repair", "attraction_field",
+    "attraction_step", "clip_velocity", "velocity_update", "CONSTRICTION_INERTIA", "CONSTRICTION_ACCEL",
+]
