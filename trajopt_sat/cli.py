@@ -1,0 +1,299 @@
+"""The ``trajopt-sat`` command line.
+
+Commands::
+
+    trajopt-sat run [--scenario ch3] [--out DIR] [--planner NAME] [--quick]
+    trajopt-sat evaluate PLAN_FILE [--scenario ch3] [--targets N] [--runs R] [--seed S]
+    trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
+                     [--seed S] [--option key=value ...]
+    trajopt-sat planners
+    trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
+
+Bad input (a bad file, an unknown planner or option, a value out of range)
+prints one line ``trajopt-sat: error: ...`` and exits with code 2.
+Planners are found by name through :mod:`solvers.base`'s registry, imported
+only when a command needs them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+
+class CliError(Exception):
+    pass
+
+
+def _progress(label: str, total: int):
+    """A plain-text progress bar on stderr (a callable ``cb(i, best)``)."""
+    start = time.perf_counter()
+    tty = sys.stderr.isatty()
+
+    def cb(i: int, best: float) -> None:
+        frac = min(1.0, i / max(total, 1))
+        bar = "#" * int(30 * frac)
+        msg = f"{label} [{bar:<30}] {i}/{total} best={best:.5g} {time.perf_counter() - start:.1f}s"
+        if tty:
+            sys.stderr.write("\r" + msg)
+            if i >= total:
+                sys.stderr.write("\n")
+        elif i >= total or i % max(1, total // 10) == 0:
+            sys.stderr.write(msg + "\n")
+        sys.stderr.flush()
+
+    return cb
+
+
+def _parse_value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("none", "null"):
+        return None
+    return text
+
+
+def _options(pairs) -> dict:
+    out = {}
+    for p in pairs or ():
+        if "=" not in p:
+            raise CliError(f"--option expects key=value, got {p!r}")
+        k, v = p.split("=", 1)
+        out[k.strip()] = _parse_value(v.strip())
+    return out
+
+
+def _scenario(name: str, rate: float | None = None):
+    from .scenario import builtin_scenario
+
+    kw = {} if rate is None else {"samples_per_hour": rate}
+    return builtin_scenario(name, **kw)
+
+
+def _scenario_for_plan(plan, scenario):
+    """The scenario on the plan's grid, with the plan's start states."""
+    from .vehicles import Vehicle
+
+    if len(plan.paths) != len(scenario.vehicles):
+        raise CliError(f"plan has {len(plan.paths)} UAVs, scenario {scenario.name!r} has {len(scenario.vehicles)}")
+    vs = tuple(
+        Vehicle(name=n, speed=v.speed, max_turn_rate=v.max_turn_rate, altitude=v.altitude,
+                start=tuple(p.positions[0]), heading=float(p.headings[0]))
+        for n, p, v in zip(plan.names, plan.paths, scenario.vehicles)
+    )
+    dur = plan.dt * len(plan.times)
+    return scenario.replace(vehicles=vs, dt=plan.dt, duration=dur)
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
+    from .vehicles import read_plan
+
+    plan = read_plan(args.plan)
+    sc = _scenario_for_plan(plan, _scenario(args.scenario))
+    if args.targets < 1 or args.runs < 1:
+        raise CliError(f"--targets and --runs must be positive, got {args.targets} and {args.runs}")
+    t0 = time.perf_counter()
+    ts = sc.sample_targets(args.targets * args.runs, np.random.default_rng(args.seed))
+    e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE)
+    print(metrics_table([(Path(args.plan).name, e)]))
+    print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}, {time.perf_counter() - t0:.2f} s)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(e.row(), indent=2))
+    return 0
+
+
+def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int, options: dict,
+               n_targets: int = 500, quiet: bool = False):
+    from solvers.base import PlanningProblem, get_planner
+
+    from .evaluation import G1_OBJECTIVE
+    from .vehicles import resample_plan
+
+    full = _scenario(scenario_name)
+    coarse = full.with_rate(rate) if rate else full
+    obj = G1_OBJECTIVE
+    if scenario_name == "park":
+        from .evaluation import CDP_OBJECTIVE
+
+        obj = CDP_OBJECTIVE
+    problem = PlanningProblem.sample(coarse, n_targets=n_targets, objective=obj, seed=seed)
+    planner = get_planner(planner_name, **options)
+    total = int(options.get("iterations", getattr(planner.options, "iterations", 1)) or 1)
+    cb = None if quiet else _progress(planner_name, total)
+    res = planner.plan(problem, rng=seed, progress=cb)
+    plan = res.plan
+    ratio = coarse.dt / full.dt
+    if abs(ratio - round(ratio)) < 1e-9 and round(ratio) > 1:
+        plan = resample_plan(plan, full.vehicles, int(round(ratio)))
+    return res, plan, full
+
+
+def cmd_plan(args) -> int:
+    opts = _options(args.option)
+    if args.iterations is not None:
+        opts["iterations"] = args.iterations
+    if args.particles is not None:
+        opts["particles"] = args.particles
+    res, plan, full = _plan_with(args.planner, args.scenario, rate=args.rate, seed=args.seed, options=opts)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plan.save(out)
+    print(f"{args.planner}: status {res.status.value}, score {res.score:.6g} (evaluator, planning targets), "
+          f"{res.stats.wall_time:.2f} s, {res.stats.evaluations} evaluations -> {out}")
+    return 0
+
+
+def cmd_planners(args) -> int:
+    from solvers.base import available_planners
+
+    for n in available_planners():
+        print(n)
+    return 0
+
+
+def cmd_run(args) -> int:
+    """The main job: plan the built-in scenario, compare with the ladders, print the table, draw the map."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from solvers.base import available_planners
+    from solvers.patterns import ladder_plan
+
+    from .evaluation import evaluate, metrics_table
+    from .plotting import plot_world
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = _scenario(args.scenario)
+    plans = []
+    if args.planner:
+        if args.planner not in available_planners():
+            raise CliError(f"unknown planner {args.planner!r}; available: {available_planners()}")
+        opts = {"iterations": 3, "particles": 32} if args.quick else {}
+        res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts)
+        plans.append((args.planner, plan))
+    plans.append(("ladder with prior", ladder_plan(sc, use_prior=True)))
+    plans.append(("ladder without prior", ladder_plan(sc, use_prior=False)))
+    runs, n = (10, 1000) if args.quick else (100, 1000)
+    t0 = time.perf_counter()
+    # evaluation targets: a different seed stream from anything used in planning
+    ts = sc.sample_targets(runs * n, np.random.default_rng([args.seed, 1]))
+    rows = []
+    for name, plan in plans:
+        rows.append((name, evaluate(plan, sc, ts, runs=runs, seed=args.seed + 1)))
+        plan.save(out / (name.replace(" ", "_") + ".json"))
+    table = metrics_table(rows)
+    print(f"scenario {sc.name}: {runs} runs x {n} targets, evaluated in {time.perf_counter() - t0:.1f} s")
+    print(table)
+    (out / "table.txt").write_text(table + "\n")
+    (out / "results.json").write_text(json.dumps({name: e.row() for name, e in rows}, indent=2))
+    fig, ax = plt.subplots(figsize=(7, 7))
+    plot_world(sc.world, ax=ax, paths=[p.positions for _, plan in plans[:1] for p in plan.paths],
+               threats=np.array([t.position for t in sc.threats]) if sc.threats else None)
+    ax.set_title(f"{sc.name}: {plans[0][0]}")
+    fig.savefig(out / "map.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    fig, axs = plt.subplots(1, len(plans), figsize=(6 * len(plans), 6))
+    for ax, (name, plan) in zip(np.atleast_1d(axs), plans):
+        plot_world(sc.world, ax=ax, paths=[p.positions for p in plan.paths])
+        ax.set_title(name)
+    fig.savefig(out / "paths.png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    print(f"wrote {out / 'table.txt'}, {out / 'results.json'}, {out / 'map.png'}, {out / 'paths.png'}")
+    return 0
+
+
+def cmd_mission(args) -> int:
+    try:
+        from . import mission
+    except ModuleNotFoundError:
+        raise CliError("missions are not available in this build") from None
+    if args.mission_cmd == "check":
+        return mission.cli_check(args.file)
+    return mission.cli_run(args.file, args.out, seed=args.seed)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="plan the built-in scenario, compare with ladders, print the table, draw the map")
+    r.add_argument("--scenario", default="ch3")
+    r.add_argument("--out", default="out/run")
+    r.add_argument("--planner", default=None, help="planner to compare with the ladders (default: the best available)")
+    r.add_argument("--no-planner", action="store_true", help="evaluate the ladders only")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--quick", action="store_true", help="small budgets (for a smoke test)")
+    r.set_defaults(func=cmd_run)
+
+    e = sub.add_parser("evaluate", help="print the metrics table of a plan file")
+    e.add_argument("plan")
+    e.add_argument("--scenario", default="ch3")
+    e.add_argument("--targets", type=int, default=1000, help="targets per run")
+    e.add_argument("--runs", type=int, default=100)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", default=None, help="also write the metrics as JSON here")
+    e.set_defaults(func=cmd_evaluate)
+
+    pl = sub.add_parser("plan", help="plan with a named planner and write a plan file")
+    pl.add_argument("--planner", required=True)
+    pl.add_argument("--scenario", default="ch3")
+    pl.add_argument("--out", required=True)
+    pl.add_argument("--iterations", type=int, default=None)
+    pl.add_argument("--particles", type=int, default=None)
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--rate", type=float, default=120.0, help="samples/h while planning (the plan is written at the scenario's rate)")
+    pl.add_argument("--option", action="append", help="planner option key=value (repeatable)")
+    pl.set_defaults(func=cmd_plan)
+
+    ls = sub.add_parser("planners", help="list the planners")
+    ls.set_defaults(func=cmd_planners)
+
+    m = sub.add_parser("mission", help="receding-horizon missions")
+    msub = m.add_subparsers(dest="mission_cmd", required=True)
+    mr = msub.add_parser("run")
+    mr.add_argument("file")
+    mr.add_argument("--out", required=True)
+    mr.add_argument("--seed", type=int, default=None)
+    mc = msub.add_parser("check")
+    mc.add_argument("file")
+    m.set_defaults(func=cmd_mission)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "cmd", None) == "run" and args.planner is None and not args.no_planner:
+        from solvers.base import available_planners
+
+        avail = available_planners()
+        for pref in ("mpso-nlp", "mpso"):
+            if pref in avail:
+                args.planner = pref
+                break
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, ValueError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        print(f"trajopt-sat: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
