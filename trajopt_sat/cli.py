@@ -93,7 +93,7 @@ def _scenario_for_plan(plan, scenario):
                 start=tuple(p.positions[0]), heading=float(p.headings[0]))
         for n, p, v in zip(plan.names, plan.paths, scenario.vehicles)
     )
-    dur = plan.dt * len(plan.times)
+    dur = plan.dt * (len(plan.times) - 1)
     return scenario.replace(vehicles=vs, dt=plan.dt, duration=dur)
 
 

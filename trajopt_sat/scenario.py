@@ -53,7 +53,11 @@ class Scenario:
     """Everything a planner and the evaluator need to know about a mission (immutable).
 
     duration : s; dt : s between samples (the sensor period by default).
-    The time grid is ``t_k = k*dt``, ``k = 0..K-1`` with ``K = round(duration/dt)``.
+    The time grid is ``t_k = k*dt``, ``k = 0..K`` with ``K = duration/dt``
+    intervals: ``K + 1`` samples from the start state to the end of the
+    mission, with a look at every sample. Grids whose rates differ by an
+    integer factor nest exactly (120 and 360 samples/h: 241 and 721 samples),
+    so a plan made at one rate is resampled to the other without a gap.
     """
 
     name: str
@@ -93,7 +97,8 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        """Number of samples on the time grid (intervals + 1)."""
+        return int(round(self.duration / self.dt)) + 1
 
     @property
     def times(self) -> np.ndarray:

@@ -1,0 +1,95 @@
+"""The command line: evaluate, plan, run, errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from solvers.patterns import ladder_plan
+from trajopt_sat.cli import main
+from trajopt_sat.vehicles import read_plan
+
+
+@pytest.fixture(scope="module")
+def ladder_file(tmp_path_factory, ch3):
+    p = tmp_path_factory.mktemp("plans") / "ladder.json"
+    ladder_plan(ch3, use_prior=True).save(p, length_unit="nmi")
+    return p
+
+
+def test_evaluate_prints_table(ladder_file, capsys, tmp_path):
+    out = tmp_path / "m.json"
+    assert main(["evaluate", str(ladder_file), "--targets", "200", "--runs", "3", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    for col in ("G1", "G2", "dets", "obs", "obs/target", "CDP"):
+        assert col in text
+    row = json.loads(out.read_text())
+    assert row["runs"] == 3 and row["targets_per_run"] == 200
+    assert 0 < row["cdp"] < 1
+
+
+def test_evaluate_csv_plan(ch3, tmp_path, capsys):
+    p = ladder_plan(ch3, use_prior=False).save(tmp_path / "l.csv", length_unit="km")
+    assert main(["evaluate", str(p), "--targets", "100", "--runs", "1"]) == 0
+    assert "l.csv" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content", ["{not json", '{"uavs": []}', "uav,t,x\n"])
+def test_bad_plan_file_exit_2(tmp_path, capsys, content):
+    f = tmp_path / ("bad.csv" if content.startswith("uav") else "bad.json")
+    f.write_text(content)
+    assert main(["evaluate", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("trajopt-sat: error:")
+
+
+def test_missing_plan_file_exit_2(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path / "nope.json")]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+
+
+def test_unflyable_plan_exit_2(ch3, tmp_path, capsys):
+    plan = ladder_plan(ch3)
+    d = plan.to_dict()
+    d["uavs"][0]["x"][100] += 3000.0
+    f = tmp_path / "jump.json"
+    f.write_text(json.dumps(d))
+    assert main(["evaluate", str(f), "--targets", "50", "--runs", "1"]) == 2
+    assert "not flyable" in capsys.readouterr().err
+
+
+def test_plan_ladder_and_unknown(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["plan", "--planner", "ladder", "--scenario", "ch3", "--out", str(out)]) == 0
+    plan = read_plan(out)
+    assert len(plan.paths) == 2 and len(plan.times) == 721 and plan.times[-1] == 7200.0
+    assert main(["plan", "--planner", "no-such", "--out", str(out)]) == 2
+    assert "unknown planner" in capsys.readouterr().err
+    assert main(["plan", "--planner", "ladder", "--out", str(out), "--option", "colour=red"]) == 2
+    assert "colour" in capsys.readouterr().err
+    assert main(["plan", "--planner", "ladder", "--scenario", "mars", "--out", str(out)]) == 2
+    assert "mars" in capsys.readouterr().err
+
+
+def test_planners_lists_ladders(capsys):
+    assert main(["planners"]) == 0
+    names = capsys.readouterr().out.split()
+    assert "ladder" in names and "ladder-noprior" in names
+
+
+def test_run_no_planner_quick(tmp_path, capsys):
+    assert main(["run", "--no-planner", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "ladder with prior" in out and "ladder without prior" in out
+    for f in ("table.txt", "results.json", "map.png", "paths.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["ladder with prior"]["G1"] > res["ladder without prior"]["G1"]
+
+
+def test_console_entry_point():
+    r = subprocess.run([sys.executable, "-m", "trajopt_sat.cli", "planners"], capture_output=True, text=True)
+    assert r.returncode == 0 and "ladder" in r.stdout
