@@ -188,3 +188,32 @@ def test_units_of_q():
     from trajopt_sat.scenario import Scenario
 
     assert Scenario.accel_var == pytest.approx(units.NMI**2 / 3600.0**4)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k_new=st.integers(0, 59))
+def test_property_adding_any_look_never_lowers_g_in_the_scenario_regime(seed, k_new):
+    """In the Chapter 3 regime (Q = I nmi^2/h^4, T = 10 s, p0 velocity std 10 m/s, sigma 5-20 m)
+    an extra observation -- anywhere, also before a target's first one -- never lowers G."""
+    from trajopt_sat.scenario import Scenario
+    from trajopt_sat.tracking import accumulate_information
+
+    rng = np.random.default_rng(seed)
+    K = 60
+    n_obs = int(rng.integers(1, 8))
+    ks = np.sort(rng.choice(K, size=n_obs, replace=False))
+    ws = 1 / rng.uniform(5, 20, n_obs) ** 2
+
+    def g(k, w):
+        acc = accumulate_information(K, k, np.zeros(k.size, int), w, np.ones(k.size, int), 1, dt=10.0,
+                                     accel_var=Scenario.accel_var, p0_vel_var=100.0)
+        return float(acc.g1.sum())
+
+    base = g(ks, ws)
+    extra_w = 1 / rng.uniform(5, 20) ** 2
+    more = g(np.append(ks, k_new), np.append(ws, extra_w))
+    assert more >= base * (1 - 1e-12)
