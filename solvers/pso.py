@@ -152,7 +152,7 @@ def nlp_repair() -> RepairFn:
 
 
 def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
-                     *, chunk_pairs: int = 500_000) -> np.ndarray:
+                     *, nearest: bool = False, chunk_pairs: int = 500_000) -> np.ndarray:
     """The dimensionless 1/d^2 pull ``g`` of guide targets on every waypoint.
 
     waypoints : (P, U, J, 2) m; guide_xy : (J, T, 2) m, each guide target's
@@ -161,7 +161,11 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
 
         g = area / (pi T) * sum_t (y_t - x) / |y_t - x| / (|y_t - x|^2 + eps^2)
 
-    Computed in chunks of about ``chunk_pairs`` (waypoint, target) pairs.
+    With ``nearest``, each target pulls only the waypoint of each particle
+    nearest to it (its weight w_t is zero for the particle's other
+    waypoints), so a particle's waypoints share the targets out instead of
+    all crowding to the same dense spots. Computed in chunks of about
+    ``chunk_pairs`` (waypoint, target) pairs.
     """
     x = np.asarray(waypoints, dtype=float)
     y = np.asarray(guide_xy)
@@ -190,6 +194,13 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
         w *= d2 + eps2
         np.maximum(w, tiny, out=w)
         np.reciprocal(w, out=w)
+        if nearest:
+            c = xs.shape[0]
+            flat = d2.reshape(c, U * J, T)
+            own = flat.argmin(axis=1)  # (c, T): the waypoint of each particle nearest to each target
+            keep = np.zeros(flat.shape, dtype=bool)
+            keep[np.arange(c)[:, None], own, np.arange(T)[None, :]] = True
+            w *= keep.reshape(w.shape)
         out[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
         out[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
     return out * (area / (math.pi * T))
@@ -292,6 +303,9 @@ class PSOOptions:
         ceil((K-1)/waypoint_every));
     inertia, w_global, w_local : w_I, w_GB, w_LB (>= 0);
     guide : add the modified term of eq. 5.5 (needs guide sets);
+    attraction : ``"all"`` (every guide target pulls every waypoint, the
+        literal sum of eq. 5.5) or ``"nearest"`` (each target pulls only
+        each particle's nearest waypoint);
     w_target : weight of the attraction (dimensionless, >= 0);
     attraction_cap : the attraction step is at most this many waypoint
         spacings; softening : eps in metres (None: the largest footprint
@@ -312,6 +326,7 @@ class PSOOptions:
     w_global: float = CONSTRICTION_ACCEL
     w_local: float = CONSTRICTION_ACCEL
     guide: bool = False
+    attraction: str = "nearest"
     w_target: float = 1.0
     attraction_cap: float = 0.5
     softening: float | None = None
@@ -348,6 +363,8 @@ class PSOPlanner(Planner):
             raise ValueError(f"option max_velocity must be positive (waypoint spacings), got {o.max_velocity!r}")
         if o.softening is not None and not (float(o.softening) > 0 and math.isfinite(float(o.softening))):
             raise ValueError(f"option softening must be a positive length in metres, got {o.softening!r}")
+        if o.attraction not in ("all", "nearest"):
+            raise ValueError(f"option attraction must be 'all' or 'nearest', got {o.attraction!r}")
         if o.repair not in ("geometric", "nlp"):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
         if o.time_limit is not None and not (float(o.time_limit) > 0):
@@ -436,7 +453,7 @@ class PSOPlanner(Planner):
             att = None
             if o.guide:
                 gi = int(rng.integers(len(guide_xy)))
-                field_ = attraction_field(p, guide_xy[gi], eps, area)
+                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction == "nearest")
                 att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,

@@ -1,0 +1,175 @@
+"""PSO and modified PSO planners: flyability, determinism, bad input, the shared swarm, the attraction."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from solvers.base import PlanningProblem, UnknownOptionError, available_planners, get_planner
+from solvers.pso import (attraction_field, attraction_step, initial_swarm, repair_geometric, waypoint_steps)
+from trajopt_sat import units
+from trajopt_sat.evaluation import CDP_OBJECTIVE
+from trajopt_sat.scenario import builtin_scenario
+from trajopt_sat.vehicles import Vehicle, check_plan
+
+TINY = {
+    "ladder": {}, "ladder-noprior": {},
+    "trail": {"sweep_fractions": (0.7,), "jump_powers": (2.0,), "restarts": 1},
+    "pso": {"particles": 8, "iterations": 2, "waypoint_every": 4},
+    "mpso": {"particles": 8, "iterations": 2, "waypoint_every": 4},
+}
+
+
+@pytest.fixture(scope="module")
+def park_problem() -> PlanningProblem:
+    sc = builtin_scenario("park").with_rate(120).replace(duration=20 * units.MIN)
+    return PlanningProblem.sample(sc, n_targets=120, n_guide=2, n_score=2, objective=CDP_OBJECTIVE, seed=3)
+
+
+@pytest.fixture(scope="module")
+def ch3_problem() -> PlanningProblem:
+    sc = builtin_scenario("ch3").with_rate(120).replace(duration=20 * units.MIN)
+    return PlanningProblem.sample(sc, n_targets=120, n_guide=2, n_score=2, seed=4)
+
+
+def test_registered() -> None:
+    names = available_planners()
+    for n in ("pso", "mpso", "trail", "ladder", "ladder-noprior"):
+        assert n in names
+    for n in ("pso", "mpso"):
+        p = get_planner(n, particles=5, iterations=1)
+        assert p.options.particles == 5 and p.options.iterations == 1
+    assert get_planner("mpso").options.guide and not get_planner("pso").options.guide
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(TINY)), seed=st.integers(0, 10_000), which=st.sampled_from(["park", "ch3"]))
+def test_every_plan_is_flyable(name, seed, which, park_problem, ch3_problem) -> None:
+    problem = park_problem if which == "park" else ch3_problem
+    res = get_planner(name, **TINY[name]).plan(problem, rng=seed)
+    sc = problem.scenario
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert res.plan.positions.shape == (len(sc.vehicles), sc.n_steps, 2)
+    assert res.score == pytest.approx(problem.score_plan(res.plan))
+
+
+@pytest.mark.parametrize("name", ["pso", "mpso"])
+def test_same_seed_same_plan(park_problem, name) -> None:
+    a = get_planner(name, **TINY[name]).plan(park_problem, rng=11)
+    b = get_planner(name, **TINY[name]).plan(park_problem, rng=11)
+    assert np.array_equal(a.plan.positions, b.plan.positions)
+    assert np.array_equal(a.plan.headings, b.plan.headings)
+    assert a.history == b.history
+
+
+def test_history_non_decreasing_and_prefix(park_problem) -> None:
+    opts = dict(particles=10, iterations=5, waypoint_every=4)
+    res = get_planner("mpso", **opts).plan(park_problem, rng=2)
+    h = np.array(res.history)
+    assert h.size == 6 and np.all(np.diff(h) >= 0)
+    assert res.score == pytest.approx(h[-1])
+    short = get_planner("mpso", **{**opts, "iterations": 2}).plan(park_problem, rng=2)
+    assert short.history == res.history[:3]  # a short run is the prefix of a long one
+
+
+def test_initial_swarm_shared(park_problem) -> None:
+    sw = initial_swarm(park_problem, 10, np.random.default_rng(5), waypoint_every=4)
+    steps = waypoint_steps(park_problem.scenario.n_steps, 4)
+    assert sw.shape == (10, 2, steps.size, 2)
+    pos, _ = repair_geometric(park_problem.scenario, sw, steps)
+    best0 = float(park_problem.score_positions(pos).max())
+    ra = get_planner("pso", particles=10, iterations=1, waypoint_every=4).plan(park_problem, rng=1, initial=sw)
+    rb = get_planner("mpso", particles=10, iterations=1, waypoint_every=4).plan(park_problem, rng=9, initial=sw)
+    assert ra.history[0] == rb.history[0] == pytest.approx(best0)
+    # the init_seed option draws the same swarm as initial_swarm(default_rng(init_seed))
+    rc = get_planner("pso", particles=10, iterations=1, waypoint_every=4, init_seed=5).plan(park_problem, rng=1)
+    assert rc.history == ra.history
+    with pytest.raises(ValueError, match="initial swarm must have shape"):
+        get_planner("pso", particles=10, iterations=1, waypoint_every=6).plan(park_problem, rng=1, initial=sw)
+
+
+def test_bad_input(park_problem) -> None:
+    with pytest.raises(ValueError, match="particles"):
+        get_planner("pso", particles=0)
+    with pytest.raises(ValueError, match="inertia"):
+        get_planner("mpso", inertia=-0.1)
+    with pytest.raises(ValueError, match="w_target"):
+        get_planner("mpso", w_target=-1.0)
+    with pytest.raises(UnknownOptionError, match="particle_count"):
+        get_planner("pso", particle_count=3)
+    with pytest.raises(ValueError, match="repair"):
+        get_planner("pso", repair="magic")
+    no_guide = PlanningProblem(park_problem.scenario, (), park_problem.score_sets, CDP_OBJECTIVE)
+    with pytest.raises(ValueError, match="guide target sets"):
+        get_planner("mpso", **TINY["mpso"]).plan(no_guide, rng=0)
+    get_planner("pso", **TINY["pso"]).plan(no_guide, rng=0)  # the plain PSO needs none
+    with pytest.raises(ValueError, match="same sample"):
+        PlanningProblem(park_problem.scenario, park_problem.score_sets[:1], park_problem.score_sets)
+
+
+def test_start_outside_map(park_problem) -> None:
+    sc = park_problem.scenario
+    v = sc.vehicles[0]
+    bad = Vehicle(v.name, v.speed, v.max_turn_rate, v.altitude, (-5000.0, 100.0), v.heading)
+    with pytest.raises(ValueError, match="heli1.*outside"):
+        sc.with_vehicles((bad, sc.vehicles[1]))
+    # a scenario that slipped past its own check is refused by the planner too
+    broken = sc.replace()
+    object.__setattr__(broken, "vehicles", (bad, sc.vehicles[1]))
+    prob = PlanningProblem(broken, park_problem.guide_sets, park_problem.score_sets, CDP_OBJECTIVE)
+    with pytest.raises(ValueError, match="heli1.*outside"):
+        get_planner("mpso", **TINY["mpso"]).plan(prob, rng=0)
+
+
+def test_attraction_points_to_target() -> None:
+    wp = np.array([[[[0.0, 0.0], [1000.0, 0.0]]]])  # (1, 1, 2, 2)
+    target = np.array([[[3000.0, 4000.0]], [[1000.0, -2000.0]]])  # (J=2, T=1, 2)
+    eps, area = 1000.0, 1e8
+    g = attraction_field(wp, target, eps, area)
+    for j, (dx, dy) in enumerate([(3000.0, 4000.0), (0.0, -2000.0)]):
+        d = np.hypot(dx, dy)
+        expect = area / np.pi * np.array([dx, dy]) / d / (d * d + eps * eps)
+        np.testing.assert_allclose(g[0, 0, j], expect, rtol=1e-4)
+        cos = g[0, 0, j] @ np.array([dx, dy]) / (np.linalg.norm(g[0, 0, j]) * d)
+        assert cos == pytest.approx(1.0, abs=1e-6)
+    # closer targets pull harder (1/d^2 beyond the softening length)
+    near = attraction_field(wp[:, :, :1], np.array([[[5000.0, 0.0]]]), eps, area)
+    far = attraction_field(wp[:, :, :1], np.array([[[10000.0, 0.0]]]), eps, area)
+    assert near[0, 0, 0, 0] / far[0, 0, 0, 0] == pytest.approx((1e8 + 1e6) / (2.5e7 + 1e6), rel=1e-4)
+    # the step is capped
+    step = attraction_step(g, np.array([2000.0]), w_target=1e6, cap=0.5)
+    np.testing.assert_allclose(np.linalg.norm(step, axis=-1), 1000.0, rtol=1e-9)
+
+
+def test_nearest_attraction_pulls_only_nearest_waypoint() -> None:
+    wp = np.array([[[[0.0, 0.0], [9000.0, 0.0]]]])  # (1, 1, 2, 2)
+    target = np.array([[[1000.0, 0.0]], [[1000.0, 0.0]]])  # the same stationary target at both steps
+    g_all = attraction_field(wp, target, 500.0, 1e8)
+    g_near = attraction_field(wp, target, 500.0, 1e8, nearest=True)
+    assert g_all[0, 0, 1, 0] < 0 and g_near[0, 0, 1, 0] == 0.0
+    np.testing.assert_allclose(g_near[0, 0, 0], g_all[0, 0, 0], rtol=1e-6)
+
+
+def test_nlp_repair_hook(park_problem, monkeypatch) -> None:
+    empty = types.ModuleType("solvers.nlp")
+    monkeypatch.setitem(sys.modules, "solvers.nlp", empty)
+    import solvers
+
+    monkeypatch.setattr(solvers, "nlp", empty, raising=False)
+    with pytest.raises(ValueError, match="repair_positions"):
+        get_planner("pso", repair="nlp", **TINY["pso"]).plan(park_problem, rng=0)
+    calls = []
+
+    def fake(scenario, waypoints, wp_steps):
+        calls.append(waypoints.shape)
+        return repair_geometric(scenario, waypoints, wp_steps)
+
+    monkeypatch.setattr(empty, "repair_positions", fake, raising=False)
+    a = get_planner("pso", repair="nlp", **TINY["pso"]).plan(park_problem, rng=0)
+    b = get_planner("pso", **TINY["pso"]).plan(park_problem, rng=0)
+    assert calls and np.array_equal(a.plan.positions, b.plan.positions)
