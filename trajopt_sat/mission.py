@@ -1,0 +1,170 @@
+"""Scripted receding-horizon missions: plan, fly, detect, replan with the Poisson horizon.
+
+A mission file describes a search-and-track mission; :func:`run_mission`
+simulates it end to end (the loop is described in
+:mod:`trajopt_sat.mission_runner`, the truth and tracks in
+:mod:`trajopt_sat.mission_truth`, the belief in :mod:`trajopt_sat.mission_belief`,
+the outputs in :mod:`trajopt_sat.mission_output`)::
+
+    trajopt-sat mission check FILE
+    trajopt-sat mission run FILE --out DIR [--seed S]
+
+Mission file format
+-------------------
+TOML. Units: times in seconds, speeds in m/s, altitudes in metres, angles
+and turn rates in degrees (and degrees/s), positions and radii in
+``mission.length_unit``. Unknown tables or keys are errors.
+
+``[mission]`` (required)
+    ``duration`` (s, required; a whole number of ``dt``), ``dt`` (s, default
+    10: the simulation step; every sample is a look), ``seed`` (int >= 0,
+    default 0; ``--seed`` overrides it), ``name`` (default: the file name),
+    ``length_unit`` (m, km, nmi, mi, ft; default nmi, mi for the park).
+``[scenario]`` (required)
+    ``name``: a built-in scenario (``ch3``, ``ch3-threats``, ``park``) giving
+    map, team, sensor, prior, target motion and threats; ``map``: a map file
+    (``.npz``, :meth:`trajopt_sat.world.World.save`, relative to the mission
+    file) replacing the built-in map; ``keep_threats`` (default true): keep
+    the scenario's own threats.
+``[[vehicles]]`` (optional, one table per vehicle, in order)
+    Overrides of the scenario's i-th vehicle: ``name``, ``speed``,
+    ``turn_rate``, ``altitude``, ``start = [x, y]``, ``heading`` (degrees
+    from east, counter-clockwise). An entry beyond the scenario's team adds
+    a vehicle (then speed, turn_rate, altitude and start are required).
+``[sensor]`` (optional)
+    Camera (ch3): ``half_angle`` (deg), ``period``, ``sigma0`` (m),
+    ``sigma_slope`` (m per m). Disk (park): ``radius`` (length unit), ``pd``,
+    ``sigma`` (m), ``period``.
+``[[threats]]`` (optional)
+    ``position = [x, y]``, ``radius``, ``cost`` (G_m, default 20,000),
+    ``appears_at`` (s, default 0 = known from the start; a pop-up threat is
+    unknown to the planner until then and must appear inside ``[0, duration)``).
+``[objective]`` (optional)
+    ``importance``: ``constant`` (α = 1) or ``decaying`` (α = η^d);
+    ``eta`` (default 0.01^0.1); ``time_factor`` λ (a constant, default 1).
+``[planner]`` (required)
+    ``name`` (one of :func:`solvers.base.available_planners`), ``options``
+    (a table of planner options, checked by constructing the planner),
+    ``samples_per_hour`` of the planning grid (default: the mission grid; the
+    planning step must be a whole number of ``dt``), ``targets`` per planning
+    set (default 300), ``guide_sets`` (default 1), ``score_sets`` (default
+    2), ``track_weight`` (default 1; see :mod:`trajopt_sat.mission_runner`).
+``[horizon]`` (required)
+    ``policy``: ``poisson`` (τ = ρ/λ̂; ``rho`` defaults to
+    :func:`trajopt_sat.horizon.optimal_horizon_factor`), ``fixed`` (``tau``
+    seconds, required), ``greedy`` (``steps`` planning steps, default 2, at least 2) or
+    ``none`` (one plan over the whole mission); ``min_steps`` (default 3, at least 2):
+    the poisson and fixed windows are at least this many planning steps;
+    ``extra_rate`` (1/s, default 0): the rate of other replanning events,
+    added to λ̂.
+``[events]`` (optional)
+    ``replan_on``: event types that end a window early, from
+    ``detection`` (a target seen for the first time), ``threat_appears``,
+    ``uav_lost`` (default: all three).
+``[targets]`` (required)
+    The true targets, drawn from the scenario's prior with the mission seed:
+    exactly one of ``count`` (a fixed number) and ``mean`` (a Poisson
+    number). The planner sees only the prior, the negative information of
+    its looks, and its tracks.
+
+Errors name the file, the line and the field:
+``FILE:LINE: field: message`` (lines of values are found by scanning the
+text, see :mod:`trajopt_sat.mission_file`). Nothing is written to the output
+folder unless the whole file is valid.
+
+Examples: ``studies/horizon_policies/missions/ch3_popup.toml`` and ``park.toml``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .mission_file import MissionFileError, MissionSpec, parse_mission, read_mission
+from .mission_runner import MissionResult, run_mission
+
+
+def load_mission(path: str | Path, *, seed: int | None = None) -> MissionSpec:
+    """Read, validate and check a mission file (also that its scenario can be built).
+
+    Raises :class:`MissionFileError` naming the line and field.
+    """
+    spec = read_mission(path)
+    if seed is not None:
+        if seed < 0:
+            raise MissionFileError(str(path), 0, "--seed", f"must be >= 0, got {seed}")
+        spec = spec.with_seed(seed)
+    check_spec(spec)
+    return spec
+
+
+def check_spec(spec: MissionSpec) -> None:
+    """Build the mission scenario once (vehicle starts inside the region, prior present on the map...)."""
+    from .mission_file import _Lines
+    from .mission_setup import mission_scenario
+
+    try:
+        mission_scenario(spec)
+    except ValueError as exc:
+        text = Path(spec.path).read_text() if Path(spec.path).exists() else ""
+        lines = _Lines(text)
+        msg = str(exc)
+        if "vehicle" in msg:
+            line, fieldname = lines.table("vehicles", 0), "vehicles"
+            for v in spec.vehicles:
+                if v.name and repr(v.name) in msg or f"vehicles[{v.index}]" in msg:
+                    line, fieldname = lines.table("vehicles", v.index), f"vehicles[{v.index}]"
+        elif "prior" in msg or "map" in msg:
+            line, fieldname = lines.key("scenario", "map"), "scenario.map"
+        else:
+            line, fieldname = lines.table("scenario"), "scenario"
+        raise MissionFileError(spec.path, line, fieldname, msg) from None
+
+
+def _error(exc: Exception) -> int:
+    print(f"trajopt-sat: error: {exc}", file=sys.stderr)
+    return 2
+
+
+def cli_check(file: str) -> int:
+    """``trajopt-sat mission check FILE``: 0 when valid, 2 (and ``FILE:LINE: field: message``) otherwise."""
+    try:
+        spec = load_mission(file)
+    except MissionFileError as exc:
+        return _error(exc)
+    n = f"{spec.target_count} targets" if spec.target_count is not None else f"Poisson(mean {spec.target_mean:g}) targets"
+    print(f"{file}: ok: mission {spec.name!r}, scenario {spec.scenario}, {spec.duration / 60:g} min at dt = "
+          f"{spec.dt:g} s, planner {spec.planner}, horizon {spec.policy}, {n}, {len(spec.threats)} threats "
+          f"({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {spec.seed}")
+    return 0
+
+
+def cli_run(file: str, out: str, seed: int | None = None) -> int:
+    """``trajopt-sat mission run FILE --out DIR [--seed S]``: run, write the outputs, print a summary."""
+    try:
+        spec = load_mission(file, seed=seed)
+    except MissionFileError as exc:
+        return _error(exc)
+    from .mission_output import write_outputs
+
+    def progress(frac: float, msg: str) -> None:
+        print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
+
+    result = run_mission(spec, progress=progress)
+    paths = write_outputs(result, Path(out))
+    m = result.metrics
+    ev = m["evaluator"] or {}
+    print(f"mission {spec.name!r} ({spec.policy}, {spec.planner}, seed {spec.seed}): G = {m['G']:.6g}, "
+          f"G_s = {m['G_s']:.6g}, {m['detections']} of {m['true_targets']} targets detected, "
+          f"{m['observations']} observations, {m['uavs_lost']} UAVs lost, {m['replans']} replans")
+    if ev:
+        print(f"evaluator on the flown paths vs the true targets: G = {ev['G']:.6g}, G_s = {ev['G_s']:.6g}, "
+              f"detections = {ev['detections']:.0f}")
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    print(f"simulated {spec.duration / 60:g} min in {m['wall_time']:.1f} s "
+          f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
+    return 0
+
+
+__all__ = ["MissionFileError", "MissionSpec", "MissionResult", "load_mission", "parse_mission", "read_mission",
+           "run_mission", "cli_check", "cli_run", "check_spec"]

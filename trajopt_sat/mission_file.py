@@ -1,0 +1,471 @@
+"""Mission files: TOML reading and validation into a :class:`MissionSpec`.
+
+The file format is documented in :mod:`trajopt_sat.mission`. This module
+turns a file into an immutable :class:`MissionSpec` (all SI) or raises
+:class:`MissionFileError` naming the file, the line and the field.
+
+Line numbers. :mod:`tomllib` reports line numbers for syntax errors only, so
+the line of a value is found by scanning the source text: the table headers
+(``[name]`` and ``[[name]]``, counting array-of-table entries) split the file
+into sections, and the line of ``key`` is the first line of its section that
+starts with ``key =`` (or ``"key" =``). A missing key is reported at its
+table's header (line 1 when the whole table is missing); a key inside an
+inline table (``options = {particles = 32}``) at the line of the inline
+table's key. Dotted keys and multi-line strings that happen to contain
+``key =`` could fool the scan; the field name in the message is always exact.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import units
+
+# --------------------------------------------------------------------------- errors
+
+
+class MissionFileError(ValueError):
+    """A bad mission file: ``FILE:LINE: field: message``."""
+
+    def __init__(self, path: str, line: int, fieldname: str, message: str) -> None:
+        self.path = str(path)
+        self.line = int(line)
+        self.field = fieldname
+        self.message = message
+        super().__init__(f"{self.path}:{self.line}: {fieldname}: {message}")
+
+
+# --------------------------------------------------------------------------- line finder
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]?\s*(#.*)?$")
+
+
+class _Lines:
+    """Where tables and keys are in the source text (see the module notes)."""
+
+    def __init__(self, text: str) -> None:
+        self.sections: dict[tuple[str, int | None], int] = {}
+        self.keys: dict[tuple[str, int | None], dict[str, int]] = {("", None): {}}
+        counts: dict[str, int] = {}
+        current: tuple[str, int | None] = ("", None)
+        for ln, raw in enumerate(text.splitlines(), 1):
+            m = _HEADER.match(raw)
+            if m:
+                name = m.group(2).replace('"', "").replace("'", "").strip()
+                if m.group(1) == "[[":
+                    idx = counts.get(name, 0)
+                    counts[name] = idx + 1
+                    current = (name, idx)
+                else:
+                    current = (name, None)
+                self.sections.setdefault(current, ln)
+                self.keys.setdefault(current, {})
+                continue
+            km = re.match(r"^\s*\"?([A-Za-z0-9_\-]+)\"?\s*=", raw)
+            if km:
+                self.keys[current].setdefault(km.group(1), ln)
+
+    def table(self, table: str, index: int | None = None) -> int:
+        return self.sections.get((table, index), self.sections.get((table, None), 1))
+
+    def key(self, table: str, key: str, index: int | None = None) -> int:
+        found = self.keys.get((table, index), {}).get(key)
+        if found is not None:
+            return found
+        # a sub-table written inline in its parent: "[planner] options = {...}"
+        if "." in table:
+            parent, sub = table.rsplit(".", 1)
+            ln = self.keys.get((parent, None), {}).get(sub)
+            if ln is not None:
+                return ln
+        return self.table(table, index)
+
+
+# --------------------------------------------------------------------------- the spec
+
+POLICIES = ("poisson", "fixed", "greedy", "none")
+EVENT_TYPES = ("detection", "threat_appears", "uav_lost")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Overrides of one vehicle (None = keep the scenario's). SI units."""
+
+    index: int
+    name: str | None = None
+    speed: float | None = None  # m/s
+    turn_rate: float | None = None  # rad/s
+    altitude: float | None = None  # m
+    start: tuple[float, float] | None = None  # m
+    heading: float | None = None  # rad
+
+
+@dataclass(frozen=True)
+class ThreatSpec:
+    position: tuple[float, float]  # m
+    radius: float  # m
+    cost: float
+    appears_at: float  # s
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """A validated mission (immutable, SI units). See :mod:`trajopt_sat.mission` for the file format."""
+
+    path: str
+    name: str
+    scenario: str
+    map_file: str | None
+    duration: float
+    dt: float
+    seed: int
+    length_unit: str
+    vehicles: tuple[VehicleSpec, ...]
+    sensor: dict
+    keep_scenario_threats: bool
+    threats: tuple[ThreatSpec, ...]
+    importance: str
+    eta: float
+    time_factor: float
+    planner: str
+    planner_options: dict
+    planning_rate: float  # samples per hour of the planning grid
+    planning_targets: int
+    guide_sets: int
+    score_sets: int
+    track_weight: float
+    policy: str
+    rho: float
+    tau: float | None
+    greedy_steps: int
+    min_steps: int
+    extra_rate: float
+    replan_on: tuple[str, ...]
+    target_count: int | None
+    target_mean: float | None
+    sources: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def with_seed(self, seed: int) -> "MissionSpec":
+        from dataclasses import replace
+
+        return replace(self, seed=int(seed))
+
+    def replace(self, **changes) -> "MissionSpec":
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+# --------------------------------------------------------------------------- the schema
+
+_NUM = (int, float)
+
+
+def _type_name(t) -> str:
+    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array",
+             dict: "a table"}
+    if isinstance(t, tuple):
+        if t == _NUM:
+            return "a number"
+        return " or ".join(names.get(x, x.__name__) for x in t)
+    return names.get(t, t.__name__)
+
+
+# table -> key -> (types, required)
+_SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
+    "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
+                "length_unit": (str, False)},
+    "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False)},
+    "vehicles": {"name": (str, False), "speed": (_NUM, False), "turn_rate": (_NUM, False),
+                 "altitude": (_NUM, False), "start": (list, False), "heading": (_NUM, False)},
+    "sensor": {"half_angle": (_NUM, False), "period": (_NUM, False), "sigma0": (_NUM, False),
+               "sigma_slope": (_NUM, False), "radius": (_NUM, False), "pd": (_NUM, False),
+               "sigma": (_NUM, False)},
+    "threats": {"position": (list, True), "radius": (_NUM, True), "cost": (_NUM, False),
+                "appears_at": (_NUM, False)},
+    "objective": {"importance": (str, False), "eta": (_NUM, False), "time_factor": (_NUM, False)},
+    "planner": {"name": (str, True), "options": (dict, False), "samples_per_hour": (_NUM, False),
+                "targets": (int, False), "guide_sets": (int, False), "score_sets": (int, False),
+                "track_weight": (_NUM, False)},
+    "horizon": {"policy": (str, True), "rho": (_NUM, False), "tau": (_NUM, False), "steps": (int, False),
+                "min_steps": (int, False), "extra_rate": (_NUM, False)},
+    "events": {"replan_on": (list, False)},
+    "targets": {"count": (int, False), "mean": (_NUM, False)},
+}
+_REQUIRED_TABLES = ("mission", "scenario", "planner", "horizon", "targets")
+_ARRAY_TABLES = ("vehicles", "threats")
+
+
+class _Reader:
+    def __init__(self, path: str, text: str) -> None:
+        self.path = path
+        self.lines = _Lines(text)
+
+    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> MissionFileError:
+        where = table if index is None else f"{table}[{index}]"
+        fieldname = where if key is None else f"{where}.{key}"
+        line = self.lines.table(table, index) if key is None else self.lines.key(table, key, index)
+        return MissionFileError(self.path, line, fieldname, message)
+
+    def table(self, data: dict, table: str, index: int | None = None) -> dict:
+        schema = _SCHEMA[table]
+        for k in data:
+            if k not in schema:
+                raise self.fail(table, k, f"unknown key; known keys: {', '.join(sorted(schema))}", index)
+        for k, (types, required) in schema.items():
+            if k not in data:
+                if required:
+                    raise self.fail(table, k, "missing required key", index)
+                continue
+            v = data[k]
+            ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,)))
+            if not ok:
+                raise self.fail(table, k, f"expected {_type_name(types)}, got {type(v).__name__} {v!r}", index)
+        return data
+
+
+def _toml_error_line(exc: tomllib.TOMLDecodeError) -> int:
+    m = re.search(r"line (\d+)", str(exc))
+    return int(m.group(1)) if m else 1
+
+
+def read_mission(path: str | Path) -> MissionSpec:
+    """Read and validate a mission file; raises :class:`MissionFileError`."""
+    p = Path(path)
+    src = str(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise MissionFileError(src, 0, "file", "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MissionFileError(src, 0, "file", f"cannot be read: {exc}") from None
+    return parse_mission(text, src, base_dir=p.resolve().parent)
+
+
+def parse_mission(text: str, source: str = "<mission>", *, base_dir: Path | None = None) -> MissionSpec:
+    """Validate mission TOML ``text`` (``source`` names it in errors; map files are relative to ``base_dir``)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
+        raise MissionFileError(source, _toml_error_line(exc), "syntax", msg) from None
+    r = _Reader(source, text)
+    for k in data:
+        if k not in _SCHEMA:
+            raise MissionFileError(source, r.lines.table(k) if (k, None) in r.lines.sections or (k, 0) in r.lines.sections
+                                   else r.lines.key("", k), k,
+                                   f"unknown table; known tables: {', '.join(sorted(_SCHEMA))}")
+    for t in _REQUIRED_TABLES:
+        if t not in data:
+            raise MissionFileError(source, 1, t, f"missing required table [{t}]")
+    for t in data:
+        if t in _ARRAY_TABLES:
+            if not isinstance(data[t], list):
+                raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
+            for i, entry in enumerate(data[t]):
+                if not isinstance(entry, dict):
+                    raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
+                r.table(entry, t, i)
+        else:
+            if not isinstance(data[t], dict):
+                raise MissionFileError(source, r.lines.key("", t), t, "expected a table")
+            r.table(data[t], t)
+    return _build(data, r, source, base_dir)
+
+
+def _positive(r: _Reader, table: str, key: str, value, index=None, *, allow_zero: bool = False) -> float:
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise r.fail(table, key, f"must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}", index)
+    return v
+
+
+def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tuple[float, float]:
+    if len(value) != 2 or not all(isinstance(c, _NUM) and not isinstance(c, bool) for c in value):
+        raise r.fail(table, key, f"expected [x, y] (two numbers), got {value!r}", index)
+    x, y = (float(c) * f for c in value)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise r.fail(table, key, f"coordinates must be finite, got {value!r}", index)
+    return x, y
+
+
+def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
+    from .scenario import BUILTIN
+
+    m = data["mission"]
+    sc = data["scenario"]
+    if sc["name"] not in BUILTIN:
+        raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; built-in: {', '.join(sorted(BUILTIN))}")
+    map_file = None
+    if "map" in sc:
+        mp = Path(sc["map"])
+        if not mp.is_absolute() and base_dir is not None:
+            mp = base_dir / mp
+        if not mp.exists():
+            raise r.fail("scenario", "map", f"map file {str(mp)!r} does not exist")
+        from .world import World
+
+        try:
+            World.load(mp)
+        except ValueError as exc:
+            raise r.fail("scenario", "map", str(exc)) from None
+        map_file = str(mp)
+    default_unit = {"park": "mi"}.get(sc["name"], "nmi")
+    lu = m.get("length_unit", default_unit)
+    if lu not in units.LENGTH_UNITS:
+        raise r.fail("mission", "length_unit", f"unknown unit {lu!r}; one of {', '.join(sorted(units.LENGTH_UNITS))}")
+    f = units.length_factor(lu)
+    duration = _positive(r, "mission", "duration", m["duration"])
+    dt = _positive(r, "mission", "dt", m.get("dt", 10.0))
+    if abs(duration / dt - round(duration / dt)) > 1e-6 or round(duration / dt) < 2:
+        raise r.fail("mission", "dt", f"duration {duration:g} s must be a whole number (>= 2) of dt = {dt:g} s")
+    seed = int(m.get("seed", 0))
+    if seed < 0:
+        raise r.fail("mission", "seed", f"must be >= 0, got {seed}")
+
+    vehicles = []
+    for i, v in enumerate(data.get("vehicles", [])):
+        kw: dict[str, Any] = {"index": i}
+        if "name" in v:
+            kw["name"] = v["name"]
+        for key, conv in (("speed", 1.0), ("altitude", None)):
+            if key in v:
+                kw[key] = _positive(r, "vehicles", key, v[key], i) if conv else float(v[key])
+        if "turn_rate" in v:
+            kw["turn_rate"] = _positive(r, "vehicles", "turn_rate", v["turn_rate"], i) * units.DEG
+        if "heading" in v:
+            kw["heading"] = float(v["heading"]) * units.DEG
+        if "start" in v:
+            kw["start"] = _pair(r, "vehicles", "start", v["start"], f, i)
+        vehicles.append(VehicleSpec(**kw))
+
+    sensor = dict(data.get("sensor", {}))
+    for k, val in sensor.items():
+        if k == "pd":
+            if not (0 <= float(val) <= 1):
+                raise r.fail("sensor", k, f"must lie in [0, 1], got {val!r}")
+        elif k == "sigma_slope":
+            _positive(r, "sensor", k, val, allow_zero=True)
+        else:
+            _positive(r, "sensor", k, val)
+        if k == "half_angle" and not float(val) < 90:
+            raise r.fail("sensor", k, f"must be below 90 degrees, got {val!r}")
+    camera_keys = {"half_angle", "sigma0", "sigma_slope"}
+    disk_keys = {"radius", "pd", "sigma"}
+    is_disk = sc["name"] == "park"
+    wrong = (set(sensor) & camera_keys) if is_disk else (set(sensor) & disk_keys)
+    if wrong:
+        k = sorted(wrong)[0]
+        kind = "definite-range (disk)" if is_disk else "camera"
+        raise r.fail("sensor", k, f"not a parameter of the {kind} sensor of scenario {sc['name']!r}")
+
+    threats = []
+    for i, t in enumerate(data.get("threats", [])):
+        pos = _pair(r, "threats", "position", t["position"], f, i)
+        rad = _positive(r, "threats", "radius", t["radius"], i) * f
+        cost = _positive(r, "threats", "cost", t.get("cost", 20_000.0), i, allow_zero=True)
+        at = float(t.get("appears_at", 0.0))
+        if not math.isfinite(at) or at < 0 or at >= duration:
+            raise r.fail("threats", "appears_at",
+                         f"pop-up time {at:g} s is outside the mission [0, {duration:g}) s", i)
+        threats.append(ThreatSpec(pos, rad, cost, at))
+
+    ob = data.get("objective", {})
+    importance = ob.get("importance", "constant")
+    if importance not in ("constant", "decaying"):
+        raise r.fail("objective", "importance", f"must be 'constant' or 'decaying', got {importance!r}")
+    eta = float(ob.get("eta", 0.01 ** 0.1))
+    if not (0 < eta <= 1):
+        raise r.fail("objective", "eta", f"must lie in (0, 1], got {eta!r}")
+    tf = _positive(r, "objective", "time_factor", ob.get("time_factor", 1.0))
+
+    pl = data["planner"]
+    from solvers.base import UnknownOptionError, available_planners, get_planner
+
+    names = available_planners()
+    if pl["name"] not in names:
+        raise r.fail("planner", "name", f"unknown planner {pl['name']!r}; available: {', '.join(names)}")
+    options = dict(pl.get("options", {}))
+    try:
+        get_planner(pl["name"], **options)
+    except UnknownOptionError as exc:
+        bad = re.findall(r"'([A-Za-z0-9_]+)'", str(exc).split("unknown option", 1)[-1])
+        key = bad[0] if bad else None
+        raise MissionFileError(source, r.lines.key("planner.options", key) if key else r.lines.key("planner", "options"),
+                               f"planner.options.{key}" if key else "planner.options", str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        raise MissionFileError(source, r.lines.key("planner", "options"), "planner.options", str(exc)) from None
+    rate = _positive(r, "planner", "samples_per_hour", pl.get("samples_per_hour", units.HOUR / dt))
+    pdt = units.HOUR / rate
+    ratio = pdt / dt
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise r.fail("planner", "samples_per_hour",
+                     f"the planning step {pdt:g} s must be a whole multiple of the mission dt = {dt:g} s")
+    ints = {}
+    for key, default, lo in (("targets", 300, 1), ("guide_sets", 1, 0), ("score_sets", 2, 1)):
+        val = int(pl.get(key, default))
+        if val < lo:
+            raise r.fail("planner", key, f"must be >= {lo}, got {val}")
+        ints[key] = val
+    track_weight = _positive(r, "planner", "track_weight", pl.get("track_weight", 1.0), allow_zero=True)
+
+    hz = data["horizon"]
+    policy = hz["policy"]
+    if policy not in POLICIES:
+        raise r.fail("horizon", "policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
+    from .horizon import optimal_horizon_factor
+
+    rho = _positive(r, "horizon", "rho", hz.get("rho", optimal_horizon_factor()))
+    tau = None
+    if policy == "fixed":
+        if "tau" not in hz:
+            raise r.fail("horizon", "tau", "missing required key (policy 'fixed' needs tau in seconds)")
+        tau = _positive(r, "horizon", "tau", hz["tau"])
+    for key in ("tau", "rho", "steps"):
+        needs = {"tau": "fixed", "rho": "poisson", "steps": "greedy"}[key]
+        if key in hz and policy != needs:
+            raise r.fail("horizon", key, f"only used by policy {needs!r} (this file's policy is {policy!r})")
+    greedy_steps = int(hz.get("steps", 2))
+    min_steps = int(hz.get("min_steps", 3))
+    for key, val in (("steps", greedy_steps), ("min_steps", min_steps)):
+        if val < 2:
+            raise r.fail("horizon", key, f"must be >= 2 planning steps, got {val}")
+    extra = _positive(r, "horizon", "extra_rate", hz.get("extra_rate", 0.0), allow_zero=True)
+
+    ev = data.get("events", {})
+    replan_on = tuple(ev.get("replan_on", list(EVENT_TYPES)))
+    for e in replan_on:
+        if e not in EVENT_TYPES:
+            raise r.fail("events", "replan_on", f"unknown event type {e!r}; one of {', '.join(EVENT_TYPES)}")
+
+    tg = data["targets"]
+    if ("count" in tg) == ("mean" in tg):
+        raise r.fail("targets", "count" if "count" not in tg else "mean",
+                     "give exactly one of count (a fixed number) and mean (Poisson)")
+    count = mean = None
+    if "count" in tg:
+        count = int(tg["count"])
+        if count < 0:
+            raise r.fail("targets", "count", f"must be >= 0, got {count}")
+    else:
+        mean = _positive(r, "targets", "mean", tg["mean"])
+
+    return MissionSpec(
+        path=source, name=m.get("name", Path(source).stem), scenario=sc["name"], map_file=map_file,
+        duration=duration, dt=dt, seed=seed, length_unit=lu, vehicles=tuple(vehicles), sensor=sensor,
+        keep_scenario_threats=bool(sc.get("keep_threats", True)), threats=tuple(threats),
+        importance=importance, eta=eta, time_factor=tf, planner=pl["name"], planner_options=options,
+        planning_rate=rate, planning_targets=ints["targets"], guide_sets=ints["guide_sets"],
+        score_sets=ints["score_sets"], track_weight=track_weight, policy=policy, rho=rho, tau=tau,
+        greedy_steps=greedy_steps, min_steps=min_steps, extra_rate=extra, replan_on=replan_on,
+        target_count=count, target_mean=mean,
+    )
+
+
+__all__ = ["MissionFileError", "MissionSpec", "VehicleSpec", "ThreatSpec", "read_mission", "parse_mission",
+           "POLICIES", "EVENT_TYPES"]

@@ -1,0 +1,384 @@
+"""The receding-horizon mission loop: plan over a window, fly, detect, replan.
+
+One run (:func:`run_mission`):
+
+1. The truth (:class:`~trajopt_sat.mission_truth.Truth`), the tracks, and the
+   belief (:class:`~trajopt_sat.mission_belief.Belief`) start from the
+   mission seed; sample 0 is looked at from the start states.
+2. **Replan** at the current sample ``k``: the window is chosen by the
+   horizon policy (below) and clamped to ``[min_steps planning steps, the
+   remaining mission]``; the planning scenario has the *live* vehicles with
+   their current position and heading as start state (so every plan starts
+   exactly where the team is), the planning grid (``planner.samples_per_hour``),
+   and the threats known now (pop-ups only once they have appeared). The
+   planner optimises G over planning targets drawn from the belief
+   (``planner.targets`` per set, ``guide_sets`` + ``score_sets`` independent
+   sets) plus every track as known-position targets moving at the track's
+   estimated velocity, each repeated ``round(track_weight * targets / N̂)``
+   times (1-50): a track is one certain target while a belief sample stands
+   for N̂/targets expected ones, so with ``track_weight = 1`` a tracked target
+   weighs what it is worth and the planner values re-observing it. The
+   previous plan's remainder, re-flown on the new grid, is the warm start
+   (used by the NLP refiners and as particle 0 by the PSOs). The plan is
+   resampled (exactly) to the mission grid.
+3. **Fly** the plan sample by sample: pop-up threats appear, UAVs inside an
+   active kill radius are lost (they look no more; their remaining path is a
+   flyable loiter that the evaluator ignores), live UAVs look, tracks are
+   updated, the belief gets the negative information of the looks and
+   diffuses. A new detection, a threat appearing or a UAV lost is an event;
+   the event types in ``events.replan_on`` end the window early (policy
+   ``none`` never replans). Otherwise the window ends and the team replans.
+
+Horizon policies (``τ`` in seconds, ``Δ`` the planning step):
+
+* ``poisson``: ``τ = ρ/λ̂`` with λ̂ = the belief's expected detection rate
+  (:meth:`Belief.event_rate`, :func:`trajopt_sat.horizon.detection_event_rate`
+  in its ``"random"`` mode) plus ``horizon.extra_rate``, combined by
+  :func:`trajopt_sat.horizon.combined_rate`; re-estimated at every replan.
+* ``fixed``: ``τ = horizon.tau``.
+* ``greedy``: ``τ = horizon.steps · Δ`` (a very short window).
+* ``none``: one plan over the whole mission, flown to the end.
+
+The window is ``W = round(τ/Δ)`` planning steps after clamping (at least
+2, the smallest planning grid); the log records the policy's τ
+(``tau_rule``), the clamped τ, ``W`` and which bound, if any, clamped it
+(``min_steps`` or ``mission_end``). Near the end, when fewer than two
+planning steps remain, the team plans on the mission grid; a window may end
+past the mission's end by less than a planning step, and the excess is not
+flown.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from . import units
+from .evaluation import Evaluation, evaluate
+from .horizon import combined_rate
+from .mission_belief import Belief, moving_targets
+from .mission_file import MissionSpec
+from .mission_setup import mission_objective, mission_scenario
+from .mission_truth import Tracks, Truth
+from .scenario import Scenario, Threat
+from .targets import TargetSet, sample_targets
+from .vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
+
+ProgressFn = Callable[[float, str], None]
+ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
+
+
+@dataclass
+class MissionResult:
+    """Everything a run produced (the log, the flown plan, metrics and what the figures need)."""
+
+    spec: MissionSpec
+    scenario: Scenario
+    flown: Plan
+    log: list[dict]
+    metrics: dict
+    phi: np.ndarray
+    tracks: Tracks
+    truth: Truth
+    segments: list[tuple[int, tuple[int, ...], np.ndarray]] = field(default_factory=list)
+    evaluation: Evaluation | None = None
+    wall_time: float = 0.0
+
+
+def _concat(sets: list[TargetSet]) -> TargetSet:
+    if len(sets) == 1:
+        return sets[0]
+    return TargetSet(times=sets[0].times, positions=np.concatenate([s.positions for s in sets], axis=1),
+                     terrain=np.concatenate([s.terrain for s in sets], axis=1),
+                     on_road=np.concatenate([s.on_road for s in sets]), ids=np.concatenate([s.ids for s in sets]),
+                     speeds=np.concatenate([s.speeds for s in sets]))
+
+
+def _r(x: float) -> float:
+    """Floats in the log: rounded to 12 significant digits (stable text, exact enough)."""
+    return float(f"{x:.12g}") if math.isfinite(x) else x
+
+
+class _Run:
+    def __init__(self, spec: MissionSpec, progress: ProgressFn | None) -> None:
+        from solvers.base import get_planner
+
+        self.spec = spec
+        self.progress = progress
+        self.sc = mission_scenario(spec)
+        self.objective = mission_objective(spec)
+        self.K1 = self.sc.n_steps  # samples, K + 1
+        self.times = self.sc.times
+        ss = np.random.SeedSequence(spec.seed)
+        self._truth_ss, self._noise_ss = ss.spawn(2)
+        truth_rng = np.random.default_rng(self._truth_ss)
+        fixed = spec.target_count is not None
+        n_true = int(spec.target_count) if fixed else int(truth_rng.poisson(spec.target_mean))
+        targets = None
+        if n_true > 0:
+            targets = sample_targets(self.sc.world, n_true, self.times, truth_rng, prior=self.sc.prior,
+                                     motion=self.sc.motion)
+        self.look_seed = int(truth_rng.integers(0, 2**31 - 1))
+        self.truth = Truth(self.sc, targets, self.look_seed, np.random.default_rng(self._noise_ss))
+        self.n_fixed = n_true if fixed else None
+        self.belief = Belief.from_prior(self.sc, n_true if fixed else spec.target_mean, poisson=not fixed)
+        self.tracks = Tracks(self.sc, self.K1, importance=spec.importance, eta=spec.eta,
+                             time_factor=spec.time_factor)
+        self.planner = get_planner(spec.planner, **spec.planner_options)
+        self.m = int(round(units.HOUR / spec.planning_rate / spec.dt))
+        U = len(self.sc.vehicles)
+        self.alive = np.ones(U, dtype=bool)
+        self.pos = np.zeros((U, self.K1, 2))
+        self.head = np.zeros((U, self.K1))
+        for u, v in enumerate(self.sc.vehicles):
+            self.pos[u, 0] = v.start
+            self.head[u, 0] = v.heading
+        self.known = [th.appears_at <= 0 for th in self.sc.threats]
+        self.lost: list[dict] = []
+        self.log: list[dict] = []
+        self.segments: list[tuple[int, tuple[int, ...], np.ndarray]] = []
+        self.replans = 0
+        self.seg_pos: np.ndarray | None = None
+        self.seg_alive: tuple[int, ...] = ()
+        self.seg_k = 0
+
+    # ------------------------------------------------------------------ one sample
+    def step(self, j: int) -> list[dict]:
+        sc = self.sc
+        t = float(self.times[j])
+        events: list[dict] = []
+        for i, th in enumerate(sc.threats):
+            if not self.known[i] and t >= th.appears_at - 1e-9:
+                self.known[i] = True
+                events.append({"t": _r(t), "step": j, "type": "threat_appears", "threat": i,
+                               "position": [_r(c) for c in th.position], "radius": _r(th.radius)})
+        for u in np.flatnonzero(self.alive):
+            for i, th in enumerate(sc.threats):
+                if t >= th.appears_at - 1e-9 and float(np.sum((self.pos[u, j] - th.position) ** 2)) < th.radius ** 2:
+                    self.alive[u] = False
+                    self.lost.append({"uav": sc.vehicles[u].name, "t": t, "threat": i, "cost": th.cost})
+                    events.append({"t": _r(t), "step": j, "type": "uav_lost", "uav": sc.vehicles[u].name,
+                                   "threat": i, "cost": _r(th.cost)})
+                    self._loiter(u, j)
+                    break
+        if j > 0:
+            self.belief.diffuse(sc.dt)
+        looks = self.truth.looks(j, self.pos[:, j], self.alive)
+        new = self.tracks.step(j, looks)
+        alts = np.array([v.altitude for v in sc.vehicles])
+        self.belief.look(self.pos[self.alive, j], alts[self.alive], detected_so_far=self.tracks.count,
+                         n_fixed=self.n_fixed)
+        for lk in looks:
+            if lk.n in new:
+                events.append({"t": _r(t), "step": j, "type": "detection", "target": lk.n,
+                               "uav": sc.vehicles[lk.u].name, "z": [_r(c) for c in lk.z]})
+                new.remove(lk.n)
+        self.log.extend(events)
+        return events
+
+    def _loiter(self, u: int, j: int) -> None:
+        """A lost UAV's remaining samples: a flyable loiter (ignored by the evaluator, which stops it at j)."""
+        v = self.sc.vehicles[u]
+        n = self.K1 - j
+        if n < 2:
+            return
+        p = follow_route(v, self.pos[u, j][None], n, self.sc.dt, self.sc.bounds, start=tuple(self.pos[u, j]),
+                         heading=float(self.head[u, j]), t0=float(self.times[j]))
+        self.pos[u, j:] = p.positions
+        self.head[u, j:] = p.headings
+
+    # ------------------------------------------------------------------ planning
+    def window(self, k: int, rate: float, dt_p: float) -> dict:
+        s = self.spec
+        remaining = (self.K1 - 1 - k) * s.dt
+        if s.policy == "poisson":
+            rule = s.rho / rate if rate > 0 else math.inf
+            lo = s.min_steps * dt_p
+        elif s.policy == "fixed":
+            rule, lo = float(s.tau), s.min_steps * dt_p
+        elif s.policy == "greedy":
+            rule, lo = s.greedy_steps * dt_p, dt_p
+        else:
+            rule, lo = remaining, dt_p
+        tau, clamped = rule, None
+        if tau < lo:
+            tau, clamped = lo, "min_steps"
+        if tau > remaining:
+            tau, clamped = remaining, "mission_end"
+        W = min(max(1, int(round(tau / dt_p))), int(math.ceil(remaining / dt_p - 1e-9)))
+        W = max(W, 2)  # a planning grid has at least 2 steps; any excess past the mission's end is not flown
+        return {"tau_rule": rule, "tau": tau, "clamped": clamped, "plan_steps": W}
+
+    def planning_sets(self, times: np.ndarray, rng: np.random.Generator, n_sets: int) -> list[TargetSet]:
+        s = self.spec
+        sets = []
+        pos, vel = self.tracks.state()
+        copies = 0
+        if self.tracks.count and s.track_weight > 0:
+            copies = int(np.clip(round(s.track_weight * s.planning_targets / max(self.belief.n_expected, 1.0)), 1, 50))
+        for i in range(n_sets):
+            parts = []
+            b = self.belief.sample(s.planning_targets, times, rng, id_offset=i * ID_STRIDE)
+            if b is None:  # nothing left to find: fall back on the scenario's prior
+                b = sample_targets(self.sc.world, s.planning_targets, times, rng, prior=self.sc.prior,
+                                   motion=self.sc.motion, id_offset=i * ID_STRIDE)
+            parts.append(b)
+            if copies:
+                parts.append(moving_targets(self.sc, np.repeat(pos, copies, axis=0), np.repeat(vel, copies, axis=0),
+                                            times, id_offset=i * ID_STRIDE + ID_STRIDE // 2))
+            sets.append(_concat(parts))
+        return sets
+
+    def warm_start(self, k: int, vehicles: tuple[Vehicle, ...], alive: tuple[int, ...], W: int, m: int,
+                   dt_p: float, bounds) -> Plan | None:
+        if self.seg_pos is None or alive != self.seg_alive:
+            return None
+        rem = self.seg_pos[:, k - self.seg_k:]  # (Ua, L, 2), the previous plan from now on
+        idx = np.arange(m, m * W + 1, m)
+        take = np.minimum(idx, rem.shape[1] - 1)
+        wps = rem[:, take]
+        start = np.array([v.start for v in vehicles])
+        head0 = np.array([v.heading for v in vehicles])
+        H, P = steer_to_waypoints(start, head0, wps, np.arange(1, W + 1), W + 1,
+                                  speed=np.array([v.speed for v in vehicles]),
+                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=dt_p, bounds=bounds)
+        tw = dt_p * np.arange(W + 1)
+        return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), tuple(v.name for v in vehicles))
+
+    def replan(self, k: int, reason: str) -> None:
+        from solvers.base import PlanningProblem
+
+        s, sc = self.spec, self.sc
+        alive = tuple(int(u) for u in np.flatnonzero(self.alive))
+        remaining = self.K1 - 1 - k
+        m = self.m if remaining >= 2 * self.m else 1
+        dt_p = m * s.dt
+        vehicles = tuple(
+            Vehicle(sc.vehicles[u].name, sc.vehicles[u].speed, sc.vehicles[u].max_turn_rate, sc.vehicles[u].altitude,
+                    tuple(self.pos[u, k]), float(self.head[u, k]))
+            for u in alive
+        )
+        lam_det = self.belief.event_rate(vehicles)
+        rate = lam_det + s.extra_rate
+        if rate > 0:
+            rate = combined_rate(lam_det, s.extra_rate)
+        win = self.window(k, rate, dt_p)
+        W = win["plan_steps"]
+        threats = tuple(Threat(th.position, th.radius, th.cost, 0.0) for i, th in enumerate(sc.threats) if self.known[i])
+        wsc = sc.replace(name=f"{sc.name}@{k}", vehicles=vehicles, duration=W * dt_p, dt=dt_p, threats=threats)
+        rng = np.random.default_rng(np.random.SeedSequence(s.seed, spawn_key=(2, self.replans)))
+        sets = self.planning_sets(wsc.times, rng, s.guide_sets + s.score_sets)
+        problem = PlanningProblem(wsc, tuple(sets[:s.guide_sets]), tuple(sets[s.guide_sets:]), self.objective,
+                                  seed=self.spec.seed * 1000 + self.replans + 1)
+        warm = self.warm_start(k, vehicles, alive, W, m, dt_p, sc.bounds)
+        t0 = time.perf_counter()
+        res = self.planner.plan(problem, rng=rng, warm_start=warm)
+        self.plan_time += time.perf_counter() - t0
+        plan = resample_plan(res.plan, vehicles, m) if m > 1 else res.plan
+        seg = plan.positions
+        heads = plan.headings
+        for i, u in enumerate(alive):  # unwrap continuously from the current heading
+            heads[i] += 2 * np.pi * np.round((self.head[u, k] - heads[i, 0]) / (2 * np.pi))
+        self.seg_pos, self.seg_head, self.seg_alive, self.seg_k = seg, heads, alive, k
+        self.segments.append((k, alive, seg))
+        entry = {
+            "t": _r(float(self.times[k])), "step": k, "type": "replan", "index": self.replans, "reason": reason,
+            "policy": s.policy, "lambda_hat": _r(rate), "lambda_detection": _r(lam_det),
+            "n_expected": _r(self.belief.n_expected), "rho": _r(s.rho) if s.policy == "poisson" else None,
+            "tau_rule": _r(win["tau_rule"]), "tau": _r(win["tau"]), "clamped": win["clamped"],
+            "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
+            "planner": s.planner, "status": res.status.value, "score": _r(res.score),
+            "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
+            "warm_start": warm is not None,
+        }
+        self.log.append(entry)
+        self.replans += 1
+        if self.progress:
+            clamp = f" (clamped: {win['clamped']})" if win["clamped"] else ""
+            self.progress(k / (self.K1 - 1), f"t={self.times[k] / 60:6.1f} min replan #{entry['index']} ({reason}) "
+                          f"tau={win['tau'] / 60:.1f} min{clamp} lambda_hat={rate:.3g}/s "
+                          f"detections={self.tracks.count} status={res.status.value}")
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> MissionResult:
+        t_start = time.perf_counter()
+        self.plan_time = 0.0
+        s = self.spec
+        self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": s.name, "seed": s.seed,
+                         "policy": s.policy, "planner": s.planner, "true_targets": self.truth.n,
+                         "duration": _r(s.duration), "dt": _r(s.dt)})
+        self.step(0)
+        k, reason = 0, "start"
+        while k < self.K1 - 1:
+            if not self.alive.any():
+                for j in range(k + 1, self.K1):
+                    self.step(j)
+                break
+            self.replan(k, reason)
+            seg, heads, alive = self.seg_pos, self.seg_head, self.seg_alive
+            k_end = min(k + seg.shape[1] - 1, self.K1 - 1)
+            stop = None
+            for j in range(k + 1, k_end + 1):
+                for i, u in enumerate(alive):
+                    if self.alive[u]:
+                        self.pos[u, j] = seg[i, j - k]
+                        self.head[u, j] = heads[i, j - k]
+                events = self.step(j)
+                trig = [e["type"] for e in events if e["type"] in s.replan_on]
+                if trig and s.policy != "none" and j < self.K1 - 1:
+                    stop, reason = j, trig[0]
+                    break
+            if stop is None:
+                k, reason = k_end, "window_end"
+                if k < self.K1 - 1:
+                    self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "window_end"})
+            else:
+                k = stop
+        return self.finish(time.perf_counter() - t_start)
+
+    def finish(self, wall: float) -> MissionResult:
+        sc, s = self.sc, self.spec
+        flown = Plan(tuple(Path(self.times, self.pos[u], self.head[u]) for u in range(len(sc.vehicles))),
+                     tuple(v.name for v in sc.vehicles))
+        feas = check_plan(flown, sc.vehicles, sc.bounds)
+        if not feas.ok:
+            raise RuntimeError(f"the flown paths are not flyable: {feas.summary()}")
+        ev = None
+        if self.truth.targets is not None:
+            ev = evaluate(flown, sc, self.truth.targets, objective=self.objective, seed=self.look_seed)
+        loss = float(sum(x["cost"] for x in self.lost))
+        det = self.tracks.count
+        metrics = {
+            "mission": s.name, "seed": s.seed, "policy": s.policy, "planner": s.planner,
+            "duration": s.duration, "true_targets": self.truth.n,
+            "G": self.tracks.g, "G_s": self.tracks.g - loss, "detections": det,
+            "observations": self.tracks.observations,
+            "obs_per_target": self.tracks.observations / det if det else 0.0,
+            "cdp": det / self.truth.n if self.truth.n else 0.0,
+            "uavs_lost": len(self.lost), "losses": [{**x, "t": _r(x["t"])} for x in self.lost],
+            "loss_cost": loss, "replans": self.replans,
+            "windows": [e["window"] for e in self.log if e["type"] == "replan"],
+            "evaluator": None if ev is None else {k: v for k, v in ev.row().items() if not k.endswith("_se")},
+            "flyable": True,
+        }
+        self.log.append({"t": _r(float(self.times[-1])), "step": self.K1 - 1, "type": "end",
+                         "G": _r(metrics["G"]), "G_s": _r(metrics["G_s"]), "detections": det,
+                         "observations": self.tracks.observations, "uavs_lost": len(self.lost),
+                         "replans": self.replans})
+        metrics["wall_time"] = wall
+        metrics["planning_time"] = self.plan_time
+        metrics["real_time_factor"] = s.duration / wall if wall > 0 else math.inf
+        return MissionResult(s, sc, flown, self.log, metrics, self.tracks.phi, self.tracks, self.truth,
+                             self.segments, ev, wall)
+
+
+def run_mission(spec: MissionSpec, *, progress: ProgressFn | None = None) -> MissionResult:
+    """Simulate the mission end to end (module docstring); the same spec (and seed) gives the same log."""
+    return _Run(spec, progress).run()
+
+
+__all__ = ["MissionResult", "run_mission"]

@@ -1,0 +1,183 @@
+r"""The truth simulation of a mission and the Kalman tracks fed by its measurements.
+
+Truth. The true targets are :func:`trajopt_sat.targets.sample_targets` over
+the whole mission grid (the scenario's prior and motion model) from the
+mission seed; the planner never sees them. At every sample each live UAV
+*looks*: a target inside its footprint (eq. 3.4, the UAV's altitude above the
+terrain under the target) is detected with probability P_D (eq. 3.5-3.6).
+The detection uniform of a look is the evaluator's common random number
+:func:`trajopt_sat.evaluation.look_uniforms` ``(seed, target id, step, UAV)``,
+so the evaluator scoring the flown paths against the true targets sees
+exactly the detections the mission saw. A detection yields a measurement
+``z = true position + v``, ``v ~ N(0, sigma_v^2 I)`` with ``sigma_v`` from the
+sensor model (the noise from the mission's own Generator).
+
+Tracks. One nearly-constant-velocity Kalman filter (system 3.3, the matrices
+of :func:`trajopt_sat.tracking.cv_matrices`, Q = q I with the scenario's
+``accel_var``) per detected target, state ``(x, vx, y, vy)``, run on the real
+measurements. A track starts at its first measurement with covariance
+``diag(sigma^2, s_v^2, sigma^2, s_v^2)`` (``s_v`` the scenario's
+``velocity_prior_std``, the evaluator's convention); at later samples it is
+predicted and then updated with every measurement of that sample (several
+UAVs: sequential updates, equal to the information-form fusion).
+
+Flown value. At every sample :math:`k` with :math:`I_{n,k} = P_{n,k}^{-1}`
+after the updates,
+
+.. math:: G = \sum_k \sum_n \alpha_{n,k} \lambda_k \operatorname{tr}(I_{n,k}),
+
+:math:`\alpha = 1` or :math:`\eta^{d_{n,k}}` (``d`` looks before sample k),
+:math:`\Phi_k = \sum_n \operatorname{tr}(I_{n,k})`; tr(I) = 0 before a
+target's first detection. The covariance does not depend on the measured
+values, so this G equals the evaluator's G of the flown paths against the
+true targets (a check the tests make).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .evaluation import look_uniforms
+from .scenario import Scenario
+from .targets import TargetSet
+from .tracking import cv_matrices
+
+
+@dataclass(frozen=True)
+class Look:
+    """A detection at one sample: truth index ``n``, UAV index ``u``, measurement ``z`` (2,) m, variance (m^2)."""
+
+    n: int
+    u: int
+    z: tuple[float, float]
+    var: float
+
+
+class Truth:
+    """True targets and the look model (see the module docstring)."""
+
+    def __init__(self, scenario: Scenario, targets: TargetSet | None, look_seed: int,
+                 noise_rng: np.random.Generator) -> None:
+        self.scenario = scenario
+        self.targets = targets
+        self.look_seed = int(look_seed)
+        self.rng = noise_rng
+        self.r_max = scenario.max_detection_range()
+        self._alt = np.array([v.altitude for v in scenario.vehicles], dtype=float)
+
+    @property
+    def n(self) -> int:
+        return 0 if self.targets is None else self.targets.n
+
+    def looks(self, k: int, uav_xy: np.ndarray, alive: np.ndarray) -> list[Look]:
+        """Detections at sample ``k`` by the live UAVs at ``uav_xy`` (U, 2) m."""
+        ts = self.targets
+        if ts is None:
+            return []
+        world = self.scenario.world
+        sensor = self.scenario.sensor
+        tp = ts.positions[k].astype(float)  # (N, 2)
+        out: list[Look] = []
+        for u in np.flatnonzero(alive):
+            d2 = (tp[:, 0] - uav_xy[u, 0]) ** 2 + (tp[:, 1] - uav_xy[u, 1]) ** 2
+            cand = np.flatnonzero(d2 < self.r_max * self.r_max)
+            if cand.size == 0:
+                continue
+            dalt = self._alt[u] - world.altitude.ravel()[world.flat_index(tp[cand])]
+            vis = sensor.visible(np.sqrt(d2[cand]), dalt)
+            cand, dalt = cand[vis], dalt[vis]
+            if cand.size == 0:
+                continue
+            pd = sensor.detection_probability(ts.terrain[k, cand], ts.on_road[cand])
+            hit = look_uniforms(self.look_seed, ts.ids[cand], np.full(cand.size, k), np.full(cand.size, u)) < pd
+            for n, da in zip(cand[hit], dalt[hit]):
+                sig = float(sensor.sigma(da))
+                z = tp[n] + sig * self.rng.standard_normal(2)
+                out.append(Look(int(n), int(u), (float(z[0]), float(z[1])), sig * sig))
+        return out
+
+
+@dataclass
+class Tracks:
+    """Kalman tracks of the detected targets (module docstring); mutable, owned by one mission run."""
+
+    scenario: Scenario
+    n_steps: int
+    importance: str = "constant"
+    eta: float = 0.01 ** 0.1
+    time_factor: float = 1.0
+    ids: list[int] = field(default_factory=list)  # truth index of each track
+    x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    P: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    looks_before: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    first_step: list[int] = field(default_factory=list)
+    last_seen: list[int] = field(default_factory=list)
+    history: list[list[tuple[int, float, float]]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        sc = self.scenario
+        m = cv_matrices(sc.dt, sc.accel_var, 1.0)
+        self.F, self.Q, self.H = m["F"], m["Q"], m["H"]
+        self.v0 = sc.velocity_prior_std ** 2
+        self.phi = np.zeros(self.n_steps)
+        self.g = 0.0
+        self.observations = 0
+        self._index: dict[int, int] = {}
+
+    @property
+    def count(self) -> int:
+        return len(self.ids)
+
+    def _update(self, j: int, z: np.ndarray, var: float) -> None:
+        P = self.P[j]
+        H = self.H
+        S = H @ P @ H.T + var * np.eye(2)
+        K = P @ H.T @ np.linalg.inv(S)
+        self.x[j] = self.x[j] + K @ (z - H @ self.x[j])
+        Pn = (np.eye(4) - K @ H) @ P
+        self.P[j] = 0.5 * (Pn + Pn.T)
+
+    def step(self, k: int, looks: list[Look]) -> list[int]:
+        """Predict every track to sample ``k``, apply ``looks``; returns truth indices detected for the first time."""
+        if self.count:
+            self.x = self.x @ self.F.T
+            self.P = np.einsum("ij,njk,lk->nil", self.F, self.P, self.F) + self.Q[None]
+        before = self.looks_before.copy()
+        new: list[int] = []
+        for lk in looks:
+            z = np.asarray(lk.z)
+            j = self._index.get(lk.n)
+            if j is None:
+                j = self.count
+                self._index[lk.n] = j
+                self.ids.append(lk.n)
+                self.first_step.append(k)
+                self.last_seen.append(k)
+                self.history.append([])
+                self.x = np.vstack([self.x, [z[0], 0.0, z[1], 0.0]])
+                self.P = np.concatenate([self.P, np.diag([lk.var, self.v0, lk.var, self.v0])[None]])
+                self.looks_before = np.append(self.looks_before, 0)
+                before = np.append(before, 0)
+                new.append(lk.n)
+            else:
+                self._update(j, z, lk.var)
+                self.last_seen[j] = k
+            self.looks_before[j] += 1
+            self.observations += 1
+        if self.count:
+            tr = np.trace(np.linalg.inv(self.P), axis1=1, axis2=2)
+            alpha = np.ones(self.count) if self.importance == "constant" else self.eta ** before
+            self.phi[k] = float(tr.sum())
+            self.g += float(self.time_factor * np.sum(alpha * tr))
+            for j in range(self.count):
+                self.history[j].append((k, float(self.x[j, 0]), float(self.x[j, 2])))
+        return new
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated positions (N, 2) m and velocities (N, 2) m/s of the tracks at the last sample."""
+        return self.x[:, [0, 2]].copy(), self.x[:, [1, 3]].copy()
+
+
+__all__ = ["Look", "Truth", "Tracks"]
