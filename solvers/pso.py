@@ -326,9 +326,9 @@ class PSOOptions:
     w_global: float = CONSTRICTION_ACCEL
     w_local: float = CONSTRICTION_ACCEL
     guide: bool = False
-    attraction: str = "nearest"
-    w_target: float = 1.0
-    attraction_cap: float = 0.5
+    attraction: str = "all"
+    w_target: float = 4.0
+    attraction_cap: float = 1.0
     softening: float | None = None
     max_velocity: float = 2.0
     repair: str = "geometric"
