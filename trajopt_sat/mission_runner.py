@@ -20,7 +20,9 @@ One run (:func:`run_mission`):
    weighs what it is worth and the planner values re-observing it. The
    previous plan's remainder, re-flown on the new grid, is the warm start
    (used by the NLP refiners and as particle 0 by the PSOs). The plan is
-   resampled (exactly) to the mission grid.
+   resampled exactly to the mission grid (or, if an arc between coarse
+   samples would leave the region, re-steered through its samples; the log
+   says ``resteered``).
 3. **Fly** the plan sample by sample: pop-up threats appear, UAVs inside an
    active kill radius are lost (they look no more; their remaining path is a
    flyable loiter that the evaluator ignores), live UAVs look, tracks are
@@ -249,6 +251,29 @@ class _Run:
         tw = dt_p * np.arange(W + 1)
         return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), tuple(v.name for v in vehicles))
 
+    def fine_plan(self, plan: Plan, vehicles: tuple[Vehicle, ...], m: int) -> tuple[Plan, bool]:
+        """The plan on the mission grid: exact upsampling, or re-steered through its samples if that leaves the region.
+
+        Between two samples of a coarse plan the vehicle flies a constant-rate
+        arc, which can bulge out of the region even when both samples are
+        inside; the plan is then flown by
+        :func:`trajopt_sat.vehicles.steer_to_waypoints` through the coarse
+        samples on the fine grid (flyable and inside by construction).
+        """
+        if m == 1:
+            return plan, False
+        fine = resample_plan(plan, vehicles, m)
+        if check_plan(fine, vehicles, self.sc.bounds).ok:
+            return fine, False
+        W = len(plan.times) - 1
+        start = np.array([v.start for v in vehicles])
+        H, P = steer_to_waypoints(start, np.array([v.heading for v in vehicles]), plan.positions[:, 1:],
+                                  m * np.arange(1, W + 1), m * W + 1, speed=np.array([v.speed for v in vehicles]),
+                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=self.sc.dt,
+                                  bounds=self.sc.bounds)
+        tf = plan.times[0] + self.sc.dt * np.arange(m * W + 1)
+        return Plan(tuple(Path(tf, P[i], H[i]) for i in range(len(vehicles))), plan.names), True
+
     def replan(self, k: int, reason: str) -> None:
         from solvers.base import PlanningProblem
 
@@ -278,7 +303,7 @@ class _Run:
         t0 = time.perf_counter()
         res = self.planner.plan(problem, rng=rng, warm_start=warm)
         self.plan_time += time.perf_counter() - t0
-        plan = resample_plan(res.plan, vehicles, m) if m > 1 else res.plan
+        plan, repaired = self.fine_plan(res.plan, vehicles, m)
         seg = plan.positions
         heads = plan.headings
         for i, u in enumerate(alive):  # unwrap continuously from the current heading
@@ -293,7 +318,7 @@ class _Run:
             "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
             "planner": s.planner, "status": res.status.value, "score": _r(res.score),
             "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
-            "warm_start": warm is not None,
+            "warm_start": warm is not None, "resteered": repaired,
         }
         self.log.append(entry)
         self.replans += 1
