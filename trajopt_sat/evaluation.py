@@ -207,9 +207,25 @@ def _find_observations(positions, alive_until, scenario: Scenario, targets: Targ
         if not live.any():
             break
         bu_idx = np.flatnonzero(live)
-        inbox = ((tx[None, :] >= lo[bu_idx, 0, None] - slack) & (tx[None, :] <= hi[bu_idx, 0, None] + slack)
-                 & (ty[None, :] >= lo[bu_idx, 1, None] - slack) & (ty[None, :] <= hi[bu_idx, 1, None] + slack))
-        pr, pn = np.nonzero(inbox)
+        # candidate (UAV, target) pairs: targets sorted by x, each UAV's x-range found by bisection
+        # (a ragged gather), then the exact per-target box test on the few in range
+        order = np.argsort(tx, kind="stable")
+        sx = tx[order]
+        smax = float(slack.max())
+        i0 = np.searchsorted(sx, lo[bu_idx, 0] - smax, side="left")
+        i1 = np.searchsorted(sx, hi[bu_idx, 0] + smax, side="right")
+        cnt = i1 - i0
+        tot = int(cnt.sum())
+        if tot == 0:
+            continue
+        rows = np.repeat(np.arange(bu_idx.size), cnt)
+        starts = np.repeat(i0 - (np.cumsum(cnt) - cnt), cnt)
+        cn = order[starts + np.arange(tot)]
+        sl = slack[cn]
+        rb = bu_idx[rows]
+        ok = ((tx[cn] >= lo[rb, 0] - sl) & (tx[cn] <= hi[rb, 0] + sl)
+              & (ty[cn] >= lo[rb, 1] - sl) & (ty[cn] <= hi[rb, 1] + sl))
+        pr, pn = rows[ok], cn[ok]
         if pr.size == 0:
             continue
         pbu = bu_idx[pr]
@@ -295,7 +311,14 @@ def score_batch(
     g1 = np.zeros((B, n_groups))
     g2 = np.zeros((B, n_groups))
     phi = np.zeros((B, K)) if want_phi else None
-    if b.size:
+    if b.size and not information:
+        # detections and observation counts only: no per-step fusion needed
+        ujs, jidx = np.unique(b * N + n, return_inverse=True)
+        ub, un = ujs // N, ujs % N
+        grp = groups[un]
+        np.add.at(det, (ub, grp), 1.0)
+        np.add.at(obs, (ub, grp), np.bincount(jidx, minlength=ujs.size).astype(float))
+    elif b.size:
         # fuse looks at the same (plan, target, step)
         j_full = b * N + n
         key = j_full * K + k
