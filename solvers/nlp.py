@@ -1,0 +1,494 @@
+"""The CasADi NLP as a path repairer and refiner, and the planners built on it.
+
+* :func:`repair_positions` / :func:`repair_plan` -- the flyable team path
+  nearest (least squares) to time-stamped waypoints: constant speed, bounded
+  turn rate, inside the region, outside threats, from the start state.
+* :func:`refine` -- a local ascent, from a flyable warm start, of a smooth
+  surrogate of the problem's objective (CDP, or G with constant or decaying
+  importance) over the problem's *guide* targets. The result is scored by
+  the evaluator on the *score* sets and is never worse than the warm start:
+  a solve that does not beat it returns the warm start with
+  :attr:`Status.NOT_IMPROVED`.
+* planners ``nlp-refine`` (a given warm start, or a ladder) and ``mpso-nlp``
+  (the modified PSO with NLP repair, then refinement of its best particle).
+
+The model (variables, constraints, surrogates, back ends) is in
+:mod:`solvers.nlp_model`. Models are built once per scenario and settings
+and reused (cached per scenario object), so repeated repairs in a PSO loop or
+receding-horizon re-plans only re-solve.
+
+Every returned path is re-integrated exactly from its headings with
+:func:`trajopt_sat.vehicles.integrate_headings` (turns clipped to the limit
+if rounding exceeded it) and checked with
+:func:`trajopt_sat.vehicles.check_plan` at tolerance 1e-6.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import weakref
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from trajopt_sat.evaluation import Objective
+from trajopt_sat.scenario import Scenario
+from trajopt_sat.targets import TargetSet
+from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
+
+from .base import Planner, PlanningProblem, PlanResult, Status, positive_int, register
+from .nlp_model import OBJECTIVES, TeamNLP, check_solver, starts_of, target_columns
+
+# ---------------------------------------------------------------------------
+# model cache: one dict of built models per scenario object
+
+_MODELS: "weakref.WeakKeyDictionary[Scenario, dict]" = weakref.WeakKeyDictionary()
+
+REPAIR_DEFAULTS: dict[str, Any] = {"expand": True, "mu_strategy": "adaptive", "max_iter": 300}
+
+
+def _model(scenario: Scenario, **kw: Any) -> TeamNLP:
+    opts = kw.get("options") or {}
+    key = tuple(sorted((k, repr(v)) for k, v in kw.items() if k != "options")) + (
+        tuple(sorted((k, repr(v)) for k, v in opts.items())),)
+    per = _MODELS.setdefault(scenario, {})
+    if key not in per:
+        per[key] = TeamNLP(scenario, **kw)
+    return per[key]
+
+
+# ---------------------------------------------------------------------------
+# start-state checks
+
+
+def check_start_feasible(scenario: Scenario, *, ends: np.ndarray | None = None, end_radius: float | None = None) -> None:
+    """Raise ValueError naming the vehicle when no flyable path can exist from its start.
+
+    * a threat whose kill radius covers the start (active at t = 0);
+    * a start heading into the region's edge closer than the turn allows:
+      turning hard left and hard right both leave the region;
+    * an end constraint farther than the vehicle can fly in the mission.
+    """
+    xmin, xmax, ymin, ymax = scenario.bounds
+    K, dt = scenario.n_steps, scenario.dt
+    for u, v in enumerate(scenario.vehicles):
+        s = np.asarray(v.start, float)
+        for i, th in enumerate(scenario.threats):
+            if th.appears_at <= 0 and math.hypot(*(s - np.asarray(th.position))) < th.radius:
+                raise ValueError(
+                    f"vehicle {v.name!r} starts inside threat {i} at {th.position} m (radius {th.radius:g} m): "
+                    "no path from that start avoids it")
+        lim = v.max_turn_rate * dt
+        n = min(K, int(math.ceil(math.pi / lim)) + 2)
+        ok_any = False
+        for sign in (1.0, -1.0):
+            h = v.heading + sign * lim * np.arange(n)
+            p = integrate_headings(s, h, v.speed, dt)
+            tol = 1e-6 * v.speed * dt
+            if np.all((p[:, 0] >= xmin - tol) & (p[:, 0] <= xmax + tol) & (p[:, 1] >= ymin - tol) & (p[:, 1] <= ymax + tol)):
+                ok_any = True
+                break
+        if not ok_any:
+            raise ValueError(
+                f"vehicle {v.name!r} starts at {v.start} m heading {v.heading:.4g} rad toward the region's edge "
+                f"closer than its turn radius {v.turn_radius:.4g} m allows (turn rate <= {v.max_turn_rate:.4g} rad/s): "
+                "every turn leaves the region")
+        if ends is not None:
+            e = np.asarray(ends, float)[u]
+            reach = v.speed * dt * (K - 1) + (end_radius or 0.0)
+            d = float(math.hypot(*(e - s)))
+            if d > reach:
+                raise ValueError(
+                    f"vehicle {v.name!r}: end point {tuple(e)} m is {d:.6g} m from its start, farther than it can fly "
+                    f"in the mission ({reach:.6g} m): the end constraint is unreachable")
+
+
+# ---------------------------------------------------------------------------
+# exact re-integration
+
+
+def make_flyable(scenario: Scenario, headings: np.ndarray, starts: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Re-integrate headings (U, K) exactly from the starts (turns clipped to the limit).
+
+    Returns positions (U, K, 2) m, headings (U, K) rad and whether the result
+    is flyable (check_plan at 1e-6, start included) and clear of every threat.
+    """
+    st = starts_of(scenario) if starts is None else np.asarray(starts, float)
+    h = np.asarray(headings, float).copy()
+    U, K = h.shape
+    out_p = np.empty((U, K, 2))
+    for u, v in enumerate(scenario.vehicles):
+        lim = v.max_turn_rate * scenario.dt * (1 - 1e-9)
+        d = np.clip(np.diff(h[u]), -lim, lim)
+        h[u] = st[u, 2] + np.concatenate([[0.0], np.cumsum(d)])
+        out_p[u] = integrate_headings(st[u, :2], h[u], v.speed, scenario.dt)
+    plan = _plan(scenario, out_p, h)
+    ok = check_plan(plan, scenario.vehicles, scenario.bounds, tol=1e-6).ok and _clear_of_threats(scenario, out_p)
+    return out_p, h, ok
+
+
+def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
+    for th in scenario.threats:
+        act = scenario.times >= th.appears_at - 1e-9
+        d2 = ((positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2)[..., act]
+        if np.any(d2 < th.radius ** 2):
+            return False
+    return True
+
+
+def _plan(scenario: Scenario, positions: np.ndarray, headings: np.ndarray) -> Plan:
+    t = scenario.times
+    return Plan(tuple(Path(t, positions[u], headings[u]) for u in range(len(scenario.vehicles))),
+                tuple(v.name for v in scenario.vehicles))
+
+
+# ---------------------------------------------------------------------------
+# repair
+
+
+def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
+    steps = np.asarray(wp_steps)
+    K = scenario.n_steps
+    if steps.ndim != 1 or steps.size < 1 or not np.all(np.mod(steps, 1) == 0):
+        raise ValueError(f"wp_steps must be a 1-D array of integer step indices, got {wp_steps!r}")
+    steps = steps.astype(int)
+    if np.any(np.diff(steps) <= 0) or steps[0] < 1 or steps[-1] > K - 1:
+        raise ValueError(f"wp_steps must increase strictly within 1..{K - 1}, got {steps.tolist()}")
+    return tuple(int(s) for s in steps)
+
+
+def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str = "ipopt",
+                     options: Mapping[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The flyable team paths nearest (least squares) to time-stamped waypoints.
+
+    waypoints : (B, U, J, 2) m, ``waypoints[b, u, j]`` is where UAV ``u`` of
+    candidate ``b`` should be at step ``wp_steps[j]``; wp_steps : (J,)
+    strictly increasing step indices in 1..K-1 of ``scenario``'s grid.
+    Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
+    candidate is flyable (check_plan at 1e-6) from the vehicles' start states
+    and clear of threats. Each candidate is one NLP solve started from the
+    pursuit path of :func:`trajopt_sat.vehicles.steer_to_waypoints`; if a
+    solve fails, or its path is farther from the waypoints than that pursuit
+    path, the pursuit path is returned for that candidate.
+    """
+    wps = np.asarray(waypoints, dtype=float)
+    U = len(scenario.vehicles)
+    if wps.ndim != 4 or wps.shape[1] != U or wps.shape[3] != 2:
+        raise ValueError(f"waypoints must have shape (B, {U}, J, 2), got {wps.shape}")
+    if not np.all(np.isfinite(wps)):
+        raise ValueError("waypoints contain NaN or infinite values")
+    steps = _check_steps(scenario, wp_steps)
+    if len(steps) != wps.shape[2]:
+        raise ValueError(f"{wps.shape[2]} waypoints per UAV but {len(steps)} wp_steps")
+    check_start_feasible(scenario)
+    B, K = wps.shape[0], scenario.n_steps
+    opts = dict(REPAIR_DEFAULTS)
+    opts.update(options or {})
+    nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
+    st = starts_of(scenario)
+    speed = np.array([v.speed for v in scenario.vehicles])
+    wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
+    H, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, -1, 2),
+                              np.asarray(steps), K, speed=np.tile(speed, B), max_turn_rate=np.tile(wmax, B),
+                              dt=scenario.dt, bounds=scenario.bounds)
+    H = H.reshape(B, U, K)
+    P = P.reshape(B, U, K, 2)
+    out_p, out_h = P.copy(), H.copy()
+    idx = np.asarray(steps)
+    safe = _clear_of_threats(scenario, P) if scenario.threats else True
+    for b in range(B):
+        sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
+        if not sol.status.ok and sol.max_violation > 1e-3:
+            continue
+        pos, hd, ok = make_flyable(scenario, sol.headings, st)
+        if not ok:
+            continue
+        r_new = float(((pos[:, idx] - wps[b]) ** 2).sum())
+        r_old = float(((P[b][:, idx] - wps[b]) ** 2).sum())
+        pursuit_ok = safe and _clear_of_threats(scenario, P[b:b + 1])
+        if r_new <= r_old * (1 + 1e-9) or not pursuit_ok:
+            out_p[b], out_h[b] = pos, hd
+    return out_p, out_h
+
+
+def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str = "ipopt",
+                options: Mapping[str, Any] | None = None) -> Plan:
+    """The flyable plan nearest (least squares) to ``waypoints``.
+
+    waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
+    position per step of the scenario's grid (e.g. a rough or hand-drawn
+    path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
+    ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
+    check_plan at 1e-6.
+    """
+    w = np.asarray(waypoints, dtype=float)
+    K = scenario.n_steps
+    if wp_steps is None:
+        if w.ndim != 3 or w.shape[1] != K:
+            raise ValueError(f"without wp_steps, waypoints must have shape (U, {K}, 2), got {w.shape}")
+        w, wp_steps = w[:, 1:], np.arange(1, K)
+    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options)
+    return _plan(scenario, pos[0], hd[0])
+
+
+# ---------------------------------------------------------------------------
+# refine
+
+
+def objective_kind(objective: Objective) -> str:
+    """Surrogate for an evaluator objective: ``"cdp"``, ``"g2"`` (decaying importance) or ``"g1"``."""
+    if objective.metric == "CDP":
+        return "cdp"
+    return "g2" if objective.importance == "decaying" else "g1"
+
+
+def guide_targets(problem: PlanningProblem, max_targets: int, rng: np.random.Generator
+                  ) -> tuple[TargetSet, np.ndarray]:
+    """The problem's guide targets as one set (at most ``max_targets``, drawn by ``rng``) and weights (N,).
+
+    Weights sum to 1 (each guide set counts equally).
+    """
+    sets = problem.guide_sets
+    if not sets:
+        raise ValueError("refinement needs guide targets (problem.guide_sets is empty)")
+    per = [np.full(s.n, 1.0 / (len(sets) * s.n)) for s in sets]
+    allw = np.concatenate(per)
+    n_all = allw.size
+    parts = [s for s in sets]
+    if n_all > max_targets:
+        pick = np.sort(rng.choice(n_all, size=max_targets, replace=False))
+    else:
+        pick = np.arange(n_all)
+    offs = np.cumsum([0] + [s.n for s in parts])
+    chosen = []
+    for i, s in enumerate(parts):
+        loc = pick[(pick >= offs[i]) & (pick < offs[i + 1])] - offs[i]
+        if loc.size:
+            chosen.append(s.subset(loc))
+    ts = TargetSet(
+        times=chosen[0].times,
+        positions=np.concatenate([c.positions for c in chosen], axis=1),
+        terrain=np.concatenate([c.terrain for c in chosen], axis=1),
+        on_road=np.concatenate([c.on_road for c in chosen]),
+        ids=np.concatenate([c.ids for c in chosen]),
+        speeds=np.concatenate([c.speeds for c in chosen]),
+    )
+    w = allw[pick]
+    return ts, w / w.sum()
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Settings of :func:`refine` (see :class:`~solvers.nlp_model.TeamNLP` for the model ones).
+
+    solver : CasADi NLP plugin (``"ipopt"``, ``"sqpmethod"``, ...);
+    solver_options : passed through (validated); max_iter : iterations per
+    round; rounds : solves in a row, each from the best flyable iterate so
+    far; objective : ``"auto"`` (from the problem) or one of
+    ``"cdp"``, ``"g1"``, ``"g2"``; max_guide_targets : at most this many
+    guide targets in the surrogate; footprint_order, margin, smoothing : model
+    settings; seed : draws the guide subsample.
+    """
+
+    solver: str = "ipopt"
+    solver_options: Mapping[str, Any] | None = None
+    max_iter: int = 100
+    rounds: int = 1
+    objective: str = "auto"
+    max_guide_targets: int = 1000
+    footprint_order: int = 2
+    margin: float = 5.0
+    smoothing: float = 1e-5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_solver(self.solver)
+        positive_int("max_iter", self.max_iter)
+        positive_int("rounds", self.rounds)
+        positive_int("max_guide_targets", self.max_guide_targets)
+        positive_int("footprint_order", self.footprint_order)
+        if self.objective != "auto" and self.objective not in OBJECTIVES[1:]:
+            raise ValueError(f"objective must be 'auto' or one of {OBJECTIVES[1:]}, got {self.objective!r}")
+        if not (self.margin >= 0 and math.isfinite(self.margin)):
+            raise ValueError(f"margin must be >= 0 m, got {self.margin!r}")
+        if not (self.smoothing >= 0 and math.isfinite(self.smoothing)):
+            raise ValueError(f"smoothing must be >= 0, got {self.smoothing!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class RefineResult:
+    """What :func:`refine` returns.
+
+    plan : the best flyable plan (at worst the warm start); status : the
+    solver's canonical status, or NOT_IMPROVED when the warm start is
+    returned; score, warm_score : evaluator scores on the score sets;
+    surrogate_before / surrogate_after : the surrogate (diagnostic only, never
+    a score); iterations, solve_time (s), build_time (s, 0 when the model
+    was cached); return_status : the back end's own code.
+    """
+
+    plan: Plan
+    status: Status
+    score: float
+    warm_score: float
+    surrogate_before: float
+    surrogate_after: float
+    iterations: int
+    solve_time: float
+    build_time: float
+    return_status: str
+    message: str = ""
+
+    @property
+    def improved(self) -> bool:
+        return self.score > self.warm_score
+
+
+def _solver_opts(settings: RefineSettings) -> dict:
+    from .nlp_model import solver_options  # noqa: F401 (validation happens in TeamNLP)
+    import casadi as ca
+
+    opts = dict(settings.solver_options or {})
+    if settings.solver == "ipopt" or "max_iter" in ca.nlpsol_options(settings.solver):
+        opts.setdefault("max_iter", settings.max_iter)
+    return opts
+
+
+def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None) -> RefineResult:
+    """Local ascent of the smooth surrogate from a flyable ``warm_start``.
+
+    The surrogate uses the problem's guide targets only; the result is
+    scored by the evaluator on the score sets and never scores below
+    ``warm_start`` (then it *is* the warm start, status NOT_IMPROVED).
+    Raises ValueError for a warm start that is not flyable or a start state
+    from which no flyable path exists.
+    """
+    s = settings or RefineSettings()
+    sc = problem.scenario
+    feas = check_plan(warm_start, sc.vehicles, sc.bounds, tol=1e-6)
+    if not feas.ok:
+        raise ValueError(f"warm start is not flyable: {feas.summary()} (repair it first with repair_plan)")
+    check_start_feasible(sc)
+    kind = objective_kind(problem.objective) if s.objective == "auto" else s.objective
+    rng = np.random.default_rng(s.seed)
+    targets, weights = guide_targets(problem, s.max_guide_targets, rng)
+    t_build = time.perf_counter()
+    n_before = len(_MODELS.get(sc, {}))
+    nlp = _model(sc, kind=kind, n_targets=targets.n, solver=s.solver, options=_solver_opts(s),
+                 footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
+    build_time = nlp.build_time if len(_MODELS.get(sc, {})) > n_before else 0.0
+    _ = t_build
+    cols = target_columns(sc, targets, kind)
+    st = starts_of(sc)
+    warm_score = problem.score_plan(warm_start)
+    sur0 = float(nlp.surrogate(warm_start.positions[None], cols, weights)[0][0])
+    scale = 100.0 / max(abs(sur0), 1e-12) if kind != "cdp" else 100.0
+    p = nlp.params(st, columns=cols, weights=weights, scale=scale)
+    best_plan, best_score, best_sur = warm_start, warm_score, sur0
+    status, rs, iters, t_solve, msg = Status.NOT_IMPROVED, "", 0, 0.0, ""
+    cur = warm_start
+    last_status = Status.NOT_IMPROVED
+    for _ in range(s.rounds):
+        w0 = nlp.layout.pack(cur.headings, cur.positions)
+        if nlp.layout.n_extra:
+            w0[nlp.layout.n_path:] = nlp.hazards(w0, p)
+        sol = nlp.solve(w0, p)
+        iters += sol.iterations
+        t_solve += sol.solve_time
+        rs = sol.return_status
+        last_status = sol.status
+        pos, hd, ok = make_flyable(sc, sol.headings, st)
+        if not ok:
+            try:
+                cand = repair_plan(sc, sol.positions)
+            except ValueError as exc:
+                msg = f"iterate could not be made flyable: {exc}"
+                break
+        else:
+            cand = _plan(sc, pos, hd)
+        sc_new = problem.score_plan(cand)
+        if sc_new > best_score:
+            best_plan, best_score = cand, sc_new
+            best_sur = float(nlp.surrogate(cand.positions[None], cols, weights)[0][0])
+            status = sol.status
+            cur = cand
+        else:
+            break
+    if best_plan is warm_start:
+        status = Status.NOT_IMPROVED
+        msg = msg or f"the solve ({rs}) did not beat the warm start by the evaluator; warm start returned"
+    return RefineResult(best_plan, status, best_score, warm_score, sur0, best_sur, iters, t_solve, build_time, rs, msg)
+
+
+# ---------------------------------------------------------------------------
+# planners
+
+
+def _refine_settings(o) -> RefineSettings:
+    return RefineSettings(solver=o.solver, solver_options=o.solver_options, max_iter=o.max_iter, rounds=o.rounds,
+                          objective=o.objective, max_guide_targets=o.max_guide_targets,
+                          footprint_order=o.footprint_order, margin=o.margin, smoothing=o.smoothing, seed=o.seed)
+
+
+def _validate_refine_options(o) -> None:
+    _refine_settings(o)
+    if o.solver_options is not None and not isinstance(o.solver_options, Mapping):
+        raise ValueError(f"option solver_options must be a mapping, got {type(o.solver_options).__name__}")
+    # validate the back-end options now (unknown ones raise naming them)
+    from .nlp_model import solver_options as _so
+
+    _so(o.solver, _solver_opts(_refine_settings(o)), hessian="limited-memory")
+
+
+@register
+class NLPRefinePlanner(Planner):
+    """Refine a warm start (given, or a ladder) by the CasADi NLP; see :func:`refine`.
+
+    Options: solver, solver_options, max_iter, rounds, objective,
+    max_guide_targets, footprint_order, margin, smoothing, seed (as in
+    :class:`RefineSettings`) and ``warm``: the pattern used when no warm
+    start is given (``"ladder"`` or ``"ladder-noprior"``).
+    """
+
+    name = "nlp-refine"
+
+    @dataclass(frozen=True)
+    class Options:
+        solver: str = "ipopt"
+        solver_options: Mapping[str, Any] | None = None
+        max_iter: int = 100
+        rounds: int = 1
+        objective: str = "auto"
+        max_guide_targets: int = 1000
+        footprint_order: int = 2
+        margin: float = 5.0
+        smoothing: float = 1e-5
+        seed: int = 0
+        warm: str = "ladder"
+
+    def _validate(self, o) -> None:
+        if o.warm not in ("ladder", "ladder-noprior"):
+            raise ValueError(f"option warm must be 'ladder' or 'ladder-noprior', got {o.warm!r}")
+        _validate_refine_options(o)
+
+    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
+        from .patterns import ladder_plan
+
+        t0 = time.perf_counter()
+        warm = warm_start if warm_start is not None else ladder_plan(problem.scenario,
+                                                                     use_prior=self.options.warm == "ladder")
+        res = refine(problem, warm, _refine_settings(self.options))
+        if progress is not None:
+            progress(1, res.score)
+        out = self._finish(self.name, problem, res.plan, res.status, [res.warm_score, res.score], t0, 2,
+                           res.iterations, res.message, return_status=res.return_status,
+                           solve_time=res.solve_time, build_time=res.build_time,
+                           surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after)
+        return out
+
+
+__all__ = ["repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
+           "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]

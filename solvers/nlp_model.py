@@ -1,0 +1,618 @@
+r"""The CasADi model of a team's flyable paths, its surrogates and its back ends.
+
+Transcription (the *lifted* form). For every UAV ``u`` the decision vector
+holds its headings :math:`\psi_{u,k}` (rad) and positions
+:math:`p_{u,k} = (x, y)` (in km, :data:`SCALE` metres per unit) at the
+scenario's K samples. The constraints are
+
+* the start state: :math:`p_{u,0} = s_u`, :math:`\psi_{u,0} = \psi^0_u`
+  (parameters, so a receding-horizon mission or a PSO loop re-solves without
+  rebuilding);
+* the exact arc step (:mod:`trajopt_sat.vehicles`)
+  :math:`p_{k+1} = p_k + v\,\Delta t\,\mathrm{sinc}(\Delta\psi/2)
+  (\cos(\psi_k + \Delta\psi/2), \sin(\psi_k + \Delta\psi/2))`, the sinc
+  written with a guarded branch (a Taylor polynomial for
+  :math:`|\Delta\psi/2| < 10^{-3}`, ``sin(x)/x`` with a safe denominator
+  elsewhere), so neither branch produces NaN at :math:`\Delta\psi = 0`;
+* the turn bound :math:`|\psi_{k+1} - \psi_k| \le \omega_{max}\Delta t`;
+* the region (variable bounds, ``margin`` metres inside the edge);
+* threat keep-out :math:`|p_k - c_m|^2 \ge (r_m + \text{margin})^2` at every
+  step the threat is active;
+* optionally an end constraint :math:`|p_{K-1} - e_u| \le r_{end}`
+  (``e`` a parameter).
+
+Objectives (chosen when the model is built):
+
+``"repair"``
+    least squares to time-stamped waypoints (parameters) plus a small
+    turn-rate regulariser: the flyable path nearest given waypoints.
+``"cdp"``
+    the smooth cumulative detection probability of guide targets,
+    :math:`\sum_n w_n [1 - \exp(-z_n)]` with one *hazard* variable per target,
+    :math:`z_n = \sum_{u,k} \lambda_{n,k}\, g(d_{u,k,n})`, where
+    :math:`\lambda_{n,k} = -\ln(1 - \min(P_D, p_{cap}))` is the per-look
+    detection hazard and
+    :math:`g(d) = \exp(-\ln 2\,(d^2/r^2)^m)` a smooth footprint (1 at the
+    centre, 1/2 at the footprint radius ``r``, ``m`` = ``footprint_order``).
+    For a look with ``g`` in {0, 1} this is exactly
+    :math:`1 - \prod(1 - P_D)`. Only exponentials of non-positive numbers
+    appear, so values and gradients are finite everywhere (the naive logistic
+    surrogate is not).
+``"g1"`` / ``"g2"``
+    a smooth surrogate of :math:`\sum_k \sum_n \mathrm{tr}(I_{n,k})`.
+    Each look adds information :math:`\propto P_D / \sigma^2` that persists
+    for the rest of the mission (the CV tracker's information is dominated by
+    what was gathered earlier; tr(I) = 0 before the first detection), so with
+    :math:`e_{n,k} = \sum_u (P_D \sigma_{ref}^2/\sigma^2_{u,k,n})\, g(d_{u,k,n})`
+    the expected (weighted) observations at step k and
+    :math:`E_{n,k} = \sum_{j \le k} e_{n,j}` the cumulative count, the value is
+    :math:`\sum_n w_n \sum_k \phi(E_{n,k})` with :math:`\phi(E) = E`
+    (constant importance, ``"g1"``: every look weighted by the time that
+    remains) or :math:`\phi(E) = E\,\eta^{E}` (decaying importance
+    :math:`\alpha = \eta^d`, ``"g2"``: later looks at a well-observed target
+    are worth less). It is used to *rank* paths locally, never as a score.
+
+Targets enter as parameters: per target a column of its track (K x 2, km),
+:math:`1/r^2` per (UAV, step) (the camera's footprint shrinks over high
+terrain) and the per-look weight (hazard or information weight) per (UAV,
+step). Per-target SX kernels are mapped over targets with
+:meth:`casadi.Function.map`, which keeps the expression graph small. The
+default Hessian is L-BFGS (``hessian_approximation=limited-memory``); the
+repair uses the exact (sparse) Hessian.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from trajopt_sat.scenario import Scenario
+from trajopt_sat.targets import TargetSet
+
+from .base import Status, UnknownOptionError
+
+SCALE = 1000.0  #: metres per NLP length unit
+OBJECTIVES = ("repair", "cdp", "g1", "g2")
+
+# ---------------------------------------------------------------------------
+# back ends and options
+
+#: generic nlpsol options (every plugin accepts them at the top level)
+_GENERIC = {
+    "expand", "print_time", "error_on_fail", "verbose", "verbose_init", "iteration_callback",
+    "iteration_callback_step", "iteration_callback_ignore_errors", "bound_consistency", "calc_lam_x",
+    "calc_lam_p", "calc_f", "calc_g", "calc_multipliers", "min_lam", "no_nlp_grad", "warn_initial_bounds",
+    "eval_errors_fatal", "record_time", "show_eval_warnings", "common_options", "specific_options",
+    "regularity_check", "discrete", "equality", "oracle_options", "sens_linsol", "sens_linsol_options",
+    "detect_simple_bounds", "ad_weight", "ad_weight_sp", "max_num_dir", "jit", "compiler", "jit_options",
+    "jit_name", "print_in", "print_out", "dump", "dump_in", "dump_out",
+}
+
+#: IPOPT / CasADi return_status -> canonical status
+_STATUS = {
+    "Solve_Succeeded": Status.SUCCESS,
+    "Solved_To_Acceptable_Level": Status.SUCCESS,
+    "Feasible_Point_Found": Status.SUCCESS,
+    "Search_Direction_Becomes_Too_Small": Status.SUCCESS,
+    "Maximum_Iterations_Exceeded": Status.MAX_ITERATIONS,
+    "Maximum_CpuTime_Exceeded": Status.TIME_LIMIT,
+    "Maximum_WallTime_Exceeded": Status.TIME_LIMIT,
+    "Infeasible_Problem_Detected": Status.INFEASIBLE,
+    "Restoration_Failed": Status.SOLVER_ERROR,
+    "Error_In_Step_Computation": Status.SOLVER_ERROR,
+    "Invalid_Number_Detected": Status.SOLVER_ERROR,
+    "Diverging_Iterates": Status.SOLVER_ERROR,
+    "Not_Enough_Degrees_Of_Freedom": Status.SOLVER_ERROR,
+    "Invalid_Problem_Definition": Status.SOLVER_ERROR,
+    "Invalid_Option": Status.SOLVER_ERROR,
+    "User_Requested_Stop": Status.SOLVER_ERROR,
+    # sqpmethod / other plugins
+    "Maximum_iterations_reached": Status.MAX_ITERATIONS,
+    "Search_Direction_Too_Small": Status.SUCCESS,
+    "Solve_Failed": Status.SOLVER_ERROR,
+}
+_UNIFIED = {
+    "SOLVER_RET_SUCCESS": Status.SUCCESS,
+    "SOLVER_RET_LIMITED": Status.MAX_ITERATIONS,
+    "SOLVER_RET_INFEASIBLE": Status.INFEASIBLE,
+    "SOLVER_RET_NAN": Status.SOLVER_ERROR,
+    "SOLVER_RET_EXCEPTION": Status.SOLVER_ERROR,
+    "SOLVER_RET_UNKNOWN": Status.SOLVER_ERROR,
+}
+
+
+def canonical_status(stats: Mapping[str, Any]) -> Status:
+    """Map a CasADi solver's ``stats()`` (``return_status`` etc.) to :class:`~solvers.base.Status`.
+
+    Unknown codes become ``SOLVER_ERROR`` unless the plugin reports success.
+    """
+    rs = str(stats.get("return_status", ""))
+    if rs in _STATUS:
+        return _STATUS[rs]
+    if bool(stats.get("success", False)):
+        return Status.SUCCESS
+    return _UNIFIED.get(str(stats.get("unified_return_status", "")), Status.SOLVER_ERROR)
+
+
+def check_solver(name: str) -> str:
+    """``name`` if CasADi has that NLP plugin, else ValueError naming it."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"NLP solver must be a plugin name, got {name!r}")
+    try:
+        ok = ca.has_nlpsol(name)
+    except Exception:  # pragma: no cover - casadi raises for malformed names
+        ok = False
+    if not ok:
+        known = [s for s in ("ipopt", "sqpmethod", "blocksqp", "fatrop", "feasiblesqpmethod", "bonmin")
+                 if ca.has_nlpsol(s)]
+        raise ValueError(f"unknown NLP solver {name!r}; available CasADi NLP back ends include {known}")
+    return name
+
+
+_IPOPT_CHECKED: dict[tuple, None] = {}
+
+
+def _probe_ipopt(opts: Mapping[str, Any]) -> bool:
+    """True when IPOPT accepts every option in ``opts`` (a one-variable test solve)."""
+    x = ca.SX.sym("x")
+    o = {"ipopt": dict(opts, print_level=0, sb="yes"), "print_time": False}
+    try:
+        s = ca.nlpsol("probe", "ipopt", {"x": x, "f": (x - 1) ** 2}, o)
+        s(x0=0)
+    except RuntimeError:
+        return False
+    return s.stats().get("return_status") != "Invalid_Option"
+
+
+def solver_options(solver: str, options: Mapping[str, Any] | None, *, hessian: str) -> dict:
+    """CasADi options for ``solver``: user ``options`` routed and validated.
+
+    ``options`` keys are CasADi's generic or plugin options (``max_iter`` for
+    sqpmethod, ``print_time``...) or, for IPOPT, IPOPT's own options with or
+    without the ``ipopt.`` prefix (``max_iter``, ``tol``, ``linear_solver``).
+    An option no layer knows raises :class:`~solvers.base.UnknownOptionError`
+    naming it. ``hessian``: ``"exact"`` or ``"limited-memory"``.
+    """
+    check_solver(solver)
+    user = dict(options or {})
+    plugin = set(ca.nlpsol_options(solver))
+    top: dict[str, Any] = {"print_time": False}
+    nested: dict[str, Any] = {}
+    if solver == "ipopt":
+        nested.update(print_level=0, sb="yes", hessian_approximation=hessian, constr_viol_tol=1e-7)
+        for k, v in user.items():
+            key = k[len("ipopt."):] if k.startswith("ipopt.") else k
+            if not k.startswith("ipopt.") and (k in _GENERIC or (k in plugin and k != "ipopt")):
+                top[k] = v
+            else:
+                nested[key] = v
+        ipopt_user = {k: v for k, v in nested.items()}
+        cache_key = tuple(sorted((k, repr(v)) for k, v in ipopt_user.items()))
+        if cache_key not in _IPOPT_CHECKED:
+            if not _probe_ipopt(ipopt_user):
+                bad = [k for k, v in ipopt_user.items() if not _probe_ipopt({k: v})]
+                raise UnknownOptionError(
+                    f"NLP solver 'ipopt': unknown option(s) or invalid value(s) {bad or sorted(ipopt_user)}")
+            _IPOPT_CHECKED[cache_key] = None
+        top["ipopt"] = nested
+    else:
+        if "hessian_approximation" in plugin:
+            top["hessian_approximation"] = hessian
+        if solver == "sqpmethod":
+            top.update(print_header=False, print_iteration=False, print_status=False, qpsol="qrqp",
+                       qpsol_options={"print_iter": False, "print_header": False, "error_on_fail": False},
+                       error_on_fail=False)
+        if solver in ("blocksqp",):
+            top.update(print_header=False, print_iteration=False)
+        unknown = sorted(k for k in user if k not in plugin and k not in _GENERIC)
+        if unknown:
+            raise UnknownOptionError(
+                f"NLP solver {solver!r}: unknown option(s) {unknown}; its options: {sorted(plugin)}")
+        top.update(user)
+    return top
+
+
+# ---------------------------------------------------------------------------
+# symbolic pieces
+
+
+def sinc_half(dpsi):
+    """``sin(dpsi/2)/(dpsi/2)``, safe at 0 (guarded branch; Taylor for |dpsi/2| < 1e-3)."""
+    x = 0.5 * dpsi
+    small = ca.fabs(x) < 1e-3
+    xs = ca.if_else(small, 1.0, x)
+    taylor = 1 - x * x / 6 + x ** 4 / 120
+    return ca.if_else(small, taylor, ca.sin(xs) / xs)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Index layout of the decision vector: per UAV ``[psi (K), x (K), y (K)]``, then ``n_extra``."""
+
+    U: int
+    K: int
+    n_extra: int = 0
+
+    @property
+    def n_path(self) -> int:
+        return 3 * self.U * self.K
+
+    @property
+    def n(self) -> int:
+        return self.n_path + self.n_extra
+
+    def pack(self, headings: np.ndarray, positions_m: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+        """Decision vector from headings (U, K) rad and positions (U, K, 2) m."""
+        h = np.asarray(headings, float).reshape(self.U, self.K)
+        p = np.asarray(positions_m, float).reshape(self.U, self.K, 2) / SCALE
+        w = np.stack([h, p[..., 0], p[..., 1]], axis=1).ravel()
+        e = np.zeros(self.n_extra) if extra is None else np.asarray(extra, float).ravel()
+        return np.concatenate([w, e])
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(headings (U, K) rad, positions (U, K, 2) m) from a decision vector."""
+        a = np.asarray(w, float).ravel()[: self.n_path].reshape(self.U, 3, self.K)
+        return a[:, 0].copy(), np.stack([a[:, 1], a[:, 2]], axis=-1) * SCALE
+
+
+def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, p_cap: float = 0.99) -> np.ndarray:
+    """Per-target parameter columns, shape (2K + 2UK, N).
+
+    Rows: track x (K) and y (K) in km; ``1/r^2`` (km^-2) per (UAV, step),
+    UAV-major; the per-look weight per (UAV, step): the hazard
+    ``-ln(1 - min(P_D, p_cap))`` for ``"cdp"``, the information weight
+    ``P_D * (sigma_ref/sigma)^2`` (sigma_ref = the sensor's sigma at the
+    median height above the targets) for ``"g1"``/``"g2"``. Looks the sensor
+    cannot make (UAV not above the terrain) get weight 0.
+    """
+    sensor = scenario.sensor
+    K, N = targets.n_steps, targets.n
+    U = len(scenario.vehicles)
+    pos = targets.positions.astype(float)  # (K, N, 2)
+    alt = scenario.world.altitude_at(pos.reshape(-1, 2)).reshape(K, N)
+    pd = sensor.detection_probability(targets.terrain, targets.on_road_steps)  # (K, N)
+    inv_r2 = np.empty((U, K, N))
+    wgt = np.empty((U, K, N))
+    dalts = np.stack([v.altitude - alt for v in scenario.vehicles])  # (U, K, N)
+    sig_ref = float(np.median(sensor.sigma(np.maximum(dalts, 0.0))))
+    for u in range(U):
+        dalt = dalts[u]
+        r = sensor.detection_range(dalt) / SCALE
+        ok = r > 1e-6
+        inv_r2[u] = np.where(ok, 1.0 / np.maximum(r, 1e-6) ** 2, 1e6)
+        if kind == "cdp":
+            w = -np.log1p(-np.minimum(pd, p_cap))
+        else:
+            sig = sensor.sigma(np.maximum(dalt, 0.0))
+            w = pd * (sig_ref / sig) ** 2
+        wgt[u] = np.where(ok, w, 0.0)
+    cols = np.concatenate([
+        pos[..., 0] / SCALE, pos[..., 1] / SCALE,
+        inv_r2.reshape(U * K, N), wgt.reshape(U * K, N),
+    ], axis=0)
+    return np.ascontiguousarray(cols)
+
+
+def _target_kernel(U: int, K: int, kind: str, order: int, eta: float) -> ca.Function:
+    """SX kernel for one target: positions (2, U*K) km and its column -> hazard or value."""
+    P = ca.SX.sym("P", 2, U * K)
+    c = ca.SX.sym("c", 2 * K + 2 * U * K)
+    tx, ty = c[0:K], c[K:2 * K]
+    q = c[2 * K:2 * K + U * K]
+    a = c[2 * K + U * K:]
+    txr = ca.repmat(tx, U, 1)
+    tyr = ca.repmat(ty, U, 1)
+    d2 = (P[0, :].T - txr) ** 2 + (P[1, :].T - tyr) ** 2
+    u = d2 * q
+    g = ca.exp(-math.log(2.0) * u ** order)
+    look = a * g  # (U*K,)
+    if kind == "cdp":
+        out = ca.sum1(look)
+    else:
+        e = look[0:K]
+        for j in range(1, U):
+            e = e + look[j * K:(j + 1) * K]
+        E = ca.cumsum(e)
+        if kind == "g1":
+            out = ca.sum1(E)
+        else:
+            out = ca.sum1(E * ca.exp(math.log(eta) * E))
+    return ca.Function("target_term", [P, c], [out])
+
+
+# ---------------------------------------------------------------------------
+# the model
+
+
+@dataclass
+class Solution:
+    """One solve: headings (U, K) rad, positions (U, K, 2) m (the solver's iterate, not yet re-integrated)."""
+
+    headings: np.ndarray
+    positions: np.ndarray
+    extra: np.ndarray
+    status: Status
+    return_status: str
+    iterations: int
+    solve_time: float
+    objective: float
+    max_violation: float
+
+
+@dataclass
+class TeamNLP:
+    """The NLP of one scenario's team, built once and solved many times.
+
+    scenario : its grid (K steps, dt), vehicles, region and threats are fixed
+        at build time; start states, waypoints, targets and weights are
+        parameters.
+    kind : one of :data:`OBJECTIVES`.
+    n_targets : guide targets (columns) of the surrogate objectives.
+    wp_steps : (J,) step indices of the waypoints (``"repair"``).
+    end_radius : m; add the end constraint |p_{K-1} - e_u| <= end_radius.
+    solver, options : CasADi NLP plugin and its options (see :func:`solver_options`).
+    hessian : ``"exact"`` or ``"limited-memory"`` (default: exact for repair,
+        limited-memory otherwise).
+    margin : m kept inside the region and outside threats, so that the exact
+        re-integration of the solution stays flyable.
+    footprint_order : m of the smooth footprint ``exp(-ln2 (d/r)^(2m))``.
+    eta : decay per observation of ``"g2"``.
+    smoothing : weight of the turn-rate regulariser sum((dpsi/(omega dt))^2)
+        (relative to the objective's scale).
+    parallel : ``"serial"`` or ``"thread"`` evaluation of the mapped target kernels.
+    lifted : ``"cdp"`` with one hazard variable per target (``z_n = H_n(p)`` as
+        equality constraints): keeps the exact Hessian sparse, but the
+        constraint Jacobian has N dense rows; with the default L-BFGS Hessian
+        the direct form ``sum_n w_n (1 - exp(-H_n(p)))`` (same maths, hazards
+        summed inside the per-target kernel) is far cheaper to build and run.
+    """
+
+    scenario: Scenario
+    kind: str
+    n_targets: int = 0
+    wp_steps: tuple[int, ...] = ()
+    end_radius: float | None = None
+    solver: str = "ipopt"
+    options: Mapping[str, Any] | None = None
+    hessian: str | None = None
+    margin: float = 5.0
+    footprint_order: int = 2
+    eta: float = 0.01 ** 0.1
+    smoothing: float = 1e-4
+    parallel: str = "serial"
+    lifted: bool = False
+    build_time: float = field(init=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        if self.kind not in OBJECTIVES:
+            raise ValueError(f"NLP objective must be one of {OBJECTIVES}, got {self.kind!r}")
+        check_solver(self.solver)
+        if self.hessian is None:
+            self.hessian = "exact" if self.kind == "repair" else "limited-memory"
+        if self.hessian not in ("exact", "limited-memory"):
+            raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
+        if self.kind == "repair" and not self.wp_steps:
+            raise ValueError("a repair NLP needs waypoint steps")
+        if self.kind != "repair" and self.n_targets < 1:
+            raise ValueError(f"a {self.kind!r} NLP needs at least one guide target")
+        if int(self.footprint_order) != self.footprint_order or self.footprint_order < 1:
+            raise ValueError(f"footprint_order must be a positive integer, got {self.footprint_order!r}")
+        if self.parallel not in ("serial", "thread", "openmp"):
+            raise ValueError(f"parallel must be 'serial', 'thread' or 'openmp', got {self.parallel!r}")
+        K = self.scenario.n_steps
+        steps = tuple(int(s) for s in self.wp_steps)
+        if steps and (any(b <= a for a, b in zip(steps, steps[1:])) or steps[0] < 1 or steps[-1] > K - 1):
+            raise ValueError(f"waypoint steps must increase within 1..{K - 1}, got {list(steps)}")
+        self.wp_steps = steps
+        self._opts = solver_options(self.solver, self.options, hessian=self.hessian)
+        t0 = time.perf_counter()
+        self._build()
+        self.build_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> None:
+        sc = self.scenario
+        U, K = len(sc.vehicles), sc.n_steps
+        N = self.n_targets if self.kind != "repair" else 0
+        self.layout = Layout(U, K, N if (self.kind == "cdp" and self.lifted) else 0)
+        L = self.layout
+        dt = sc.dt
+        # ---- kinematics in SX
+        w = ca.SX.sym("w", L.n_path)
+        s = ca.SX.sym("s", 3 * U)  # start x, y (km), psi per UAV
+        g_init, g_dyn, g_turn, g_thr, g_end = [], [], [], [], []
+        lb_turn, ub_turn, lb_thr = [], [], []
+        xs_all, ys_all, reg = [], [], 0
+        e_sym = ca.SX.sym("e", 2 * U) if self.end_radius is not None else None
+        m_km = self.margin / SCALE
+        for u, v in enumerate(sc.vehicles):
+            o = 3 * u * K
+            psi, x, y = w[o:o + K], w[o + K:o + 2 * K], w[o + 2 * K:o + 3 * K]
+            xs_all.append(x)
+            ys_all.append(y)
+            g_init += [x[0] - s[3 * u], y[0] - s[3 * u + 1], psi[0] - s[3 * u + 2]]
+            dpsi = psi[1:] - psi[:-1]
+            step = v.speed * dt / SCALE * sinc_half(dpsi)
+            mid = psi[:-1] + 0.5 * dpsi
+            g_dyn += [x[1:] - x[:-1] - step * ca.cos(mid), y[1:] - y[:-1] - step * ca.sin(mid)]
+            lim = v.max_turn_rate * dt
+            g_turn.append(dpsi)
+            lb_turn.append(np.full(K - 1, -lim))
+            ub_turn.append(np.full(K - 1, lim))
+            reg = reg + ca.sumsqr(dpsi / lim)
+            for th in sc.threats:
+                act = np.flatnonzero(sc.times >= th.appears_at - 1e-9)
+                if act.size == 0:
+                    continue
+                cx, cy = th.position[0] / SCALE, th.position[1] / SCALE
+                g_thr.append((x[act] - cx) ** 2 + (y[act] - cy) ** 2)
+                lb_thr.append(np.full(act.size, (th.radius / SCALE + m_km) ** 2))
+            if e_sym is not None:
+                g_end.append((x[K - 1] - e_sym[2 * u]) ** 2 + (y[K - 1] - e_sym[2 * u + 1]) ** 2)
+        kin_out = [ca.vertcat(*g_init), ca.vertcat(*g_dyn), ca.vertcat(*g_turn)]
+        kin_out.append(ca.vertcat(*g_thr) if g_thr else ca.SX(0, 1))
+        kin_in = [w, s] + ([e_sym] if e_sym is not None else [])
+        kin_out.append(ca.vertcat(*g_end) if g_end else ca.SX(0, 1))
+        kin_out.append(reg)
+        kin_out.append(ca.vertcat(ca.vertcat(*xs_all).T, ca.vertcat(*ys_all).T))  # (2, U*K)
+        kin = ca.Function("kinematics", kin_in, kin_out)
+        # ---- parameters
+        J = len(self.wp_steps)
+        rows = 2 * K + 2 * U * K
+        n_obj = 2 * U * J if self.kind == "repair" else rows * N + N + 1
+        n_end = 2 * U if self.end_radius is not None else 0
+        self._p_sizes = (3 * U, n_end, n_obj)
+        P = ca.MX.sym("p", sum(self._p_sizes))
+        X = ca.MX.sym("x", L.n)
+        ps = P[0:3 * U]
+        pe = P[3 * U:3 * U + n_end]
+        po = P[3 * U + n_end:]
+        outs = kin(X[:L.n_path], ps, *([pe] if n_end else []))
+        gi, gd, gt, gthr, gend, greg, pos = outs
+        g_parts = [gi, gd, gt, gthr, gend]
+        lbg = [np.zeros(3 * U), np.zeros(2 * U * (K - 1)), np.concatenate(lb_turn),
+               np.concatenate(lb_thr) if lb_thr else np.zeros(0),
+               np.zeros(n_end // 2) if n_end else np.zeros(0)]
+        ubg = [np.zeros(3 * U), np.zeros(2 * U * (K - 1)), np.concatenate(ub_turn),
+               np.full(sum(a.size for a in lb_thr), np.inf),
+               np.full(n_end // 2, (self.end_radius / SCALE) ** 2) if n_end else np.zeros(0)]
+        if self.kind == "repair":
+            wp = ca.reshape(po, 2, U * J)  # columns (u, j), u-major
+            cols = [u * K + k for u in range(U) for k in self.wp_steps]
+            sel = pos[:, cols]
+            f = ca.sumsqr(sel - wp) + self.smoothing * greg
+            self._value_fun = None
+        else:
+            cols = ca.reshape(po[:rows * N], rows, N)
+            weights = po[rows * N:rows * N + N]
+            scale = po[rows * N + N]
+            kern = _target_kernel(U, K, self.kind, int(self.footprint_order), self.eta)
+            mapped = kern.map(N, self.parallel, 2) if self.parallel != "serial" else kern.map(N)
+            terms = mapped(pos, cols).T  # (N, 1)
+            if self.kind == "cdp" and self.lifted:
+                z = X[L.n_path:]
+                g_parts.append(z - terms)
+                lbg.append(np.zeros(N))
+                ubg.append(np.zeros(N))
+                value = ca.dot(weights, 1 - ca.exp(-z))
+            elif self.kind == "cdp":
+                value = ca.dot(weights, 1 - ca.exp(-terms))
+            else:
+                value = ca.dot(weights, terms)
+            f = -scale * value + self.smoothing * greg
+            # surrogate of given positions (no decision variables): pos (2, U*K) km
+            Pp = ca.MX.sym("pos", 2, U * K)
+            Pc = ca.MX.sym("cols", rows, N)
+            Pw = ca.MX.sym("w", N)
+            t2 = mapped(Pp, Pc).T
+            v2 = ca.dot(Pw, 1 - ca.exp(-t2)) if self.kind == "cdp" else ca.dot(Pw, t2)
+            self._value_fun = ca.Function("surrogate", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp), t2])
+            self._terms_fun = ca.Function("terms", [X, P], [terms])
+        g = ca.vertcat(*g_parts)
+        self._lbg = np.concatenate(lbg + ([np.zeros(0)] if False else []))
+        self._ubg = np.concatenate(ubg)
+        self._g_fun = ca.Function("g", [X, P], [g])
+        xmin, xmax, ymin, ymax = sc.bounds
+        lbx = np.full(L.n, -np.inf)
+        ubx = np.full(L.n, np.inf)
+        for u in range(U):
+            o = 3 * u * K
+            lbx[o + K:o + 2 * K], ubx[o + K:o + 2 * K] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
+            lbx[o + 2 * K:o + 3 * K], ubx[o + 2 * K:o + 3 * K] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
+        if L.n_extra:
+            lbx[L.n_path:] = 0.0
+        self._lbx, self._ubx = lbx, ubx
+        try:
+            self._solver = ca.nlpsol("team_nlp", self.solver, {"x": X, "p": P, "f": f, "g": g}, self._opts)
+        except RuntimeError as exc:
+            msg = str(exc)
+            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: {msg.splitlines()[-1] if msg else msg}") from None
+
+    # ------------------------------------------------------------------ parameters
+    def params(self, starts: np.ndarray, *, waypoints: np.ndarray | None = None, columns: np.ndarray | None = None,
+               weights: np.ndarray | None = None, scale: float = 1.0, ends: np.ndarray | None = None) -> np.ndarray:
+        """Parameter vector.
+
+        starts : (U, 3) start x m, y m, heading rad; waypoints : (U, J, 2) m
+        (repair); columns : (2K + 2UK, N) from :func:`target_columns`;
+        weights : (N,) per-target weights; scale : objective multiplier;
+        ends : (U, 2) m (end constraint).
+        """
+        U = self.layout.U
+        st = np.asarray(starts, float).reshape(U, 3).copy()
+        st[:, :2] /= SCALE
+        parts = [st.ravel()]
+        if self.end_radius is not None:
+            if ends is None:
+                raise ValueError("this NLP has an end constraint: give ends (U, 2) m")
+            parts.append(np.asarray(ends, float).reshape(U * 2) / SCALE)
+        if self.kind == "repair":
+            wp = np.asarray(waypoints, float).reshape(U, len(self.wp_steps), 2) / SCALE
+            parts.append(wp.reshape(-1, 2).T.ravel(order="F"))
+        else:
+            c = np.asarray(columns, float)
+            N = self.n_targets
+            if c.shape[1] != N:
+                raise ValueError(f"this NLP was built for {N} targets, got {c.shape[1]}")
+            wts = np.ones(N) if weights is None else np.asarray(weights, float).reshape(N)
+            parts += [c.ravel(order="F"), wts, np.array([float(scale)])]
+        return np.concatenate(parts)
+
+    def surrogate(self, positions: np.ndarray, columns: np.ndarray, weights: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Surrogate values (B,) and gradients (B, U, K, 2) (per km) of positions (B, U, K, 2) m."""
+        if self._value_fun is None:
+            raise ValueError("a repair NLP has no surrogate")
+        pos = np.asarray(positions, float)
+        B, U, K = pos.shape[:3]
+        wts = np.ones(self.n_targets) if weights is None else np.asarray(weights, float)
+        vals = np.empty(B)
+        grads = np.empty((B, U, K, 2))
+        for b in range(B):
+            pk = (pos[b].reshape(U * K, 2) / SCALE).T
+            v, gr, _ = self._value_fun(pk, columns, wts)
+            vals[b] = float(v)
+            grads[b] = np.asarray(gr).T.reshape(U, K, 2)
+        return vals, grads
+
+    def hazards(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Per-target kernel values (N,) at decision vector ``w0`` (initialises the hazard variables)."""
+        return np.asarray(self._terms_fun(w0, p)).ravel()
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, w0: np.ndarray, p: np.ndarray) -> Solution:
+        """Solve from the initial decision vector ``w0`` with parameters ``p``."""
+        t0 = time.perf_counter()
+        try:
+            r = self._solver(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+            stats = self._solver.stats()
+            status = canonical_status(stats)
+            wopt = np.asarray(r["x"]).ravel()
+            fval = float(r["f"])
+        except RuntimeError as exc:  # a plugin that raises instead of reporting
+            stats = {"return_status": f"exception: {str(exc).splitlines()[-1] if str(exc) else exc}"}
+            status = Status.SOLVER_ERROR
+            wopt = np.asarray(w0, float)
+            fval = float("nan")
+        el = time.perf_counter() - t0
+        if not np.all(np.isfinite(wopt)):
+            status, wopt = Status.SOLVER_ERROR, np.asarray(w0, float)
+        gv = np.asarray(self._g_fun(wopt, p)).ravel()
+        viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg])))
+        h, pos = self.layout.unpack(wopt)
+        return Solution(h, pos, wopt[self.layout.n_path:], status, str(stats.get("return_status", "")),
+                        int(stats.get("iter_count", 0) or 0), el, fval, viol)
+
+
+def starts_of(scenario: Scenario) -> np.ndarray:
+    """(U, 3) start states (x m, y m, heading rad) of the scenario's vehicles."""
+    return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
+
+
+__all__ = ["SCALE", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
+           "solver_options", "sinc_half", "target_columns", "starts_of"]
