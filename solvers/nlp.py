@@ -492,3 +492,70 @@ class NLPRefinePlanner(Planner):
 
 __all__ = ["repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
+
+
+@register
+class MPSONLPPlanner(Planner):
+    """The modified PSO with NLP repair (``mpso``, ``repair="nlp"``), then :func:`refine` of its best particle.
+
+    Options: particles, iterations, waypoint_every (the swarm), pso_options
+    (any other option of ``mpso``, passed through and validated by it), and
+    the refinement options of ``nlp-refine`` (solver, solver_options,
+    max_iter, rounds, objective, max_guide_targets, footprint_order, margin,
+    smoothing, seed). The history is the swarm's best score per iteration
+    followed by the refined score.
+    """
+
+    name = "mpso-nlp"
+
+    @dataclass(frozen=True)
+    class Options:
+        particles: int = 32
+        iterations: int = 5
+        waypoint_every: int = 6
+        pso_options: Mapping[str, Any] | None = None
+        solver: str = "ipopt"
+        solver_options: Mapping[str, Any] | None = None
+        max_iter: int = 100
+        rounds: int = 1
+        objective: str = "auto"
+        max_guide_targets: int = 1000
+        footprint_order: int = 2
+        margin: float = 5.0
+        smoothing: float = 1e-5
+        seed: int = 0
+
+    def _validate(self, o) -> None:
+        _validate_refine_options(o)
+        if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
+            raise ValueError(f"option pso_options must be a mapping, got {type(o.pso_options).__name__}")
+        self._swarm()  # validates the swarm options (unknown ones raise naming them)
+
+    def _swarm(self) -> Planner:
+        from .base import get_planner
+
+        o = self.options
+        extra = dict(o.pso_options or {})
+        for k in ("repair", "particles", "iterations", "waypoint_every"):
+            if k in extra:
+                raise ValueError(f"option pso_options must not set {k!r}: it is set by planner {self.name!r}")
+        return get_planner("mpso", repair="nlp", particles=o.particles, iterations=o.iterations,
+                           waypoint_every=o.waypoint_every, **extra)
+
+    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
+        t0 = time.perf_counter()
+        swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress)
+        res = refine(problem, swarm.plan, _refine_settings(self.options))
+        if progress is not None:
+            progress(len(swarm.history), res.score)
+        status = res.status if res.status is not Status.NOT_IMPROVED else swarm.status
+        if res.status is Status.NOT_IMPROVED and not swarm.status.ok:
+            status = swarm.status
+        return self._finish(self.name, problem, res.plan, status, list(swarm.history) + [res.score], t0,
+                            swarm.stats.evaluations + 2, swarm.stats.iterations + res.iterations, res.message,
+                            swarm_score=swarm.score, swarm_status=swarm.status.value, refine_status=res.status.value,
+                            return_status=res.return_status, refine_time=res.solve_time, build_time=res.build_time,
+                            surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after)
+
+
+__all__ += ["MPSONLPPlanner"]
