@@ -117,6 +117,26 @@ def softening_length(scenario: Scenario) -> float:
     return float(scenario.max_detection_range())
 
 
+def typical_footprint(scenario: Scenario) -> float:
+    """Prior-weighted mean footprint radius of the team's sensor, m."""
+    d = scenario.density()
+    h = float(np.mean([v.altitude for v in scenario.vehicles]))
+    r = scenario.sensor.detection_range(h - scenario.world.altitude)
+    return float((d * r).sum())
+
+
+def covered_radius(scenario: Scenario, every: int) -> float:
+    """Distance from a waypoint within which a target counts as seen by the path, m.
+
+    A target beside the path midway between two waypoints is
+    ``sqrt(r^2 + (ell/2)^2)`` from the nearest one, with ``r`` the typical
+    footprint radius and ``ell`` the longest distance flown between waypoints.
+    """
+    ell = float(waypoint_spacing(scenario, every).max())
+    r = typical_footprint(scenario)
+    return math.hypot(r, 0.5 * ell)
+
+
 def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Fly waypoints (B, U, J, 2) m with :func:`steer_to_waypoints`.
 
@@ -152,7 +172,8 @@ def nlp_repair() -> RepairFn:
 
 
 def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
-                     *, nearest: bool = False, chunk_pairs: int = 500_000) -> np.ndarray:
+                     *, nearest: bool = False, covered_radius: float | None = None,
+                     chunk_pairs: int = 500_000) -> np.ndarray:
     """The dimensionless 1/d^2 pull ``g`` of guide targets on every waypoint.
 
     waypoints : (P, U, J, 2) m; guide_xy : (J, T, 2) m, each guide target's
@@ -164,8 +185,14 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
     With ``nearest``, each target pulls only the waypoint of each particle
     nearest to it (its weight w_t is zero for the particle's other
     waypoints), so a particle's waypoints share the targets out instead of
-    all crowding to the same dense spots. Computed in chunks of about
-    ``chunk_pairs`` (waypoint, target) pairs.
+    all crowding to the same dense spots. With ``covered_radius`` (m), a
+    target that already lies within that distance of one of the particle's
+    waypoints (at the waypoint's step) has weight 0 for that particle: only
+    targets the path does not yet see pull it, so the path spreads over
+    uncovered target mass instead of revisiting what it covers (the seed's
+    suggested "reducing the attraction to undetectable targets" and "cover
+    more area rather than revisiting", Section 5.6). Computed in chunks of
+    about ``chunk_pairs`` (waypoint, target) pairs.
     """
     x = np.asarray(waypoints, dtype=float)
     y = np.asarray(guide_xy)
@@ -194,6 +221,10 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
         w *= d2 + eps2
         np.maximum(w, tiny, out=w)
         np.reciprocal(w, out=w)
+        if covered_radius is not None:
+            c = xs.shape[0]
+            dmin = d2.reshape(c, U * J, T).min(axis=1)  # (c, T)
+            w *= (dmin > np.float32(covered_radius) ** 2)[:, None, None, :]
         if nearest:
             c = xs.shape[0]
             flat = d2.reshape(c, U * J, T)
@@ -304,7 +335,9 @@ class PSOOptions:
     inertia, w_global, w_local : w_I, w_GB, w_LB (>= 0);
     guide : add the modified term of eq. 5.5 (needs guide sets);
     attraction : ``"all"`` (every guide target pulls every waypoint, the
-        literal sum of eq. 5.5) or ``"nearest"`` (each target pulls only
+        literal sum of eq. 5.5), ``"uncovered"`` (the same sum over the
+        targets the particle's path does not yet see, see
+        :func:`attraction_field`) or ``"nearest"`` (each target pulls only
         each particle's nearest waypoint);
     w_target : weight of the attraction (dimensionless, >= 0);
     attraction_cap : the attraction step is at most this many waypoint
@@ -316,7 +349,10 @@ class PSOOptions:
     init_seed : draw the initial swarm from this seed (None: from ``rng``);
     gbest_candidates : personal bests re-scored on all score sets per
         iteration as global-best candidates;
-    time_limit : stop after this many seconds (None: no limit).
+    time_limit : stop after this many seconds (None: no limit);
+    clip_attraction : the attraction is clipped with the PSO terms to
+        ``max_velocity`` (True) or added after that clip (False; it is
+        capped by ``attraction_cap`` either way).
     """
 
     particles: int = 256
@@ -335,13 +371,25 @@ class PSOOptions:
     init_seed: int | None = None
     gbest_candidates: int = 4
     time_limit: float | None = None
+    clip_attraction: bool = True
 
 
 @dataclass(frozen=True)
 class MPSOOptions(PSOOptions):
-    """Options of the modified PSO: :class:`PSOOptions` with ``guide=True``."""
+    """Options of the modified PSO: :class:`PSOOptions` with ``guide=True``.
+
+    Defaults: the attraction counts only targets the particle's path does
+    not yet see (``attraction="uncovered"``), ``w_target = 8`` and a cap of
+    two waypoint spacings. On the lost-hiker study these beat the literal
+    sum over all targets (``attraction="all"``, ``w_target=4``,
+    ``attraction_cap=1``) at 25 iterations on every seed tried; the literal
+    form stays available.
+    """
 
     guide: bool = True
+    attraction: str = "uncovered"
+    w_target: float = 8.0
+    attraction_cap: float = 2.0
 
 
 @register
@@ -363,12 +411,14 @@ class PSOPlanner(Planner):
             raise ValueError(f"option max_velocity must be positive (waypoint spacings), got {o.max_velocity!r}")
         if o.softening is not None and not (float(o.softening) > 0 and math.isfinite(float(o.softening))):
             raise ValueError(f"option softening must be a positive length in metres, got {o.softening!r}")
-        if o.attraction not in ("all", "nearest"):
-            raise ValueError(f"option attraction must be 'all' or 'nearest', got {o.attraction!r}")
+        if o.attraction not in ("all", "nearest", "uncovered"):
+            raise ValueError(f"option attraction must be 'all', 'uncovered' or 'nearest', got {o.attraction!r}")
         if o.repair not in ("geometric", "nlp"):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
         if o.time_limit is not None and not (float(o.time_limit) > 0):
             raise ValueError(f"option time_limit must be positive (s), got {o.time_limit!r}")
+        if not isinstance(o.clip_attraction, (bool, np.bool_)):
+            raise ValueError(f"option clip_attraction must be True or False, got {o.clip_attraction!r}")
         if not isinstance(o.guide, (bool, np.bool_)):
             raise ValueError(f"option guide must be True or False, got {o.guide!r}")
 
@@ -441,6 +491,7 @@ class PSOPlanner(Planner):
 
         guide_xy = [np.asarray(gs.positions[steps], dtype=float) for gs in problem.guide_sets] if o.guide else []
         eps = softening_length(sc) if o.softening is None else float(o.softening)
+        cov = covered_radius(sc, o.waypoint_every)
         xmin, xmax, ymin, ymax = sc.bounds
         area = (xmax - xmin) * (ymax - ymin)
         vmax = o.max_velocity * spacing
@@ -453,12 +504,17 @@ class PSOPlanner(Planner):
             att = None
             if o.guide:
                 gi = int(rng.integers(len(guide_xy)))
-                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction == "nearest")
+                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction == "nearest",
+                                          covered_radius=cov if o.attraction == "uncovered" else None)
                 att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,
-                                    w_local=o.w_local, attraction=att)
+                                    w_local=o.w_local, attraction=att if o.clip_attraction else None)
             v_new = clip_velocity(v_new, vmax)
+            if att is not None and not o.clip_attraction:
+                # the attraction (already capped) is added after the clip, so a
+                # strong pull toward the global best does not dilute it
+                v_new = v_new + rng.random(p.shape[:-1] + (1,)) * att
             pos, head = repair(sc, p + v_new, steps)
             p_new = pos[:, :, steps]
             v = p_new - p

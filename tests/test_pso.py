@@ -173,3 +173,25 @@ def test_nlp_repair_hook(park_problem, monkeypatch) -> None:
     a = get_planner("pso", repair="nlp", **TINY["pso"]).plan(park_problem, rng=0)
     b = get_planner("pso", **TINY["pso"]).plan(park_problem, rng=0)
     assert calls and np.array_equal(a.plan.positions, b.plan.positions)
+
+
+def test_uncovered_attraction_ignores_targets_the_path_already_sees():
+    from solvers.pso import attraction_field
+
+    wps = np.zeros((1, 1, 3, 2))
+    wps[0, 0, :, 0] = [0.0, 1000.0, 2000.0]
+    # target A sits next to waypoint 1 (covered); target B is 10 km north of waypoint 2 (not covered)
+    guide = np.zeros((3, 2, 2))
+    guide[:, 0] = (1000.0, 200.0)
+    guide[:, 1] = (2000.0, 10_000.0)
+    full = attraction_field(wps, guide, 500.0, 1e8)
+    unc = attraction_field(wps, guide, 500.0, 1e8, covered_radius=1000.0)
+    # with every target: waypoint 1 is pulled hard toward A (north, 200 m away)
+    assert full[0, 0, 1, 1] > 10 * abs(unc[0, 0, 1, 1])
+    # without the covered target, every waypoint is pulled toward B only (north-east/north)
+    assert np.all(unc[0, 0, :, 1] > 0)
+    direction = np.arctan2(unc[0, 0, 2, 1], unc[0, 0, 2, 0])
+    assert direction == pytest.approx(np.pi / 2, abs=1e-6)
+    # a target covered by ANY waypoint of the particle pulls none of them
+    only_a = attraction_field(wps, guide[:, :1], 500.0, 1e8, covered_radius=1000.0)
+    assert np.all(only_a == 0)
