@@ -384,7 +384,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     cols = target_columns(sc, targets, kind)
     st = starts_of(sc)
     warm_score = problem.score_plan(warm_start)
-    sur0 = float(nlp.surrogate(warm_start.positions[None], cols, weights)[0][0])
+    sur0 = float(nlp.surrogate(warm_start.positions[None], cols, weights, gradient=False)[0][0])
     scale = 100.0 / max(abs(sur0), 1e-12) if kind != "cdp" else 100.0
     p = nlp.params(st, columns=cols, weights=weights, scale=scale)
     best_plan, best_score, best_sur = warm_start, warm_score, sur0
@@ -412,7 +412,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         sc_new = problem.score_plan(cand)
         if sc_new > best_score:
             best_plan, best_score = cand, sc_new
-            best_sur = float(nlp.surrogate(cand.positions[None], cols, weights)[0][0])
+            best_sur = float(nlp.surrogate(cand.positions[None], cols, weights, gradient=False)[0][0])
             status = sol.status
             cur = cand
         else:

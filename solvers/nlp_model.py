@@ -28,8 +28,9 @@ Objectives (chosen when the model is built):
     turn-rate regulariser: the flyable path nearest given waypoints.
 ``"cdp"``
     the smooth cumulative detection probability of guide targets,
-    :math:`\sum_n w_n [1 - \exp(-z_n)]` with one *hazard* variable per target,
-    :math:`z_n = \sum_{u,k} \lambda_{n,k}\, g(d_{u,k,n})`, where
+    :math:`\sum_n w_n [1 - \exp(-z_n)]` with the per-target *hazard*
+    :math:`z_n = \sum_{u,k} \lambda_{n,k}\, g(d_{u,k,n})` (summed in the
+    per-target kernel, or a variable per target with ``lifted=True``), where
     :math:`\lambda_{n,k} = -\ln(1 - \min(P_D, p_{cap}))` is the per-look
     detection hazard and
     :math:`g(d) = \exp(-\ln 2\,(d^2/r^2)^m)` a smooth footprint (1 at the
@@ -39,18 +40,27 @@ Objectives (chosen when the model is built):
     appear, so values and gradients are finite everywhere (the naive logistic
     surrogate is not).
 ``"g1"`` / ``"g2"``
-    a smooth surrogate of :math:`\sum_k \sum_n \mathrm{tr}(I_{n,k})`.
-    Each look adds information :math:`\propto P_D / \sigma^2` that persists
-    for the rest of the mission (the CV tracker's information is dominated by
-    what was gathered earlier; tr(I) = 0 before the first detection), so with
-    :math:`e_{n,k} = \sum_u (P_D \sigma_{ref}^2/\sigma^2_{u,k,n})\, g(d_{u,k,n})`
-    the expected (weighted) observations at step k and
-    :math:`E_{n,k} = \sum_{j \le k} e_{n,j}` the cumulative count, the value is
-    :math:`\sum_n w_n \sum_k \phi(E_{n,k})` with :math:`\phi(E) = E`
-    (constant importance, ``"g1"``: every look weighted by the time that
-    remains) or :math:`\phi(E) = E\,\eta^{E}` (decaying importance
-    :math:`\alpha = \eta^d`, ``"g2"``: later looks at a well-observed target
-    are worth less). It is used to *rank* paths locally, never as a score.
+    smooth surrogates of :math:`\sum_k \sum_n \alpha_{n,k}\mathrm{tr}(I_{n,k})`.
+    With :math:`e_{n,k} = \sum_u (P_D \sigma_{ref}^2/\sigma^2_{u,k,n})\, g(d_{u,k,n})`
+    the expected (information-weighted) observations of target ``n`` at step
+    ``k`` and :math:`E_{n,k} = \sum_{j \le k} e_{n,j}` their running sum, the
+    value is :math:`\sum_n w_n \sum_k \phi(E_{n,k})` with
+
+    * ``"g1"`` (constant importance): :math:`\phi(E) = 1 - e^{-E}` with the
+      looks weighted by the detection hazard :math:`\lambda` (as ``"cdp"``),
+      the probability the target is in track at step k -- tr(I) is 0 before the
+      first detection and, once a track exists, the CV filter's information
+      varies far less between paths than *when* the track starts, so the
+      expected number of steps in track (a remaining-time weighting of each
+      detection) ranks paths like G does;
+    * ``"g2"`` (decaying importance :math:`\alpha = \eta^d`):
+      :math:`\phi(E) = E\,\eta^{E}` -- each look's information persists for
+      the rest of the mission, and later looks at a well-observed target are
+      worth less.
+
+    Measured on random flyable paths, both rank paths like the evaluator's G
+    (Spearman >= 0.9; ``tests/test_nlp.py``, ``studies/solver_comparison``).
+    They are used to *rank* paths locally, never as a score.
 
 Targets enter as parameters: per target a column of its track (K x 2, km),
 :math:`1/r^2` per (UAV, step) (the camera's footprint shrinks over high
@@ -265,7 +275,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, p_cap: 
 
     Rows: track x (K) and y (K) in km; ``1/r^2`` (km^-2) per (UAV, step),
     UAV-major; the per-look weight per (UAV, step): the hazard
-    ``-ln(1 - min(P_D, p_cap))`` for ``"cdp"``, the information weight
+    ``-ln(1 - min(P_D, p_cap))`` for ``"cdp"`` and ``"g1"``, the information weight
     ``P_D * (sigma_ref/sigma)^2`` (sigma_ref = the sensor's sigma at the
     median height above the targets) for ``"g1"``/``"g2"``. Looks the sensor
     cannot make (UAV not above the terrain) get weight 0.
@@ -285,7 +295,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, p_cap: 
         r = sensor.detection_range(dalt) / SCALE
         ok = r > 1e-6
         inv_r2[u] = np.where(ok, 1.0 / np.maximum(r, 1e-6) ** 2, 1e6)
-        if kind == "cdp":
+        if kind in ("cdp", "g1"):
             w = -np.log1p(-np.minimum(pd, p_cap))
         else:
             sig = sensor.sigma(np.maximum(dalt, 0.0))
@@ -319,7 +329,7 @@ def _target_kernel(U: int, K: int, kind: str, order: int, eta: float) -> ca.Func
             e = e + look[j * K:(j + 1) * K]
         E = ca.cumsum(e)
         if kind == "g1":
-            out = ca.sum1(E)
+            out = ca.sum1(1 - ca.exp(-E))
         else:
             out = ca.sum1(E * ca.exp(math.log(eta) * E))
     return ca.Function("target_term", [P, c], [out])
@@ -511,7 +521,8 @@ class TeamNLP:
             Pw = ca.MX.sym("w", N)
             t2 = mapped(Pp, Pc).T
             v2 = ca.dot(Pw, 1 - ca.exp(-t2)) if self.kind == "cdp" else ca.dot(Pw, t2)
-            self._value_fun = ca.Function("surrogate", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp), t2])
+            self._value_fun = ca.Function("surrogate", [Pp, Pc, Pw], [v2])
+            self._grad_fun = ca.Function("surrogate_grad", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp)])
             self._terms_fun = ca.Function("terms", [X, P], [terms])
         g = ca.vertcat(*g_parts)
         self._lbg = np.concatenate(lbg + ([np.zeros(0)] if False else []))
@@ -563,21 +574,25 @@ class TeamNLP:
             parts += [c.ravel(order="F"), wts, np.array([float(scale)])]
         return np.concatenate(parts)
 
-    def surrogate(self, positions: np.ndarray, columns: np.ndarray, weights: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Surrogate values (B,) and gradients (B, U, K, 2) (per km) of positions (B, U, K, 2) m."""
+    def surrogate(self, positions: np.ndarray, columns: np.ndarray, weights: np.ndarray | None = None,
+                  *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Surrogate values (B,) and, if ``gradient``, gradients (B, U, K, 2) (per km) of positions (B, U, K, 2) m."""
         if self._value_fun is None:
             raise ValueError("a repair NLP has no surrogate")
         pos = np.asarray(positions, float)
         B, U, K = pos.shape[:3]
         wts = np.ones(self.n_targets) if weights is None else np.asarray(weights, float)
         vals = np.empty(B)
-        grads = np.empty((B, U, K, 2))
+        grads = np.empty((B, U, K, 2)) if gradient else None
+        cols = ca.DM(np.asarray(columns, float))
         for b in range(B):
             pk = (pos[b].reshape(U * K, 2) / SCALE).T
-            v, gr, _ = self._value_fun(pk, columns, wts)
+            if gradient:
+                v, gr = self._grad_fun(pk, cols, wts)
+                grads[b] = np.asarray(gr).T.reshape(U, K, 2)
+            else:
+                v = self._value_fun(pk, cols, wts)
             vals[b] = float(v)
-            grads[b] = np.asarray(gr).T.reshape(U, K, 2)
         return vals, grads
 
     def hazards(self, w0: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -1,0 +1,296 @@
+"""The CasADi NLP: repair, refine, surrogates, back ends and bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from solvers.base import PlanningProblem, Status, UnknownOptionError, get_planner
+from solvers.nlp import (RefineSettings, _model, check_start_feasible, guide_targets, objective_kind, refine,
+                         repair_plan, repair_positions)
+from solvers.nlp_model import TeamNLP, canonical_status, sinc_half, starts_of, target_columns
+from solvers.patterns import ladder_plan
+from trajopt_sat import units
+from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE
+from trajopt_sat.scenario import Threat, builtin_scenario
+from trajopt_sat.vehicles import Plan, Vehicle, check_plan, steer_to_waypoints
+
+
+@pytest.fixture(scope="module")
+def park():
+    return builtin_scenario("park").with_rate(60)  # 120 steps: small and quick
+
+
+@pytest.fixture(scope="module")
+def ch3():
+    return builtin_scenario("ch3").with_rate(60)
+
+
+def random_paths(sc, B: int, rng: np.random.Generator) -> np.ndarray:
+    """(B, U, K, 2) random flyable paths: pursuit of random waypoint clouds of random spread."""
+    U, K, J = len(sc.vehicles), sc.n_steps, 8
+    steps = np.linspace(K / J, K - 1, J).astype(int)
+    xmin, xmax, ymin, ymax = sc.bounds
+    c = rng.uniform([xmin, ymin], [xmax, ymax], size=(B, U, 1, 2))
+    s = rng.uniform(0.05, 0.5, size=(B, U, 1, 1)) * (xmax - xmin)
+    wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
+    st = starts_of(sc)
+    _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps, K,
+                              speed=np.tile([v.speed for v in sc.vehicles], B),
+                              max_turn_rate=np.tile([v.max_turn_rate for v in sc.vehicles], B),
+                              dt=sc.dt, bounds=sc.bounds)
+    return P.reshape(B, U, K, 2)
+
+
+# ---------------------------------------------------------------------------
+# symbolic pieces
+
+
+def test_sinc_is_safe_and_exact():
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    f = ca.Function("f", [x], [sinc_half(x), ca.gradient(sinc_half(x), x)])
+    for d in [0.0, 1e-12, 1e-4, 2e-3, 0.5, -1.0, math.pi, -math.pi]:
+        v, g = (float(a) for a in f(d))
+        assert math.isfinite(v) and math.isfinite(g)
+        assert v == pytest.approx(np.sinc(d / (2 * np.pi)), abs=1e-13)
+    v0, g0 = (float(a) for a in f(0.0))
+    assert v0 == 1.0 and g0 == 0.0
+
+
+def test_status_mapping():
+    assert canonical_status({"return_status": "Solve_Succeeded"}) is Status.SUCCESS
+    assert canonical_status({"return_status": "Maximum_Iterations_Exceeded"}) is Status.MAX_ITERATIONS
+    assert canonical_status({"return_status": "Infeasible_Problem_Detected"}) is Status.INFEASIBLE
+    assert canonical_status({"return_status": "Maximum_WallTime_Exceeded"}) is Status.TIME_LIMIT
+    assert canonical_status({"return_status": "Invalid_Number_Detected"}) is Status.SOLVER_ERROR
+    assert canonical_status({"return_status": "something new"}) is Status.SOLVER_ERROR
+    assert canonical_status({"return_status": "something new", "success": True}) is Status.SUCCESS
+
+
+# ---------------------------------------------------------------------------
+# repair
+
+
+def test_repair_positions_flyable_and_nearer_than_pursuit(park):
+    sc = park
+    K, U = sc.n_steps, len(sc.vehicles)
+    steps = np.arange(5, K, 5)
+    rng = np.random.default_rng(0)
+    base = random_paths(sc, 4, rng)[:, :, steps]
+    wps = base + rng.normal(0, 2000, base.shape)  # off the flyable set
+    pos, head = repair_positions(sc, wps, steps)
+    assert pos.shape == (4, U, K, 2) and head.shape == (4, U, K)
+    st = starts_of(sc)
+    speed = np.tile([v.speed for v in sc.vehicles], 4)
+    _, Pg = steer_to_waypoints(np.tile(st[:, :2], (4, 1)), np.tile(st[:, 2], 4), wps.reshape(4 * U, -1, 2), steps,
+                               K, speed=speed, max_turn_rate=np.tile([v.max_turn_rate for v in sc.vehicles], 4),
+                               dt=sc.dt, bounds=sc.bounds)
+    Pg = Pg.reshape(4, U, K, 2)
+    better = 0
+    for b in range(4):
+        plan = Plan.from_headings(sc.vehicles, head[b], sc.dt)
+        assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+        np.testing.assert_allclose(plan.positions, pos[b], atol=1e-6)
+        r_nlp = ((pos[b][:, steps] - wps[b]) ** 2).sum()
+        r_geo = ((Pg[b][:, steps] - wps[b]) ** 2).sum()
+        assert r_nlp <= r_geo * (1 + 1e-9)
+        better += r_nlp < 0.95 * r_geo
+    assert better >= 3
+
+
+def test_repair_plan_of_reachable_path_is_that_path(park):
+    sc = park
+    path = random_paths(sc, 1, np.random.default_rng(3))[0]
+    plan = repair_plan(sc, path)
+    assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert np.abs(plan.positions - path).max() < 1.0  # metres: a flyable path is its own repair
+
+
+def test_repair_avoids_threats_and_stays_in_bounds(park):
+    sc = park
+    st = starts_of(sc)
+    # a threat across the way north of the helicopters' start, waypoints straight through it
+    th = Threat((float(st[:, 0].mean()), float(st[0, 1] + 6 * units.MILE)), radius=2 * units.MILE)
+    sct = sc.with_threats([th])
+    K = sct.n_steps
+    steps = np.arange(10, K, 10)
+    wps = np.zeros((1, 2, steps.size, 2))
+    wps[..., 0] = st[:, 0][None, :, None]
+    wps[..., 1] = np.linspace(st[0, 1], sc.bounds[3] * 1.1, steps.size)[None, None, :]  # also beyond the edge
+    pos, head = repair_positions(sct, wps, steps)
+    plan = Plan.from_headings(sct.vehicles, head[0], sct.dt)
+    assert check_plan(plan, sct.vehicles, sct.bounds, tol=1e-6).ok
+    d = np.hypot(pos[0, ..., 0] - th.position[0], pos[0, ..., 1] - th.position[1])
+    assert d.min() >= th.radius
+
+
+# ---------------------------------------------------------------------------
+# bad input
+
+
+def test_threat_covering_start_is_named(park):
+    v = park.vehicles[0]
+    sc = park.with_threats([Threat(v.start, radius=1000.0)])
+    with pytest.raises(ValueError, match=r"heli1.*inside threat 0"):
+        repair_plan(sc, ladder_plan(park).positions)
+
+
+def test_start_heading_into_edge_is_named():
+    park = builtin_scenario("park")  # 10 s steps: at most 60 deg of turn per step
+    v0 = park.vehicles[0]
+    # 100 m from the west edge heading west; the turn radius is ~213 m
+    v = Vehicle(v0.name, v0.speed, v0.max_turn_rate, v0.altitude, (100.0, 30_000.0), heading=math.pi)
+    sc = park.with_vehicles([v, park.vehicles[1]])
+    with pytest.raises(ValueError, match=r"heli1.*turn radius"):
+        check_start_feasible(sc)
+    # far enough from the edge: fine
+    v_ok = Vehicle(v0.name, v0.speed, v0.max_turn_rate, v0.altitude, (3 * v0.turn_radius, 30_000.0), heading=math.pi)
+    check_start_feasible(park.with_vehicles([v_ok, park.vehicles[1]]))
+
+
+def test_unreachable_end_is_named(park):
+    far = np.array([[park.bounds[1], park.bounds[3]]] * 2)
+    with pytest.raises(ValueError, match=r"heli1.*unreachable"):
+        check_start_feasible(park.replace(duration=600.0, dt=60.0), ends=far, end_radius=100.0)
+
+
+def test_end_constraint_is_met(park):
+    sc = park
+    st = starts_of(sc)
+    ends = st[:, :2] + np.array([[-8000.0, 20000.0], [8000.0, 20000.0]])
+    nlp = TeamNLP(sc, "repair", wp_steps=(20, 40), end_radius=500.0, options={"expand": True})
+    wps = np.stack([st[:, :2] + [0, 5000.0], st[:, :2] + [0, 10000.0]], axis=1)
+    path = random_paths(sc, 1, np.random.default_rng(1))[0]
+    sol = nlp.solve(nlp.layout.pack(np.zeros((2, sc.n_steps)) + st[:, 2:3], path),
+                    nlp.params(st, waypoints=wps, ends=ends))
+    assert sol.status is Status.SUCCESS
+    assert np.all(np.hypot(*(sol.positions[:, -1] - ends).T) <= 500.0 + 1e-3)
+
+
+def test_unknown_solver_and_options_are_named(park):
+    with pytest.raises(ValueError, match="no_such_solver"):
+        TeamNLP(park, "repair", wp_steps=(10,), solver="no_such_solver")
+    with pytest.raises(UnknownOptionError, match="no_such_option"):
+        TeamNLP(park, "repair", wp_steps=(10,), options={"no_such_option": 1})
+    with pytest.raises(UnknownOptionError, match="bogus"):
+        TeamNLP(park, "repair", wp_steps=(10,), solver="sqpmethod", options={"bogus": 1})
+    with pytest.raises(ValueError, match="no_such_solver"):
+        get_planner("nlp-refine", solver="no_such_solver")
+    with pytest.raises(UnknownOptionError, match="max_iterations_typo"):
+        get_planner("nlp-refine", solver_options={"max_iterations_typo": 3})
+    with pytest.raises(UnknownOptionError, match="colour"):
+        get_planner("nlp-refine", colour="red")
+
+
+def test_bad_waypoints(park):
+    K = park.n_steps
+    with pytest.raises(ValueError, match="wp_steps"):
+        repair_positions(park, np.zeros((1, 2, 2, 2)), [5, 5])
+    with pytest.raises(ValueError, match="wp_steps"):
+        repair_positions(park, np.zeros((1, 2, 1, 2)), [K])
+    with pytest.raises(ValueError, match="NaN"):
+        repair_positions(park, np.full((1, 2, 1, 2), np.nan), [5])
+    with pytest.raises(ValueError, match="shape"):
+        repair_positions(park, np.zeros((2, 2, 2)), [5, 6])
+
+
+# ---------------------------------------------------------------------------
+# surrogates
+
+
+@pytest.mark.parametrize("name,objective", [("park", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)])
+def test_surrogate_ranks_like_the_evaluator(name, objective):
+    # the optimisation grid (120 samples/h); 100 random flyable paths, 500 guide and 500 score targets
+    sc = builtin_scenario(name).with_rate(120)
+    pr = PlanningProblem.sample(sc, n_targets=500, n_guide=1, n_score=1, objective=objective, seed=3)
+    kind = objective_kind(objective)
+    ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+    nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
+    cols = target_columns(sc, ts, kind)
+    P = random_paths(sc, 100, np.random.default_rng(5))
+    sur, _ = nlp.surrogate(P, cols, w, gradient=False)
+    _, grad = nlp.surrogate(P[:5], cols, w)
+    assert np.all(np.isfinite(sur)) and np.all(np.isfinite(grad))
+    rho = spearmanr(sur, pr.score_positions(P))[0]
+    assert rho >= 0.9, f"{name} {kind}: Spearman {rho:.3f}"
+
+
+def test_gradients_finite_at_degenerate_points(park):
+    """Paths exactly on targets, far from all targets, straight (dpsi = 0): finite gradients."""
+    sc = park
+    pr = PlanningProblem.sample(sc, n_targets=50, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=1)
+    ts, w = guide_targets(pr, 100, np.random.default_rng(0))
+    for kind in ("cdp", "g1", "g2"):
+        nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
+        cols = target_columns(sc, ts, kind)
+        on = np.broadcast_to(ts.positions[:, :2].transpose(1, 0, 2).astype(float), (2, sc.n_steps, 2))[None]
+        far = np.full((1, 2, sc.n_steps, 2), -1e6)
+        vals, grads = nlp.surrogate(np.concatenate([on, far]), cols, w)
+        assert np.all(np.isfinite(vals)) and np.all(np.isfinite(grads))
+        assert vals[0] > vals[1]
+
+
+# ---------------------------------------------------------------------------
+# refine
+
+
+@pytest.mark.parametrize("objective", [CDP_OBJECTIVE, G2_OBJECTIVE])
+def test_refine_never_below_warm_start_and_mostly_improves(park, objective):
+    sc = park
+    improved = 0
+    runs = 3
+    for seed in range(runs):
+        pr = PlanningProblem.sample(sc, n_targets=300, n_guide=1, n_score=1, objective=objective, seed=seed)
+        warm = ladder_plan(sc, use_prior=bool(seed % 2))
+        res = refine(pr, warm, RefineSettings(max_iter=25))
+        assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+        assert res.score >= res.warm_score
+        assert res.score == pytest.approx(pr.score_plan(res.plan))
+        if res.status is Status.NOT_IMPROVED:
+            assert res.plan is warm
+        improved += res.improved
+    assert improved >= 2
+
+
+def test_refine_falls_back_to_warm_start(park):
+    """A one-iteration solve with a tiny footprint order still returns a plan no worse than the warm start."""
+    pr = PlanningProblem.sample(park, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=7)
+    warm = ladder_plan(park)
+    res = refine(pr, warm, RefineSettings(max_iter=1, solver_options={"mu_init": 1e3}))
+    assert res.score >= res.warm_score
+    assert (res.status is Status.NOT_IMPROVED) == (res.plan is warm)
+
+
+def test_refine_rejects_unflyable_warm_start(park):
+    pr = PlanningProblem.sample(park, n_targets=50, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=7)
+    warm = ladder_plan(park)
+    bad = Plan.from_headings(park.vehicles, warm.headings * 0 + np.arange(park.n_steps) * 3.0, park.dt)
+    with pytest.raises(ValueError, match="not flyable"):
+        refine(pr, bad)
+
+
+def test_planners_under_the_contract(park):
+    pr = PlanningProblem.sample(park, n_targets=200, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    r = get_planner("nlp-refine", max_iter=15).plan(pr)
+    assert check_plan(r.plan, park.vehicles, park.bounds, tol=1e-6).ok
+    assert r.score == pytest.approx(pr.score_plan(r.plan))
+    assert r.score >= pr.score_plan(ladder_plan(park))
+    assert r.stats.planner == "nlp-refine" and isinstance(r.status, Status)
+    r2 = get_planner("mpso-nlp", particles=4, iterations=1, max_iter=10).plan(pr, rng=1)
+    assert check_plan(r2.plan, park.vehicles, park.bounds, tol=1e-6).ok
+    assert r2.score >= r2.stats.extra["swarm_score"]
+    assert r2.history[-1] == pytest.approx(r2.score)
+
+
+def test_sqpmethod_backend_selectable(park):
+    pr = PlanningProblem.sample(park, n_targets=60, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
+    warm = ladder_plan(park)
+    res = refine(pr, warm, RefineSettings(solver="sqpmethod", max_iter=3, max_guide_targets=60))
+    assert isinstance(res.status, Status)
+    assert res.score >= res.warm_score
+    assert check_plan(res.plan, park.vehicles, park.bounds, tol=1e-6).ok
