@@ -337,7 +337,8 @@ class PSOOptions:
     attraction : ``"all"`` (every guide target pulls every waypoint, the
         literal sum of eq. 5.5), ``"uncovered"`` (the same sum over the
         targets the particle's path does not yet see, see
-        :func:`attraction_field`) or ``"nearest"`` (each target pulls only
+        :func:`attraction_field`), ``"uncovered-nearest"`` (both rules) or
+        ``"nearest"`` (each target pulls only
         each particle's nearest waypoint);
     w_target : weight of the attraction (dimensionless, >= 0);
     attraction_cap : the attraction step is at most this many waypoint
@@ -411,7 +412,7 @@ class PSOPlanner(Planner):
             raise ValueError(f"option max_velocity must be positive (waypoint spacings), got {o.max_velocity!r}")
         if o.softening is not None and not (float(o.softening) > 0 and math.isfinite(float(o.softening))):
             raise ValueError(f"option softening must be a positive length in metres, got {o.softening!r}")
-        if o.attraction not in ("all", "nearest", "uncovered"):
+        if o.attraction not in ("all", "nearest", "uncovered", "uncovered-nearest"):
             raise ValueError(f"option attraction must be 'all', 'uncovered' or 'nearest', got {o.attraction!r}")
         if o.repair not in ("geometric", "nlp"):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
@@ -504,8 +505,8 @@ class PSOPlanner(Planner):
             att = None
             if o.guide:
                 gi = int(rng.integers(len(guide_xy)))
-                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction == "nearest",
-                                          covered_radius=cov if o.attraction == "uncovered" else None)
+                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
+                                          covered_radius=cov if o.attraction.startswith("uncovered") else None)
                 att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,
