@@ -31,20 +31,29 @@ class CliError(Exception):
     pass
 
 
-def _progress(label: str, total: int):
-    """A plain-text progress bar on stderr (a callable ``cb(i, best)``)."""
+def _progress(label: str, total: int | None):
+    """A plain-text progress bar on stderr (a callable ``cb(i, best)``).
+
+    With ``total`` None (a planner without an iteration count) it shows the
+    number of steps reported so far instead of a bar.
+    """
     start = time.perf_counter()
     tty = sys.stderr.isatty()
 
     def cb(i: int, best: float) -> None:
-        frac = min(1.0, i / max(total, 1))
-        bar = "#" * int(30 * frac)
-        msg = f"{label} [{bar:<30}] {i}/{total} best={best:.5g} {time.perf_counter() - start:.1f}s"
+        el = time.perf_counter() - start
+        if total:
+            frac = min(1.0, i / total)
+            msg = f"{label} [{'#' * int(30 * frac):<30}] {i}/{total} best={best:.5g} {el:.1f}s"
+            last = i >= total
+            due = last or i % max(1, total // 10) == 0
+        else:
+            msg = f"{label} step {i} best={best:.5g} {el:.1f}s"
+            last = False
+            due = i % 10 == 0
         if tty:
-            sys.stderr.write("\r" + msg)
-            if i >= total:
-                sys.stderr.write("\n")
-        elif i >= total or i % max(1, total // 10) == 0:
+            sys.stderr.write("\r" + msg + ("\n" if last else ""))
+        elif due:
             sys.stderr.write(msg + "\n")
         sys.stderr.flush()
 
@@ -131,7 +140,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
         obj = CDP_OBJECTIVE
     problem = PlanningProblem.sample(coarse, n_targets=n_targets, objective=obj, seed=seed)
     planner = get_planner(planner_name, **options)
-    total = int(options.get("iterations", getattr(planner.options, "iterations", 1)) or 1)
+    total = options.get("iterations", getattr(planner.options, "iterations", None))
     cb = None if quiet else _progress(planner_name, total)
     res = planner.plan(problem, rng=seed, progress=cb)
     plan = res.plan
