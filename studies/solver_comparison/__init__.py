@@ -1,0 +1,1 @@
+"""Solver comparison: patterns, PSO, modified PSO, NLP refinement, against the CDP bound."""

@@ -1,0 +1,283 @@
+"""Solver comparison on the lost-hiker park and the Chapter 3 scenario.
+
+Planners ``ladder``, ``trail`` (the park's hand-made trail path, when
+registered), ``pso``, ``mpso``, ``mpso-nlp`` and ``nlp-refine`` (from a
+ladder) at several budgets and seeds. Every planner works on the 120
+samples/h grid with the seed's scheme (three guide and three score sets of
+500 targets, :meth:`PlanningProblem.sample`); every plan is then upsampled
+exactly to 360 samples/h and scored by the evaluator
+(:func:`trajopt_sat.evaluation.evaluate`) on a large evaluation sample drawn
+with its own seed and never used in planning. The park's objective is CDP,
+the Chapter 3 scenario's G (constant importance); CDP is reported for both,
+with the fraction of the definite-range search bound
+(:func:`solvers.bounds.cdp_upper_bound`) for the same flight length.
+
+Outputs in ``--out DIR``: ``rows/<key>.json`` (one per planner x budget x
+seed, written as it finishes; a rerun skips finished rows), ``plans/<key>.json``
+(every plan, :meth:`Plan.save`), ``results.json`` (all rows),
+``bound.json``, ``surrogate.json`` (Spearman rank correlation of the NLP
+surrogates with the evaluator over random flyable paths), ``table.txt`` and
+figures ``score_vs_time_<scenario>.png`` and ``paths_<scenario>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from solvers.base import PlanningProblem, available_planners, get_planner
+from solvers.bounds import cdp_upper_bound
+from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
+from trajopt_sat.scenario import Scenario, builtin_scenario
+from trajopt_sat.vehicles import Plan, read_plan, resample_plan, steer_to_waypoints
+
+OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Study settings.
+
+    scenarios : built-in scenario names; seeds : planning seeds;
+    n_targets : targets per guide/score set; n_eval : evaluation targets;
+    budgets : planner -> list of (label, options); plan_rate, eval_rate :
+    samples per hour; surrogate_paths : random paths for the rank check.
+    """
+
+    scenarios: tuple[str, ...] = ("park", "ch3")
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    n_targets: int = 500
+    n_eval: int = 20_000
+    plan_rate: float = 120.0
+    eval_rate: float = 360.0
+    surrogate_paths: int = 200
+    budgets: dict = field(default_factory=lambda: {
+        "ladder": [("-", {})],
+        "trail": [("-", {})],
+        "pso": [("32x5", {"particles": 32, "iterations": 5}), ("128x20", {"particles": 128, "iterations": 20})],
+        "mpso": [("32x5", {"particles": 32, "iterations": 5}), ("128x20", {"particles": 128, "iterations": 20})],
+        "mpso-nlp": [("16x3+100", {"particles": 16, "iterations": 3, "max_iter": 100}),
+                     ("32x5+200", {"particles": 32, "iterations": 5, "max_iter": 200})],
+        "nlp-refine": [("100", {"max_iter": 100}), ("300", {"max_iter": 300})],
+    })
+
+
+def quick_config() -> Config:
+    return Config(scenarios=("park",), seeds=(0, 1), n_targets=200, n_eval=2000, surrogate_paths=100, budgets={
+        "ladder": [("-", {})],
+        "trail": [("-", {})],
+        "pso": [("6x2", {"particles": 6, "iterations": 2})],
+        "mpso": [("6x2", {"particles": 6, "iterations": 2})],
+        "mpso-nlp": [("3x1+10", {"particles": 3, "iterations": 1, "max_iter": 10, "max_guide_targets": 200})],
+        "nlp-refine": [("20", {"max_iter": 20, "max_guide_targets": 200})],
+    })
+
+
+def _key(scenario: str, planner: str, budget: str, seed: int) -> str:
+    return f"{scenario}__{planner}__{budget.replace('+', 'p')}__s{seed}"
+
+
+def _problem(sc: Scenario, cfg: Config, seed: int) -> PlanningProblem:
+    return PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=3, n_score=3,
+                                  objective=OBJECTIVES[sc.name], seed=seed)
+
+
+def _eval_targets(sc_eval: Scenario, cfg: Config, seed: int):
+    return sc_eval.sample_targets(cfg.n_eval, np.random.default_rng(10_000 + seed), id_offset=50_000_000)
+
+
+def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Config, out: Path,
+            cache: dict) -> dict:
+    """Plan, save the plan, score it on the evaluation sample; return the row."""
+    sc = cache.setdefault(("sc", name), builtin_scenario(name).with_rate(cfg.plan_rate))
+    sc_eval = cache.setdefault(("sce", name), builtin_scenario(name).with_rate(cfg.eval_rate))
+    pr = cache.get(("pr", name, seed)) or cache.setdefault(("pr", name, seed), _problem(sc, cfg, seed))
+    ev_t = cache.get(("ev", name, seed)) or cache.setdefault(("ev", name, seed), _eval_targets(sc_eval, cfg, seed))
+    t0 = time.perf_counter()
+    res = get_planner(planner, **opts).plan(pr, rng=seed)
+    wall = time.perf_counter() - t0
+    factor = int(round(cfg.eval_rate / cfg.plan_rate))
+    plan_eval = resample_plan(res.plan, sc.vehicles, factor) if factor > 1 else res.plan
+    key = _key(name, planner, budget, seed)
+    (out / "plans").mkdir(parents=True, exist_ok=True)
+    res.plan.save(out / "plans" / f"{key}.json", sc.length_unit)
+    obj = OBJECTIVES[name]
+    ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
+    bound = cache[("bound", name)]
+    return {
+        "key": key, "scenario": name, "planner": planner, "budget": budget, "seed": seed,
+        "objective": obj.metric if obj.metric == "CDP" else f"G({obj.importance})",
+        "score": ev.score, "cdp": ev.cdp, "cdp_se": ev.se.get("cdp"), "G1": ev.G1, "G2": ev.G2,
+        "fraction_of_bound": ev.cdp / bound, "planner_score": res.score, "wall_time": wall,
+        "status": res.status.value, "iterations": res.stats.iterations, "plan_file": f"plans/{key}.json",
+        "extra": {k: v for k, v in res.stats.extra.items() if isinstance(v, (int, float, str, bool))},
+    }
+
+
+def surrogate_check(cfg: Config) -> dict:
+    """Spearman rank correlation of each NLP surrogate with the evaluator over random flyable paths."""
+    from scipy.stats import spearmanr
+
+    from solvers.nlp import guide_targets, objective_kind
+    from solvers.nlp_model import TeamNLP, starts_of, target_columns
+
+    out = {}
+    cases = [("park", CDP_OBJECTIVE), ("ch3", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)]
+    for name, obj in cases:
+        if name not in cfg.scenarios:
+            continue
+        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        pr = PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=1, n_score=1, objective=obj, seed=99)
+        kind = objective_kind(obj)
+        ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+        nlp = TeamNLP(sc, kind, n_targets=ts.n, options={"max_iter": 1})
+        cols = target_columns(sc, ts, kind)
+        rng = np.random.default_rng(5)
+        B, U, K, J = cfg.surrogate_paths, len(sc.vehicles), sc.n_steps, 8
+        steps = np.linspace(K / J, K - 1, J).astype(int)
+        xmin, xmax, ymin, ymax = sc.bounds
+        c = rng.uniform([xmin, ymin], [xmax, ymax], size=(B, U, 1, 2))
+        s = rng.uniform(0.05, 0.5, size=(B, U, 1, 1)) * (xmax - xmin)
+        wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
+        st = starts_of(sc)
+        _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps,
+                                  K, speed=np.tile([v.speed for v in sc.vehicles], B),
+                                  max_turn_rate=np.tile([v.max_turn_rate for v in sc.vehicles], B), dt=sc.dt,
+                                  bounds=sc.bounds)
+        P = P.reshape(B, U, K, 2)
+        sur, _ = nlp.surrogate(P, cols, w, gradient=False)
+        score = pr.score_positions(P)
+        label = f"{name}:{kind}"
+        out[label] = {"spearman": float(spearmanr(sur, score)[0]), "paths": B, "guide_targets": ts.n,
+                      "score_targets": pr.score_sets[0].n}
+    return out
+
+
+def _table(rows: list[dict]) -> str:
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["scenario"], r["planner"], r["budget"]), []).append(r)
+    head = f"{'scenario':8} {'planner':12} {'budget':10} {'n':>2} {'score':>12} {'CDP %':>13} {'of bound':>9} " \
+           f"{'wall s':>8}  status"
+    lines = [head, "-" * len(head)]
+    for (s, p, b), rs in sorted(groups.items()):
+        sc = np.array([r["score"] for r in rs])
+        cdp = np.array([r["cdp"] for r in rs])
+        fr = np.mean([r["fraction_of_bound"] for r in rs])
+        wt = np.mean([r["wall_time"] for r in rs])
+        st = ",".join(sorted({r["status"] for r in rs}))
+        sd = cdp.std(ddof=1) if cdp.size > 1 else float("nan")
+        lines.append(f"{s:8} {p:12} {b:10} {len(rs):>2} {sc.mean():>12.5g} {100 * cdp.mean():>6.1f} ± {100 * sd:<4.1f} "
+                     f"{100 * fr:>8.1f}% {wt:>8.1f}  {st}")
+    return "\n".join(lines)
+
+
+def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trajopt_sat.plotting import plot_world
+
+    for name in cfg.scenarios:
+        rs = [r for r in rows if r["scenario"] == name]
+        if not rs:
+            continue
+        fig, ax = plt.subplots(figsize=(7, 5))
+        for p in sorted({r["planner"] for r in rs}):
+            pr = [r for r in rs if r["planner"] == p]
+            ax.scatter([max(r["wall_time"], 1e-3) for r in pr], [r["score"] for r in pr], label=p, s=18)
+        ax.set_xscale("log")
+        ax.set_xlabel("wall time, s")
+        ax.set_ylabel("CDP" if OBJECTIVES[name].metric == "CDP" else "G (evaluation sample)")
+        ax.set_title(f"{name}: evaluator score vs planning time")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / f"score_vs_time_{name}.png", dpi=110)
+        plt.close(fig)
+        seed = min(r["seed"] for r in rs)
+        best: dict[str, dict] = {}
+        for r in rs:
+            if r["seed"] == seed and (r["planner"] not in best or r["score"] > best[r["planner"]]["score"]):
+                best[r["planner"]] = r
+        n = len(best)
+        cols = min(3, n)
+        fig, axes = plt.subplots(int(math.ceil(n / cols)), cols, figsize=(4.2 * cols, 4.2 * math.ceil(n / cols)),
+                                 squeeze=False)
+        sc = builtin_scenario(name)
+        for ax, (p, r) in zip(axes.ravel(), sorted(best.items())):
+            plan = read_plan(out / r["plan_file"])
+            plot_world(sc.world, ax, paths=[pp.positions for pp in plan.paths],
+                       title=f"{p} {r['budget']}: CDP {100 * r['cdp']:.1f} %")
+        for ax in axes.ravel()[n:]:
+            ax.axis("off")
+        fig.tight_layout()
+        fig.savefig(out / f"paths_{name}.png", dpi=90)
+        plt.close(fig)
+
+
+def run(cfg: Config, out: Path, *, log=print) -> list[dict]:
+    """Run every missing row, then write results.json, bound.json, table and figures; return the rows."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rows").mkdir(exist_ok=True)
+    cache: dict = {}
+    bounds = {}
+    for name in cfg.scenarios:
+        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        entry = {}
+        for det in ("definite", "exponential"):
+            for method, solver in (("closed_form", "CLARABEL"), ("cvxpy", "CLARABEL"), ("cvxpy", "SCS")):
+                r = cdp_upper_bound(sc, method=method, solver=solver, detection=det)
+                entry[f"{det}:{r.solver}"] = r.to_dict()
+        cache[("bound", name)] = entry["definite:closed_form"]["value"]
+        bounds[name] = entry
+    (out / "bound.json").write_text(json.dumps(bounds, indent=1))
+    registered = set(available_planners())
+    for name in cfg.scenarios:
+        for planner, budgets in cfg.budgets.items():
+            if planner not in registered or (planner == "trail" and name != "park"):
+                continue
+            for budget, opts in budgets:
+                for seed in cfg.seeds:
+                    key = _key(name, planner, budget, seed)
+                    f = out / "rows" / f"{key}.json"
+                    if f.exists():
+                        continue
+                    row = run_row(name, planner, budget, opts, seed, cfg, out, cache)
+                    tmp = f.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(row))
+                    tmp.replace(f)
+                    log(f"{key}: score {row['score']:.5g} CDP {100 * row['cdp']:.1f} % "
+                        f"({100 * row['fraction_of_bound']:.1f} % of bound) {row['wall_time']:.1f} s {row['status']}")
+    rows = [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
+    rows = [r for r in rows if r["scenario"] in cfg.scenarios]
+    if not (out / "surrogate.json").exists():
+        (out / "surrogate.json").write_text(json.dumps(surrogate_check(cfg), indent=1))
+    (out / "results.json").write_text(json.dumps({"rows": rows, "config": {
+        "scenarios": cfg.scenarios, "seeds": cfg.seeds, "n_targets": cfg.n_targets, "n_eval": cfg.n_eval,
+        "plan_rate": cfg.plan_rate, "eval_rate": cfg.eval_rate,
+        "budgets": {k: [b for b, _ in v] for k, v in cfg.budgets.items()}}}, indent=1))
+    table = _table(rows)
+    (out / "table.txt").write_text(table + "\n")
+    log(table)
+    _plots(rows, out, cfg)
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m studies.solver_comparison", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny budgets, the park only, two seeds")
+    ap.add_argument("--out", default="results/solver_comparison", help="output directory (resumable)")
+    a = ap.parse_args(argv)
+    run(quick_config() if a.quick else Config(), Path(a.out))
+    return 0
