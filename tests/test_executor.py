@@ -199,7 +199,7 @@ def test_dask_local_cluster_matches_local_executor(tmp_path):
 
 
 def _study_cmd(out: Path, workers: int) -> list[str]:
-    return [sys.executable, "-m", "studies.ch3_table34", "--quick", "--no-figures", "--out", str(out),
+    return [sys.executable, "-m", "studies.ch3_table34", "--quick", "--no-figures", "--no-nlp", "--out", str(out),
             "--workers", str(workers)]
 
 

@@ -20,7 +20,7 @@ COLUMNS = ("G1", "G2", "detections", "observations", "obs_per_target")
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("ch3_table34")
-    code = study.main(["--quick", "--out", str(out), "--workers", "1"])
+    code = study.main(["--quick", "--out", str(out), "--workers", "2"])
     return code, out, json.loads((out / "results.json").read_text())
 
 
@@ -71,10 +71,13 @@ def test_rows_keys_and_columns(quick):
     assert "g1_ratio_best_vs_ladder_prior" in res["checks"]
 
 
-def test_threat_aware_plan_never_enters_a_kill_radius(quick):
+@pytest.mark.parametrize("key", ["mpso-threats", f"{study.QUICK.nlp_planner}-threats"])
+def test_threat_aware_plan_never_enters_a_kill_radius(quick, key):
     _, out, res = quick
+    if key not in {r["key"] for r in res["rows"]}:
+        pytest.skip(f"{key} was not run (planner not registered)")
     sc = builtin_scenario("ch3-threats")
-    plan = read_plan(out / "plans" / "mpso-threats.json")
+    plan = read_plan(out / "plans" / f"{key}.json")
     assert check_plan(plan, sc.vehicles, sc.bounds).ok
     fine = resample_plan(plan, sc.vehicles, 20)  # exact arcs every 0.5 s
     pos = fine.positions
@@ -84,9 +87,9 @@ def test_threat_aware_plan_never_enters_a_kill_radius(quick):
         assert d.min() > th.radius
     ks, cost = kill_steps(plan.positions[None], sc, plan.times)
     assert (ks == plan.times.size).all() and cost.sum() == 0
-    row = {r["key"]: r for r in res["rows"]}["mpso-threats"]
+    row = {r["key"]: r for r in res["rows"]}[key]
     assert row["uavs_lost"] == 0 and row["threat_clearance"]["min_margin_m"] > 0
-    assert res["checks"]["mpso-threats: no UAV enters a kill radius"]["holds"]
+    assert res["checks"][f"{key}: no UAV enters a kill radius"]["holds"]
 
 
 def test_ladder_with_prior_beats_ladder_without(quick):

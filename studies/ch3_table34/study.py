@@ -104,6 +104,9 @@ class StudyConfig:
     threat_margin : m added to each kill radius while optimising the
         threat-aware set; threat_cost_opt : G_m while optimising it;
     nlp_planner : name of the NLP-refined planner (skipped when absent);
+        nlp_options : its options as ``(name, value)`` pairs (default: the
+        planner's own defaults -- its NLP repair per particle makes the PSO
+        swarm above far too slow); nlp_restarts : its runs per path set;
     seed : the study seed.
     """
 
@@ -122,10 +125,12 @@ class StudyConfig:
     threat_margin: float = 250.0
     threat_cost_opt: float = 1e12
     nlp_planner: str = "mpso-nlp"
+    nlp_options: tuple = ()
+    nlp_restarts: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("particles", "restarts", "plan_targets", "n_guide", "n_score", "eval_chunks",
+        for name in ("particles", "restarts", "nlp_restarts", "plan_targets", "n_guide", "n_score", "eval_chunks",
                      "runs_per_chunk", "targets_per_run"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -151,7 +156,7 @@ class StudyConfig:
 
 FULL = StudyConfig()
 QUICK = StudyConfig(particles=24, iterations=4, restarts=1, plan_targets=120, eval_chunks=4, runs_per_chunk=5,
-                    targets_per_run=250)
+                    targets_per_run=250, nlp_options=(("particles", 4), ("iterations", 1), ("max_iter", 10)))
 
 
 @dataclass(frozen=True)
@@ -436,12 +441,21 @@ def must_show(rows: dict[str, dict], nlp: str) -> dict:
 
 
 def _planner_options(planner: str, cfg: StudyConfig) -> dict:
-    """Particle/iteration options for ``planner`` (only those its Options declare)."""
+    """Options for ``planner``: ``cfg.nlp_options`` for the NLP planner, else the swarm size (if declared)."""
     from solvers.base import get_planner
 
+    if planner == cfg.nlp_planner:
+        return dict(cfg.nlp_options)
     known = {f.name for f in fields(get_planner(planner).options)}
     opts = {"particles": cfg.particles, "iterations": cfg.iterations}
     return {k: v for k, v in opts.items() if k in known}
+
+
+def n_restarts(ps: PathSet, cfg: StudyConfig) -> int:
+    """Planner runs of a path set (ladders: one)."""
+    if ps.kind == "ladder":
+        return 1
+    return cfg.nlp_restarts if ps.planner == cfg.nlp_planner else cfg.restarts
 
 
 def build_plan_tasks(sets: Sequence[PathSet], cfg: StudyConfig) -> list[Task]:
@@ -454,7 +468,7 @@ def build_plan_tasks(sets: Sequence[PathSet], cfg: StudyConfig) -> list[Task]:
                 threat_margin=0.0, threat_cost_opt=0.0, rate=cfg.eval_rate, duration_h=cfg.duration_h,
                 n_targets=0, n_guide=0, n_score=0, problem_seed=0, planner_seed=0)))
             continue
-        for r in range(cfg.restarts):
+        for r in range(n_restarts(ps, cfg)):
             key = f"plan/{ps.key}/r{r}"
             tasks.append(Task(key, plan_task, dict(
                 planner=ps.planner, options=_planner_options(ps.planner, cfg), scenario=ps.scenario,
@@ -468,7 +482,7 @@ def build_plan_tasks(sets: Sequence[PathSet], cfg: StudyConfig) -> list[Task]:
 
 def select_plan(ps: PathSet, results: dict[str, dict], cfg: StudyConfig) -> tuple[Plan, dict]:
     """The path set's plan on the evaluation grid: the best restart (planning score), upsampled."""
-    runs = [results[f"plan/{ps.key}/r{r}"] for r in range(1 if ps.kind == "ladder" else cfg.restarts)]
+    runs = [results[f"plan/{ps.key}/r{r}"] for r in range(n_restarts(ps, cfg))]
     best_i = 0
     if ps.kind == "optimised":
         best_i = int(np.argmax([r["planning_score"] for r in runs]))
@@ -530,7 +544,8 @@ def format_table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, figures: bool = True) -> dict:
+def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, figures: bool = True,
+              nlp: bool = True) -> dict:
     """Run (or resume) the study into ``out``; returns the results dict also written to ``out/results.json``."""
     from solvers.base import available_planners
 
@@ -540,7 +555,9 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, f
     available = available_planners()
     sets, missing = [], []
     for ps in path_sets(cfg.nlp_planner):
-        if ps.planner in available or ps.kind == "ladder":
+        if ps.planner == cfg.nlp_planner and not nlp:
+            missing.append({"path_set": ps.key, "planner": ps.planner, "reason": "skipped (--no-nlp)"})
+        elif ps.planner in available or ps.kind == "ladder":
             sets.append(ps)
         else:
             missing.append({"path_set": ps.key, "planner": ps.planner,
@@ -638,6 +655,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--iterations", type=int, default=None, help="override the optimiser iterations")
     p.add_argument("--restarts", type=int, default=None, help="override the optimiser runs per path set")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-nlp", action="store_true", help="skip the NLP-refined path sets")
     return p.parse_args(argv)
 
 
@@ -656,7 +674,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = config_from_args(args)
     t0 = time.perf_counter()
     with make_executor(args.scheduler, args.workers) as ex:
-        results = run_study(cfg, args.out, ex, quick=args.quick, figures=not args.no_figures)
+        results = run_study(cfg, args.out, ex, quick=args.quick, figures=not args.no_figures, nlp=not args.no_nlp)
     rows = {r["key"]: r for r in results["rows"]}
     print(format_table(rows))
     for name, c in results["checks"].items():
