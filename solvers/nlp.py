@@ -348,7 +348,6 @@ class RefineResult:
 
 
 def _solver_opts(settings: RefineSettings) -> dict:
-    from .nlp_model import solver_options  # noqa: F401 (validation happens in TeamNLP)
     import casadi as ca
 
     opts = dict(settings.solver_options or {})
@@ -375,12 +374,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     kind = objective_kind(problem.objective) if s.objective == "auto" else s.objective
     rng = np.random.default_rng(s.seed)
     targets, weights = guide_targets(problem, s.max_guide_targets, rng)
-    t_build = time.perf_counter()
     n_before = len(_MODELS.get(sc, {}))
     nlp = _model(sc, kind=kind, n_targets=targets.n, solver=s.solver, options=_solver_opts(s),
                  footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
     build_time = nlp.build_time if len(_MODELS.get(sc, {})) > n_before else 0.0
-    _ = t_build
     cols = target_columns(sc, targets, kind)
     st = starts_of(sc)
     warm_score = problem.score_plan(warm_start)

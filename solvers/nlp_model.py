@@ -525,7 +525,7 @@ class TeamNLP:
             self._grad_fun = ca.Function("surrogate_grad", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp)])
             self._terms_fun = ca.Function("terms", [X, P], [terms])
         g = ca.vertcat(*g_parts)
-        self._lbg = np.concatenate(lbg + ([np.zeros(0)] if False else []))
+        self._lbg = np.concatenate(lbg)
         self._ubg = np.concatenate(ubg)
         self._g_fun = ca.Function("g", [X, P], [g])
         xmin, xmax, ymin, ymax = sc.bounds
