@@ -217,3 +217,25 @@ def test_property_adding_any_look_never_lowers_g_in_the_scenario_regime(seed, k_
     extra_w = 1 / rng.uniform(5, 20) ** 2
     more = g(np.append(ks, k_new), np.append(ws, extra_w))
     assert more >= base * (1 - 1e-12)
+
+
+def test_many_plan_search_equals_single_plan_search(small):
+    """Batches of >= 8 plans take the sorted (ragged) candidate search; it must find the same looks."""
+    from trajopt_sat.vehicles import steer_to_waypoints
+
+    sc, ts, plan = small
+    rng = np.random.default_rng(3)
+    B, U, K = 10, 2, sc.n_steps
+    starts = np.tile(np.array([v.start for v in sc.vehicles]), (B, 1))
+    wps = rng.uniform(5_000, 100_000, size=(B * U, 6, 2))
+    v = sc.vehicles[0]
+    H, P = steer_to_waypoints(starts, np.full(B * U, np.pi / 2), wps, np.linspace(4, K - 1, 6).astype(int), K,
+                              speed=v.speed, max_turn_rate=v.max_turn_rate, dt=sc.dt, bounds=sc.bounds)
+    pos = P.reshape(B, U, K, 2)
+    pos[0] = plan.positions  # one plan that certainly sees targets
+    batch = score_batch(pos, sc, ts, seed=9)
+    assert batch.observations.sum() > 0
+    for b in range(B):
+        one = score_batch(pos[b:b + 1], sc, ts, seed=9)
+        assert batch.observations[b, 0] == one.observations[0, 0]
+        assert batch.g2[b, 0] == pytest.approx(one.g2[0, 0], rel=1e-12)

@@ -207,25 +207,29 @@ def _find_observations(positions, alive_until, scenario: Scenario, targets: Targ
         if not live.any():
             break
         bu_idx = np.flatnonzero(live)
-        # candidate (UAV, target) pairs: targets sorted by x, each UAV's x-range found by bisection
-        # (a ragged gather), then the exact per-target box test on the few in range
-        order = np.argsort(tx, kind="stable")
-        sx = tx[order]
-        smax = float(slack.max())
-        i0 = np.searchsorted(sx, lo[bu_idx, 0] - smax, side="left")
-        i1 = np.searchsorted(sx, hi[bu_idx, 0] + smax, side="right")
-        cnt = i1 - i0
-        tot = int(cnt.sum())
-        if tot == 0:
-            continue
-        rows = np.repeat(np.arange(bu_idx.size), cnt)
-        starts = np.repeat(i0 - (np.cumsum(cnt) - cnt), cnt)
-        cn = order[starts + np.arange(tot)]
-        sl = slack[cn]
-        rb = bu_idx[rows]
-        ok = ((tx[cn] >= lo[rb, 0] - sl) & (tx[cn] <= hi[rb, 0] + sl)
-              & (ty[cn] >= lo[rb, 1] - sl) & (ty[cn] <= hi[rb, 1] + sl))
-        pr, pn = rows[ok], cn[ok]
+        if bu_idx.size < 16:
+            # few UAV paths: a dense box test over all targets is cheapest
+            inbox = ((tx[None, :] >= lo[bu_idx, 0, None] - slack) & (tx[None, :] <= hi[bu_idx, 0, None] + slack)
+                     & (ty[None, :] >= lo[bu_idx, 1, None] - slack) & (ty[None, :] <= hi[bu_idx, 1, None] + slack))
+            pr, pn = np.nonzero(inbox)
+        else:
+            # many candidate plans: targets sorted by x, each UAV's x-range found by
+            # bisection (a ragged gather), then the exact box test on the few in range
+            order = np.argsort(tx, kind="stable")
+            sx = tx[order]
+            smax = float(slack.max())
+            i0 = np.searchsorted(sx, lo[bu_idx, 0] - smax, side="left")
+            i1 = np.searchsorted(sx, hi[bu_idx, 0] + smax, side="right")
+            cnt = i1 - i0
+            tot = int(cnt.sum())
+            rows = np.repeat(np.arange(bu_idx.size), cnt)
+            starts = np.repeat(i0 - (np.cumsum(cnt) - cnt), cnt)
+            cn = order[starts + np.arange(tot)]
+            sl = slack[cn]
+            rb = bu_idx[rows]
+            ok = ((tx[cn] >= lo[rb, 0] - sl) & (tx[cn] <= hi[rb, 0] + sl)
+                  & (ty[cn] >= lo[rb, 1] - sl) & (ty[cn] <= hi[rb, 1] + sl))
+            pr, pn = rows[ok], cn[ok]
         if pr.size == 0:
             continue
         pbu = bu_idx[pr]
