@@ -33,9 +33,10 @@ def test_orderings_as_in_seed(results: tuple[dict, Path]) -> None:
     res, _ = results
     assert res["time_factor"]["late"] > res["time_factor"]["early"]
     assert res["two_vs_one"]["two_targets"] > res["two_vs_one"]["one_target"]
-    imp = res["importance"]
-    assert imp["alpha_1"]["one_target_continuous"] > imp["alpha_1"]["two_targets_brief"]
-    assert imp["alpha_decay"]["two_targets_brief"] > imp["alpha_decay"]["one_target_continuous"]
+    imp, imp1 = res["importance"], res["importance_alpha_1"]
+    assert len(imp) == 2 and len(imp1) == 2
+    assert imp1["one_target_continuous"] > imp1["two_targets_brief"]
+    assert imp["two_targets_brief"] > imp["one_target_continuous"]
 
 
 def test_figures_written(results: tuple[dict, Path]) -> None:

@@ -256,7 +256,8 @@ def run(out_dir: str | Path, cfg: ExamplesConfig | None = None, *, figures: bool
 
     Returns the dictionary written to ``results.json``: for each of
     ``early_vs_late``, ``time_factor``, ``two_vs_one``, ``importance`` the two
-    G values (``importance`` holds ``alpha_1`` and ``alpha_decay`` pairs), the
+    G values (``importance`` is Figure 3.6's pair, scored with the decaying
+    importance factor; ``importance_alpha_1`` is Figure 3.5's, alpha = 1), the
     seed's values for 3.5.1, the p0 used and its sensitivity table.
     """
     cfg = cfg or ExamplesConfig()
@@ -268,13 +269,14 @@ def run(out_dir: str | Path, cfg: ExamplesConfig | None = None, *, figures: bool
         "early_vs_late": comps["early_vs_late"].g,
         "time_factor": comps["time_factor"].g,
         "two_vs_one": comps["two_vs_one"].g,
-        "importance": {"alpha_1": comps["importance"].g, "alpha_decay": comps["importance_decay"].g},
+        "importance": comps["importance_decay"].g,
+        "importance_alpha_1": comps["importance"].g,
         "seed": {
             "early_vs_late": SEED_EARLY_VS_LATE,
             "time_factor": "late > early",
             "two_vs_one": "two_targets > one_target",
-            "importance": "alpha_1: one_target_continuous > two_targets_brief; "
-            "alpha_decay: two_targets_brief > one_target_continuous",
+            "importance": "two_targets_brief > one_target_continuous (decaying alpha, Figure 3.6)",
+            "importance_alpha_1": "one_target_continuous > two_targets_brief (alpha = 1, Figure 3.5)",
         },
         "p0": {
             "choice": "two-point differencing, per axis [[R, R/T], [R/T, 2R/T^2]]",
@@ -312,8 +314,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = run(args.out, figures=not args.no_figures)
     for key in ("early_vs_late", "time_factor", "two_vs_one"):
         print(key, {k: round(v, 1) for k, v in results[key].items()})  # type: ignore[union-attr]
-    imp = results["importance"]
-    for key, vals in imp.items():  # type: ignore[union-attr]
-        print("importance", key, {k: round(v, 3) for k, v in vals.items()})
+    for key in ("importance", "importance_alpha_1"):
+        print(key, {k: round(v, 3) for k, v in results[key].items()})  # type: ignore[union-attr]
     print(f"wrote {Path(args.out) / 'results.json'}")
     return 0
