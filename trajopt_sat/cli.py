@@ -42,7 +42,11 @@ def _progress(label: str, total: int | None):
 
     def cb(i: int, best: float) -> None:
         el = time.perf_counter() - start
-        if total:
+        if total and i > total:  # steps after the iterations (e.g. a final refinement)
+            msg = f"{label} [{'#' * 30}] {total}/{total} +{i - total} best={best:.5g} {el:.1f}s"
+            last = False
+            due = True
+        elif total:
             frac = min(1.0, i / total)
             msg = f"{label} [{'#' * int(30 * frac):<30}] {i}/{total} best={best:.5g} {el:.1f}s"
             last = i >= total
@@ -52,7 +56,7 @@ def _progress(label: str, total: int | None):
             last = False
             due = i % 10 == 0
         if tty:
-            sys.stderr.write("\r" + msg + ("\n" if last else ""))
+            sys.stderr.write("\r" + msg + ("\n" if last or (total and i > total) else ""))
         elif due:
             sys.stderr.write(msg + "\n")
         sys.stderr.flush()
