@@ -499,8 +499,14 @@ class MPSONLPPlanner(Planner):
     (any other option of ``mpso``, passed through and validated by it), and
     the refinement options of ``nlp-refine`` (solver, solver_options,
     max_iter, rounds, objective, max_guide_targets, footprint_order, margin,
-    smoothing, seed). The history is the swarm's best score per iteration
-    followed by the refined score.
+    smoothing, seed), and ``patterns``: pattern planners (e.g. ``"ladder"``,
+    ``"trail"``) whose plans compete with the swarm's best particle for the
+    refinement -- the evaluator scores all of them on the score sets and the
+    best is refined, so the result is never worse (on the score sets) than
+    the best pattern or the swarm. A pattern planner that cannot plan the
+    scenario (e.g. ``trail`` on a map without trails) is skipped and named
+    in the result's ``stats.extra["patterns_skipped"]``. The history is the
+    swarm's best score per iteration followed by the refined score.
     """
 
     name = "mpso-nlp"
@@ -521,9 +527,16 @@ class MPSONLPPlanner(Planner):
         margin: float = 5.0
         smoothing: float = 1e-5
         seed: int = 0
+        patterns: tuple = ("ladder", "trail")
 
     def _validate(self, o) -> None:
         _validate_refine_options(o)
+        from .base import available_planners
+
+        pats = (o.patterns,) if isinstance(o.patterns, str) else tuple(o.patterns or ())
+        for name in pats:
+            if name not in available_planners() or name in ("mpso-nlp", "nlp-refine", "pso", "mpso"):
+                raise ValueError(f"option patterns: {name!r} is not a pattern planner")
         if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
             raise ValueError(f"option pso_options must be a mapping, got {type(o.pso_options).__name__}")
         self._swarm()  # validates the swarm options (unknown ones raise naming them)
@@ -540,9 +553,23 @@ class MPSONLPPlanner(Planner):
                            waypoint_every=o.waypoint_every, **extra)
 
     def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
+        from .base import get_planner
+
         t0 = time.perf_counter()
         swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress)
-        res = refine(problem, swarm.plan, _refine_settings(self.options))
+        # the swarm's best competes with the pattern plans for the refinement
+        start, start_score, start_name = swarm.plan, swarm.score, "swarm"
+        skipped: dict[str, str] = {}
+        pats = (self.options.patterns,) if isinstance(self.options.patterns, str) else tuple(self.options.patterns or ())
+        for name in pats:
+            try:
+                pat = get_planner(name).plan(problem, rng=rng)
+            except ValueError as exc:  # the pattern does not apply to this scenario
+                skipped[name] = str(exc)
+                continue
+            if pat.score > start_score:
+                start, start_score, start_name = pat.plan, pat.score, name
+        res = refine(problem, start, _refine_settings(self.options))
         if progress is not None:
             progress(len(swarm.history), res.score)
         status = res.status if res.status is not Status.NOT_IMPROVED else swarm.status
@@ -551,6 +578,7 @@ class MPSONLPPlanner(Planner):
         return self._finish(self.name, problem, res.plan, status, list(swarm.history) + [res.score], t0,
                             swarm.stats.evaluations + 2, swarm.stats.iterations + res.iterations, res.message,
                             swarm_score=swarm.score, swarm_status=swarm.status.value, refine_status=res.status.value,
+                            refined_from=start_name, refined_from_score=start_score, patterns_skipped=skipped,
                             return_status=res.return_status, refine_time=res.solve_time, build_time=res.build_time,
                             surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after)
 

@@ -294,3 +294,23 @@ def test_sqpmethod_backend_selectable(park):
     assert isinstance(res.status, Status)
     assert res.score >= res.warm_score
     assert check_plan(res.plan, park.vehicles, park.bounds, tol=1e-6).ok
+
+
+def test_mpso_nlp_never_below_its_best_pattern():
+    """mpso-nlp refines the best of the swarm and the pattern plans: never below the best pattern."""
+    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat import units
+    from trajopt_sat.evaluation import CDP_OBJECTIVE
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("park", samples_per_hour=120).replace(duration=40 * units.MIN)
+    prob = PlanningProblem.sample(sc, n_targets=150, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
+    trail = get_planner("trail").plan(prob, rng=0)
+    ladder = get_planner("ladder").plan(prob, rng=0)
+    res = get_planner("mpso-nlp", particles=3, iterations=1, max_iter=10, max_guide_targets=150).plan(prob, rng=0)
+    assert res.score >= max(trail.score, ladder.score) - 1e-12
+    assert res.stats.extra["refined_from"] in ("swarm", "ladder", "trail")
+    import pytest as _pytest
+
+    with _pytest.raises(ValueError, match="patterns"):
+        get_planner("mpso-nlp", patterns=("pso",))
