@@ -140,30 +140,56 @@ def _summary(values: dict[int, float]) -> dict:
             "min": float(v.min()), "max": float(v.max()), "per_seed": {str(k): float(x) for k, x in values.items()}}
 
 
+def hiker_task(cfg: dict, seed: int, variant: str, base_seed: int, out_dir: str) -> dict:
+    """One (seed, variant) run as an executor task: plan, upsample, evaluate, save the plan file.
+
+    Module-level and deterministic in its arguments, so it runs the same in a
+    local process, inline or on a Dask worker.
+    """
+    c = HikerConfig(**cfg)
+    plan_sc, eval_sc = _scenarios(c)
+    eval_set = evaluation_sample(c, eval_sc, base_seed)
+    rec = _run_one(c, int(seed), variant, plan_sc, eval_sc, eval_set, Path(out_dir))
+    rec["eval_seed"] = int(base_seed)
+    return rec
+
+
 def run_study(cfg: HikerConfig, out: Path, seeds: Sequence[int], *, base_seed: int | None = None,
-              figures: bool = True, log=print) -> dict:
-    """Run (or resume) the study in ``out`` and write ``results.json``; returns the results."""
+              figures: bool = True, log=print, executor=None) -> dict:
+    """Run (or resume) the study in ``out`` and write ``results.json``; returns the results.
+
+    Every (seed, variant) run is one :class:`trajopt_sat.executor.Task`; its
+    result is written to ``out/runs/`` as it completes (a rerun with the same
+    folder and configuration skips it). ``executor`` defaults to
+    :class:`~trajopt_sat.executor.LocalExecutor` (one process per CPU).
+    """
+    from trajopt_sat.executor import LocalExecutor, RunStore, Task, run_tasks
+
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     base = int(seeds[0]) if base_seed is None else int(base_seed)
-    plan_sc, eval_sc = _scenarios(cfg)
-    eval_set = evaluation_sample(cfg, eval_sc, base)
+    _, eval_sc = _scenarios(cfg)
+    tasks = [Task(key=f"seed{seed}_{variant}", fn=hiker_task,
+                  kwargs={"cfg": asdict(cfg), "seed": int(seed), "variant": variant, "base_seed": base,
+                          "out_dir": str(out)})
+             for seed in seeds for variant in VARIANTS]
+
+    def progress(done: int, total: int, key: str, wall: float) -> None:
+        log(f"[{done}/{total}] {key} ({wall:.1f} s)")
+
+    ex = executor if executor is not None else LocalExecutor()
+    try:
+        res = run_tasks(tasks, RunStore(out), ex, progress=progress)
+    finally:
+        if executor is None:
+            ex.close()
     records: dict[str, dict[int, dict]] = {v: {} for v in VARIANTS}
     for seed in seeds:
         for variant in VARIANTS:
-            path = out / "runs" / f"seed{seed}_{variant}.json"
-            if path.exists():
-                rec = json.loads(path.read_text())
-                if rec.get("config") == asdict(cfg) and rec.get("eval_seed") == base and (out / rec["plan_file"]).exists():
-                    records[variant][int(seed)] = rec
-                    log(f"seed {seed} {variant}: done before (CDP {100 * rec['cdp']:.1f} %)")
-                    continue
-            rec = _run_one(cfg, int(seed), variant, plan_sc, eval_sc, eval_set, out)
-            rec["eval_seed"] = base
-            path.write_text(json.dumps(rec))
+            rec = res[f"seed{seed}_{variant}"]
             records[variant][int(seed)] = rec
             log(f"seed {seed} {variant}: CDP {100 * rec['cdp']:.1f} % (evaluation), "
-                f"{100 * rec['planning_score']:.1f} % (score sets), {rec['wall_time']:.1f} s")
+                f"{100 * rec['planning_score']:.1f} % (score sets)")
     cdp = {v: _summary({s: r["cdp"] for s, r in records[v].items()}) for v in VARIANTS}
     for v in VARIANTS:
         cdp[v]["se_eval"] = {str(s): r["cdp_se"] for s, r in records[v].items()}
@@ -259,12 +285,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="first seed")
     ap.add_argument("--seeds", type=int, default=5, help="number of seeds")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
+    ap.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local processes)")
+    ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be at least 1")
+    from trajopt_sat.executor import make_executor
+
     cfg = HikerConfig.quick() if a.quick else HikerConfig()
     seeds = list(range(a.seed, a.seed + a.seeds))
-    res = run_study(cfg, Path(a.out), seeds, figures=not a.no_figures)
+    with make_executor(a.scheduler, a.workers) as ex:
+        res = run_study(cfg, Path(a.out), seeds, figures=not a.no_figures, executor=ex)
     k = cfg.short_iterations
     for v, lab in (("modified_pso", "modified PSO"), ("pso", "PSO"), ("handmade", "trail following"),
                    (f"modified_pso_after_{k}", f"modified PSO after {k} iterations")):
