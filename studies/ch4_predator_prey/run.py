@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
@@ -52,6 +51,16 @@ def rho_grid() -> list[float]:
 def _task(args: tuple[int, int, float, int, int, tuple[float, ...], dict]) -> tuple[int, int, np.ndarray]:
     """Run one (distance, block) task for every ρ; returns capture times (n_rho, n_block) and censor flags."""
     d_index, b_index, d0, n_runs, seed, rhos, model_kw = args
+    return _block(d_index, b_index, d0, n_runs, seed, rhos, model_kw)
+
+
+def block_task(d_index: int, b_index: int, d0: float, n_runs: int, seed: int, rhos: list, model_kw: dict) -> dict:
+    """Executor task: one (distance, block) of runs for every ρ, as JSON lists (times, censored flags)."""
+    _, _, arr = _block(d_index, b_index, d0, n_runs, seed, tuple(rhos), model_kw)
+    return {"times": arr[0].tolist(), "censored": arr[1].astype(bool).tolist()}
+
+
+def _block(d_index, b_index, d0, n_runs, seed, rhos, model_kw) -> tuple[int, int, np.ndarray]:
     model = PursuitModel(**model_kw)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(d_index, b_index)))
     prey = PreyHistories(n_runs, model.turn_rate, rng)
@@ -70,8 +79,13 @@ def run_study(
     workers: int,
     model: PursuitModel,
     distances: tuple[float, ...] = DISTANCES_M,
+    scheduler: str | None = None,
 ) -> dict:
-    """Simulate the study and return the results dictionary (see the module docs for its keys)."""
+    """Simulate the study and return the results dictionary (see the module docs for its keys).
+
+    The (distance, block) tasks go through :mod:`trajopt_sat.executor`:
+    ``workers`` local processes, or a Dask cluster at ``scheduler``.
+    """
     if runs < 2:
         raise ValueError(f"runs must be at least 2, got {runs!r}")
     if workers < 1:
@@ -87,14 +101,16 @@ def run_study(
 
     t0 = time.perf_counter()
     parts: dict[tuple[int, int], np.ndarray] = {}
-    if workers == 1:
-        for a in tasks:
-            di, bi, arr = _task(a)
-            parts[(di, bi)] = arr
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for di, bi, arr in pool.map(_task, tasks):
-                parts[(di, bi)] = arr
+    from trajopt_sat.executor import Task, make_executor
+
+    jobs = [Task(key=f"d{a[0]}/b{a[1]}", fn=block_task,
+                 kwargs={"d_index": a[0], "b_index": a[1], "d0": a[2], "n_runs": a[3], "seed": a[4],
+                         "rhos": list(a[5]), "model_kw": a[6]}) for a in tasks]
+    with make_executor(scheduler, None if scheduler else workers) as ex:
+        for task, res, _ in ex.run(jobs):
+            kw = task.kwargs
+            parts[(kw["d_index"], kw["b_index"])] = np.stack([np.asarray(res["times"], dtype=float),
+                                                              np.asarray(res["censored"], dtype=float)])
     wall = time.perf_counter() - t0
 
     rho_exact = optimal_horizon_factor()
@@ -212,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--capture-radius", type=float, default=PursuitModel.capture_radius, help="m (default 1)")
     p.add_argument("--t-max", type=float, default=PursuitModel.t_max, help="censoring time, s (default 20000)")
     p.add_argument("--no-plots", action="store_true", help="write results.json only")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local processes)")
     return p
 
 
@@ -220,7 +237,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     runs = args.runs if args.runs is not None else (QUICK_RUNS if args.quick else FULL_RUNS)
     model = PursuitModel(capture_radius=args.capture_radius, t_max=args.t_max, plan_rule=args.plan_rule)
-    results = run_study(runs=runs, seed=args.seed, workers=args.workers, model=model)
+    results = run_study(runs=runs, seed=args.seed, workers=args.workers, model=model, scheduler=args.scheduler)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figures = [] if args.no_plots else plot_results(results, out)
