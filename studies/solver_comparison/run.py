@@ -122,6 +122,14 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     }
 
 
+def row_task(name: str, planner: str, budget: str, opts: dict, seed: int, n_targets: int, n_eval: int,
+             plan_rate: float, eval_rate: float, bound: float, out_dir: str) -> dict:
+    """One (scenario, planner, budget, seed) row as an executor task (module-level, deterministic)."""
+    cfg = Config(scenarios=(name,), seeds=(seed,), n_targets=n_targets, n_eval=n_eval, plan_rate=plan_rate,
+                 eval_rate=eval_rate)
+    return run_row(name, planner, budget, dict(opts), seed, cfg, Path(out_dir), {("bound", name): bound})
+
+
 def surrogate_check(cfg: Config) -> dict:
     """Spearman rank correlation of each NLP surrogate with the evaluator over random flyable paths."""
     from scipy.stats import spearmanr
@@ -226,8 +234,16 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         plt.close(fig)
 
 
-def run(cfg: Config, out: Path, *, log=print) -> list[dict]:
-    """Run every missing row, then write results.json, bound.json, table and figures; return the rows."""
+def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
+    """Run every missing row, then write results.json, bound.json, table and figures; return the rows.
+
+    The rows are :class:`trajopt_sat.executor.Task` values run by ``executor``
+    (default: local processes, one per CPU; a Dask cluster with
+    ``--scheduler``); each finished row is written to ``out/rows/`` at once
+    (temporary file then rename), and a rerun skips the rows already there.
+    """
+    from trajopt_sat.executor import LocalExecutor, Task
+
     out.mkdir(parents=True, exist_ok=True)
     (out / "rows").mkdir(exist_ok=True)
     cache: dict = {}
@@ -243,6 +259,7 @@ def run(cfg: Config, out: Path, *, log=print) -> list[dict]:
         bounds[name] = entry
     (out / "bound.json").write_text(json.dumps(bounds, indent=1))
     registered = set(available_planners())
+    tasks = []
     for name in cfg.scenarios:
         for planner, budgets in cfg.budgets.items():
             if planner not in registered or (planner == "trail" and name != "park"):
@@ -250,15 +267,25 @@ def run(cfg: Config, out: Path, *, log=print) -> list[dict]:
             for budget, opts in budgets:
                 for seed in cfg.seeds:
                     key = _key(name, planner, budget, seed)
-                    f = out / "rows" / f"{key}.json"
-                    if f.exists():
+                    if (out / "rows" / f"{key}.json").exists():
                         continue
-                    row = run_row(name, planner, budget, opts, seed, cfg, out, cache)
-                    tmp = f.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(row))
-                    tmp.replace(f)
-                    log(f"{key}: score {row['score']:.5g} CDP {100 * row['cdp']:.1f} % "
-                        f"({100 * row['fraction_of_bound']:.1f} % of bound) {row['wall_time']:.1f} s {row['status']}")
+                    tasks.append(Task(key=key, fn=row_task, kwargs=dict(
+                        name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
+                        n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
+                        eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out))))
+    if tasks:
+        ex = executor if executor is not None else LocalExecutor()
+        try:
+            for task, row, _ in ex.run(tasks):
+                f = out / "rows" / f"{task.key}.json"
+                tmp = f.with_suffix(".tmp")
+                tmp.write_text(json.dumps(row))
+                tmp.replace(f)
+                log(f"{task.key}: score {row['score']:.5g} CDP {100 * row['cdp']:.1f} % "
+                    f"({100 * row['fraction_of_bound']:.1f} % of bound) {row['wall_time']:.1f} s {row['status']}")
+        finally:
+            if executor is None:
+                ex.close()
     rows = [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
     rows = [r for r in rows if r["scenario"] in cfg.scenarios]
     if not (out / "surrogate.json").exists():
@@ -278,6 +305,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m studies.solver_comparison", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, the park only, two seeds")
     ap.add_argument("--out", default="results/solver_comparison", help="output directory (resumable)")
+    ap.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local processes)")
+    ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     a = ap.parse_args(argv)
-    run(quick_config() if a.quick else Config(), Path(a.out))
+    from trajopt_sat.executor import make_executor
+
+    with make_executor(a.scheduler, a.workers) as ex:
+        run(quick_config() if a.quick else Config(), Path(a.out), executor=ex)
     return 0
