@@ -42,28 +42,42 @@ FULL_SAMPLES = 1_000_000
 QUICK_SAMPLES = 20_000
 
 
-def mc_table(seed: int, samples: int) -> list[dict]:
-    """Closed-form Δ̄ against Monte Carlo estimates at every (λ, τ = factor/λ) pair."""
-    rows = []
-    for i, lam in enumerate(RATES):
-        for j, f in enumerate(TAU_FACTORS):
-            tau = f / lam
-            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i, j)))
-            est = simulate_planning_error(tau, lam, n=samples, seed=rng)
-            exact = float(expected_planning_error(tau, lam))
-            rows.append(
-                {
-                    "rate": lam,
-                    "tau": tau,
-                    "rate_tau": f,
-                    "closed_form": exact,
-                    "mc_mean": est.mean,
-                    "mc_stderr": est.stderr,
-                    "rel_error": (est.mean - exact) / exact,
-                    "z": (est.mean - exact) / est.stderr,
-                }
-            )
-    return rows
+def mc_point(i: int, j: int, lam: float, factor: float, seed: int, samples: int) -> dict:
+    """One (λ, τ = factor/λ) point: closed-form Δ̄ and its Monte Carlo estimate (an executor task)."""
+    tau = factor / lam
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i, j)))
+    est = simulate_planning_error(tau, lam, n=samples, seed=rng)
+    exact = float(expected_planning_error(tau, lam))
+    return {
+        "rate": lam,
+        "tau": tau,
+        "rate_tau": factor,
+        "closed_form": exact,
+        "mc_mean": est.mean,
+        "mc_stderr": est.stderr,
+        "rel_error": (est.mean - exact) / exact,
+        "z": (est.mean - exact) / est.stderr,
+    }
+
+
+def mc_table(seed: int, samples: int, *, scheduler: str | None = None, workers: int | None = 1) -> list[dict]:
+    """Closed-form Δ̄ against Monte Carlo estimates at every (λ, τ = factor/λ) pair.
+
+    The points are :class:`trajopt_sat.executor.Task` values run inline
+    (``workers=1``), in local processes or on a Dask cluster (``scheduler``);
+    each point's generator is seeded from (seed, i, j), so the table does not
+    depend on where it ran.
+    """
+    from trajopt_sat.executor import Task, make_executor
+
+    tasks = [Task(key=f"mc/{i}/{j}", fn=mc_point,
+                  kwargs={"i": i, "j": j, "lam": lam, "factor": f, "seed": seed, "samples": samples})
+             for i, lam in enumerate(RATES) for j, f in enumerate(TAU_FACTORS)]
+    out: dict[str, dict] = {}
+    with make_executor(scheduler, None if scheduler else workers) as ex:
+        for task, row, _ in ex.run(tasks):
+            out[task.key] = row
+    return [out[t.key] for t in tasks]
 
 
 def plot_all(rows: list[dict], rho: float, out: Path) -> list[Path]:
@@ -145,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--no-plots", action="store_true", help="write results.json only")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1: inline)")
     return p
 
 
@@ -154,7 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
     samples = args.samples if args.samples is not None else (QUICK_SAMPLES if args.quick else FULL_SAMPLES)
     t0 = time.perf_counter()
     rho = optimal_horizon_factor()
-    rows = mc_table(args.seed, samples)
+    rows = mc_table(args.seed, samples, scheduler=args.scheduler, workers=args.workers)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figures = [] if args.no_plots else plot_all(rows, rho, out)
