@@ -130,8 +130,18 @@ def row_task(name: str, planner: str, budget: str, opts: dict, seed: int, n_targ
     return run_row(name, planner, budget, dict(opts), seed, cfg, Path(out_dir), {("bound", name): bound})
 
 
-def surrogate_check(cfg: Config) -> dict:
-    """Spearman rank correlation of each NLP surrogate with the evaluator over random flyable paths."""
+def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
+    """Spearman rank correlation of each NLP surrogate with the evaluator over random flyable paths.
+
+    Two figures per case: ``spearman`` -- the surrogate against the
+    evaluator on the *same* guide targets (how faithful the smooth
+    approximation is), and ``spearman_independent`` -- the surrogate (guide
+    targets) against the evaluator on ``n_independent`` other targets (how
+    well the ranking carries over to targets the surrogate never saw; it
+    includes the sampling noise of both samples). ``spearman_score_set`` is
+    the same against the problem's 500-target score set.
+    """
+    from trajopt_sat.evaluation import score_batch
     from scipy.stats import spearmanr
 
     from solvers.nlp import guide_targets, objective_kind
@@ -162,9 +172,16 @@ def surrogate_check(cfg: Config) -> dict:
                                   bounds=sc.bounds)
         P = P.reshape(B, U, K, 2)
         sur, _ = nlp.surrogate(P, cols, w, gradient=False)
+        info = obj.metric != "CDP"
+        same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
+        indep_t = sc.sample_targets(n_independent, np.random.default_rng(12345), id_offset=90_000_000)
+        indep = score_batch(P, sc, indep_t, objective=obj, seed=pr.seed, information=info).score(obj)
         score = pr.score_positions(P)
         label = f"{name}:{kind}"
-        out[label] = {"spearman": float(spearmanr(sur, score)[0]), "paths": B, "guide_targets": ts.n,
+        out[label] = {"spearman": float(spearmanr(sur, same)[0]),
+                      "spearman_independent": float(spearmanr(sur, indep)[0]),
+                      "spearman_score_set": float(spearmanr(sur, score)[0]),
+                      "paths": B, "guide_targets": ts.n, "independent_targets": n_independent,
                       "score_targets": pr.score_sets[0].n}
     return out
 
