@@ -68,7 +68,6 @@ import numpy as np
 
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.sensors import CameraSensor
-from trajopt_sat.world import TERRAIN_NAMES
 
 DETECTIONS = ("definite", "exponential")
 METHODS = ("closed_form", "cvxpy")

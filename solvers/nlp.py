@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -387,7 +387,6 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     best_plan, best_score, best_sur = warm_start, warm_score, sur0
     status, rs, iters, t_solve, msg = Status.NOT_IMPROVED, "", 0, 0.0, ""
     cur = warm_start
-    last_status = Status.NOT_IMPROVED
     for _ in range(s.rounds):
         w0 = nlp.layout.pack(cur.headings, cur.positions)
         if nlp.layout.n_extra:
@@ -396,7 +395,6 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         iters += sol.iterations
         t_solve += sol.solve_time
         rs = sol.return_status
-        last_status = sol.status
         pos, hd, ok = make_flyable(sc, sol.headings, st)
         if not ok:
             try:

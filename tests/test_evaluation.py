@@ -23,7 +23,7 @@ from trajopt_sat.vehicles import Plan, check_plan
 
 def brute_force(plan: Plan, sc, ts, seed: int, lam=None):
     """Per-target G1, G2, observation counts by plain loops over UAV, step and target."""
-    U, K, N = len(plan.paths), sc.n_steps, ts.n
+    K, N = sc.n_steps, ts.n
     w = np.zeros((K, N))
     cnt = np.zeros((K, N), dtype=int)
     for u, (path, veh) in enumerate(zip(plan.paths, sc.vehicles)):

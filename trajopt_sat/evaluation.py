@@ -183,7 +183,6 @@ def _find_observations(positions, alive_until, scenario: Scenario, targets: Targ
     world = scenario.world
     sensor = scenario.sensor
     tpos = targets.positions
-    N = targets.n
     alts = np.array([v.altitude for v in scenario.vehicles], dtype=float)
     r_max = scenario.max_detection_range()
     # per-target slack: how far a target can move in one block

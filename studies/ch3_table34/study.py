@@ -59,7 +59,6 @@ from pathlib import Path
 
 import numpy as np
 
-from trajopt_sat import units
 from trajopt_sat.evaluation import G1_OBJECTIVE, G2_OBJECTIVE, evaluate, kill_steps
 from trajopt_sat.executor import Executor, RunStore, Task, derive_seed, json_clean, make_executor, run_tasks
 from trajopt_sat.scenario import Scenario, Threat, builtin_scenario

@@ -48,7 +48,7 @@ from solvers.base import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import Plan, read_plan, resample_plan
+from trajopt_sat.vehicles import read_plan, resample_plan
 
 #: CDP reported by the seed (Sections 5.4-5.5, Figure 5.5).
 SEED_REPORTED: dict[str, float] = {

@@ -37,7 +37,7 @@ from solvers.base import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import Plan, read_plan, resample_plan, steer_to_waypoints
+from trajopt_sat.vehicles import read_plan, resample_plan, steer_to_waypoints
 
 OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
 
