@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -128,6 +128,28 @@ def make_flyable(scenario: Scenario, headings: np.ndarray, starts: np.ndarray | 
     plan = _plan(scenario, out_p, h)
     ok = check_plan(plan, scenario.vehicles, scenario.bounds, tol=1e-6).ok and _clear_of_threats(scenario, out_p)
     return out_p, h, ok
+
+
+def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generator, *, waypoints: int = 8
+                             ) -> np.ndarray:
+    """(n, U, K, 2) m random flyable team paths, e.g. to check how a surrogate ranks paths.
+
+    Each UAV pursues ``waypoints`` random points scattered around a random
+    centre with a random spread (5-50 % of the region's width), flown by
+    :func:`trajopt_sat.vehicles.steer_to_waypoints` from its start state.
+    """
+    B, U, K, J = positive_int("n", n), len(scenario.vehicles), scenario.n_steps, waypoints
+    steps = np.linspace(K / J, K - 1, J).astype(int)
+    xmin, xmax, ymin, ymax = scenario.bounds
+    c = rng.uniform([xmin, ymin], [xmax, ymax], size=(B, U, 1, 2))
+    s = rng.uniform(0.05, 0.5, size=(B, U, 1, 1)) * (xmax - xmin)
+    wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
+    st = starts_of(scenario)
+    _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps, K,
+                              speed=np.tile([v.speed for v in scenario.vehicles], B),
+                              max_turn_rate=np.tile([v.max_turn_rate for v in scenario.vehicles], B),
+                              dt=scenario.dt, bounds=scenario.bounds)
+    return P.reshape(B, U, K, 2)
 
 
 def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
@@ -422,14 +444,13 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 # planners
 
 
-def _refine_settings(o) -> RefineSettings:
-    return RefineSettings(solver=o.solver, solver_options=o.solver_options, max_iter=o.max_iter, rounds=o.rounds,
-                          objective=o.objective, max_guide_targets=o.max_guide_targets,
-                          footprint_order=o.footprint_order, margin=o.margin, smoothing=o.smoothing, seed=o.seed)
+def _refine_settings(o: RefineSettings) -> RefineSettings:
+    """The plain :class:`RefineSettings` part of a planner's options (which extend it)."""
+    return RefineSettings(**{f.name: getattr(o, f.name) for f in fields(RefineSettings)})
 
 
-def _validate_refine_options(o) -> None:
-    _refine_settings(o)
+def _validate_refine_options(o: RefineSettings) -> None:
+    """Checks beyond :meth:`RefineSettings.__post_init__`: the solver options' type and names."""
     if o.solver_options is not None and not isinstance(o.solver_options, Mapping):
         raise ValueError(f"option solver_options must be a mapping, got {type(o.solver_options).__name__}")
     # validate the back-end options now (unknown ones raise naming them)
@@ -451,17 +472,7 @@ class NLPRefinePlanner(Planner):
     name = "nlp-refine"
 
     @dataclass(frozen=True)
-    class Options:
-        solver: str = "ipopt"
-        solver_options: Mapping[str, Any] | None = None
-        max_iter: int = 100
-        rounds: int = 1
-        objective: str = "auto"
-        max_guide_targets: int = 1000
-        footprint_order: int = 2
-        margin: float = 5.0
-        smoothing: float = 1e-5
-        seed: int = 0
+    class Options(RefineSettings):
         warm: str = "ladder"
 
     def _validate(self, o) -> None:
@@ -485,7 +496,7 @@ class NLPRefinePlanner(Planner):
         return out
 
 
-__all__ = ["repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
+__all__ = ["random_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 
@@ -510,29 +521,24 @@ class MPSONLPPlanner(Planner):
     name = "mpso-nlp"
 
     @dataclass(frozen=True)
-    class Options:
+    class Options(RefineSettings):
         particles: int = 32
         iterations: int = 5
         waypoint_every: int = 6
         pso_options: Mapping[str, Any] | None = None
-        solver: str = "ipopt"
-        solver_options: Mapping[str, Any] | None = None
-        max_iter: int = 100
-        rounds: int = 1
-        objective: str = "auto"
-        max_guide_targets: int = 1000
-        footprint_order: int = 2
-        margin: float = 5.0
-        smoothing: float = 1e-5
-        seed: int = 0
         patterns: tuple = ("ladder", "trail")
+
+    @property
+    def pattern_names(self) -> tuple[str, ...]:
+        """The ``patterns`` option as a tuple of planner names."""
+        p = self.options.patterns
+        return (p,) if isinstance(p, str) else tuple(p or ())
 
     def _validate(self, o) -> None:
         _validate_refine_options(o)
         from .base import available_planners
 
-        pats = (o.patterns,) if isinstance(o.patterns, str) else tuple(o.patterns or ())
-        for name in pats:
+        for name in self.pattern_names:
             if name not in available_planners() or name in ("mpso-nlp", "nlp-refine", "pso", "mpso"):
                 raise ValueError(f"option patterns: {name!r} is not a pattern planner")
         if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
@@ -558,8 +564,7 @@ class MPSONLPPlanner(Planner):
         # the swarm's best competes with the pattern plans for the refinement
         start, start_score, start_name = swarm.plan, swarm.score, "swarm"
         skipped: dict[str, str] = {}
-        pats = (self.options.patterns,) if isinstance(self.options.patterns, str) else tuple(self.options.patterns or ())
-        for name in pats:
+        for name in self.pattern_names:
             try:
                 pat = get_planner(name).plan(problem, rng=rng)
             except ValueError as exc:  # the pattern does not apply to this scenario

@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from solvers.base import PlanningProblem, Status, UnknownOptionError, get_planner
-from solvers.nlp import (RefineSettings, _model, check_start_feasible, guide_targets, objective_kind, refine,
+from solvers.nlp import (RefineSettings, _model, random_flyable_positions, check_start_feasible, guide_targets, objective_kind, refine,
                          repair_plan, repair_positions)
 from solvers.nlp_model import TeamNLP, canonical_status, sinc_half, starts_of, target_columns
 from solvers.patterns import ladder_plan
@@ -30,19 +30,8 @@ def ch3():
 
 
 def random_paths(sc, B: int, rng: np.random.Generator) -> np.ndarray:
-    """(B, U, K, 2) random flyable paths: pursuit of random waypoint clouds of random spread."""
-    U, K, J = len(sc.vehicles), sc.n_steps, 8
-    steps = np.linspace(K / J, K - 1, J).astype(int)
-    xmin, xmax, ymin, ymax = sc.bounds
-    c = rng.uniform([xmin, ymin], [xmax, ymax], size=(B, U, 1, 2))
-    s = rng.uniform(0.05, 0.5, size=(B, U, 1, 1)) * (xmax - xmin)
-    wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
-    st = starts_of(sc)
-    _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps, K,
-                              speed=np.tile([v.speed for v in sc.vehicles], B),
-                              max_turn_rate=np.tile([v.max_turn_rate for v in sc.vehicles], B),
-                              dt=sc.dt, bounds=sc.bounds)
-    return P.reshape(B, U, K, 2)
+    """(B, U, K, 2) random flyable paths (the study's generator)."""
+    return random_flyable_positions(sc, B, rng)
 
 
 # ---------------------------------------------------------------------------

@@ -37,7 +37,7 @@ from solvers.base import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import read_plan, resample_plan, steer_to_waypoints
+from trajopt_sat.vehicles import read_plan, resample_plan
 
 OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
 
@@ -144,8 +144,8 @@ def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
     from trajopt_sat.evaluation import score_batch
     from scipy.stats import spearmanr
 
-    from solvers.nlp import guide_targets, objective_kind
-    from solvers.nlp_model import TeamNLP, starts_of, target_columns
+    from solvers.nlp import guide_targets, objective_kind, random_flyable_positions
+    from solvers.nlp_model import TeamNLP, target_columns
 
     out = {}
     cases = [("park", CDP_OBJECTIVE), ("ch3", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)]
@@ -158,19 +158,8 @@ def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
         ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
         nlp = TeamNLP(sc, kind, n_targets=ts.n, options={"max_iter": 1})
         cols = target_columns(sc, ts, kind)
-        rng = np.random.default_rng(5)
-        B, U, K, J = cfg.surrogate_paths, len(sc.vehicles), sc.n_steps, 8
-        steps = np.linspace(K / J, K - 1, J).astype(int)
-        xmin, xmax, ymin, ymax = sc.bounds
-        c = rng.uniform([xmin, ymin], [xmax, ymax], size=(B, U, 1, 2))
-        s = rng.uniform(0.05, 0.5, size=(B, U, 1, 1)) * (xmax - xmin)
-        wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
-        st = starts_of(sc)
-        _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps,
-                                  K, speed=np.tile([v.speed for v in sc.vehicles], B),
-                                  max_turn_rate=np.tile([v.max_turn_rate for v in sc.vehicles], B), dt=sc.dt,
-                                  bounds=sc.bounds)
-        P = P.reshape(B, U, K, 2)
+        B = cfg.surrogate_paths
+        P = random_flyable_positions(sc, B, np.random.default_rng(5))
         sur, _ = nlp.surrogate(P, cols, w, gradient=False)
         info = obj.metric != "CDP"
         same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
