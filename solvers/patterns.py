@@ -56,11 +56,10 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
     U = len(scenario.vehicles)
     x0, x1, y0, y1 = box
     r = mean_footprint_radius(scenario, box)
-    routes = []
-    split_x = (x1 - x0) >= (y1 - y0) or True  # strips side by side along x (UAVs start along the south edge)
-    order = np.argsort([v.start[0] for v in scenario.vehicles]) if split_x else np.arange(U)
+    # strips side by side along x, assigned west to east by the UAVs' start x
+    order = np.argsort([v.start[0] for v in scenario.vehicles])
     strips = np.linspace(x0, x1, U + 1)
-    out: list[np.ndarray | None] = [None] * U
+    out: list[np.ndarray] = [np.empty((0, 2))] * U
     for slot, u in enumerate(order):
         v = scenario.vehicles[u]
         sx0, sx1 = strips[slot], strips[slot + 1]
@@ -68,7 +67,7 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
         length = v.speed * scenario.duration
         long_y = height >= width
         span_short = width if long_y else height
-        sp = spacing if spacing is not None else max(2 * r, span_short * (width if not long_y else height) / length)
+        sp = spacing if spacing is not None else max(2 * r, width * height / length)
         sp = max(sp, 2.05 * v.turn_radius)
         n_lanes = max(1, int(math.floor(span_short / sp)) + 1)
         inset = 0.5 * (span_short - (n_lanes - 1) * sp) if n_lanes > 1 else 0.5 * span_short
@@ -90,8 +89,7 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
             cands += [mirrored, mirrored[::-1]]
         best = min(cands, key=lambda p: float(np.hypot(*(p[0] - s))))
         out[u] = best
-    routes = [r_ for r_ in out if r_ is not None]
-    return routes
+    return out
 
 
 def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | None = None,
@@ -136,6 +134,5 @@ class LadderNoPriorPlanner(LadderPlanner):
     name = "ladder-noprior"
 
     @dataclass(frozen=True)
-    class Options:
+    class Options(LadderPlanner.Options):
         use_prior: bool = False
-        spacing: float | None = None
