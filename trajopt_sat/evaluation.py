@@ -301,6 +301,8 @@ def score_batch(
             f"(or resample the plan)")
     if not np.all(np.isfinite(pos)):
         raise ValueError("positions contain NaN or infinite values")
+    if want_phi and B != 1:
+        raise ValueError(f"want_phi needs a single plan (B = 1), got B = {B}")
     times = targets.times
     N = targets.n
     if groups is None:
@@ -314,27 +316,23 @@ def score_batch(
     g1 = np.zeros((B, n_groups))
     g2 = np.zeros((B, n_groups))
     phi = np.zeros((B, K)) if want_phi else None
-    if b.size and not information:
-        # detections and observation counts only: no per-step fusion needed
-        ujs, jidx = np.unique(b * N + n, return_inverse=True)
+    if b.size:
+        j_full = b * N + n  # (plan, target) pair of each look
+        if information:
+            # fuse looks at the same (plan, target, step): one update with the summed inverse variance
+            ukey, inv_idx, counts = np.unique(j_full * K + k, return_inverse=True, return_counts=True)
+            wsum = np.bincount(inv_idx, weights=w)
+            kk = ukey % K
+            ujs, jidx = np.unique(ukey // K, return_inverse=True)
+            looks_per_j = np.bincount(jidx, weights=counts, minlength=ujs.size)
+        else:
+            # detections and observation counts only: no per-step fusion needed
+            ujs, jidx = np.unique(j_full, return_inverse=True)
+            looks_per_j = np.bincount(jidx, minlength=ujs.size).astype(float)
         ub, un = ujs // N, ujs % N
         grp = groups[un]
         np.add.at(det, (ub, grp), 1.0)
-        np.add.at(obs, (ub, grp), np.bincount(jidx, minlength=ujs.size).astype(float))
-    elif b.size:
-        # fuse looks at the same (plan, target, step)
-        j_full = b * N + n
-        key = j_full * K + k
-        ukey, inv_idx, counts = np.unique(key, return_inverse=True, return_counts=True)
-        wsum = np.bincount(inv_idx, weights=w)
-        jk = ukey // K
-        kk = ukey % K
-        ujs, jidx = np.unique(jk, return_inverse=True)
-        ub = ujs // N
-        un = ujs % N
-        grp = groups[un]
-        np.add.at(det, (ub, grp), 1.0)
-        np.add.at(obs, (ub, grp), np.bincount(jidx, weights=counts, minlength=ujs.size))
+        np.add.at(obs, (ub, grp), looks_per_j)
         if information:
             lam = objective.lambdas(times)
             user = objective.importance if callable(objective.importance) else None
@@ -353,8 +351,6 @@ def score_batch(
             else:
                 g = g1.copy()
             if want_phi:
-                if B != 1:
-                    raise ValueError("want_phi needs a single plan (B = 1)")
                 phi = acc.phi[None, :]
     n_t = np.bincount(groups, minlength=n_groups).astype(float)
     lost = (ks < K).sum(axis=1)
@@ -366,7 +362,8 @@ def score_batch(
 # single-plan evaluation with statistics
 
 
-def _mean_se(x: np.ndarray, n_per_run: np.ndarray | None = None, per_target: np.ndarray | None = None) -> tuple[float, float]:
+def _mean_se(x: np.ndarray) -> tuple[float, float]:
+    """Mean over runs and its standard error (NaN with a single run)."""
     x = np.asarray(x, dtype=float)
     if x.size > 1:
         return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size))
