@@ -271,13 +271,15 @@ def sample_targets(
         np.clip(j, 0, W - 1, out=j)
         return i * W + j
 
+    def stays(x, y, home):
+        """Whether points (x, y) lie in the region and on the terrain ``home``."""
+        return (x >= 0) & (x < xmax) & (y >= 0) & (y < ymax) & (terrain_flat[cell_of(x, y)] == home)
+
     for k in range(1, K):
         if n_off:
             nx = xo + step_o * cos_o
             ny = yo + step_o * sin_o
-            ok = (nx >= 0) & (nx < xmax) & (ny >= 0) & (ny < ymax)
-            ok &= terrain_flat[cell_of(nx, ny)] == home_o
-            bad = np.flatnonzero(~ok)
+            bad = np.flatnonzero(~stays(nx, ny, home_o))
             for _ in range(max_retries):
                 if bad.size == 0:
                     break
@@ -285,8 +287,7 @@ def sample_targets(
                 cos_o[bad], sin_o[bad] = np.cos(h), np.sin(h)
                 bx = xo[bad] + step_o[bad] * cos_o[bad]
                 by = yo[bad] + step_o[bad] * sin_o[bad]
-                good = (bx >= 0) & (bx < xmax) & (by >= 0) & (by < ymax)
-                good &= terrain_flat[cell_of(bx, by)] == home_o[bad]
+                good = stays(bx, by, home_o[bad])
                 nx[bad[good]] = bx[good]
                 ny[bad[good]] = by[good]
                 bad = bad[~good]
