@@ -434,6 +434,25 @@ def _read_plan_csv(text: str, source: str) -> Plan:
 # Steering: the fast geometric repair used by patterns and PSO
 
 
+def _steer_step(x, y, psi, desired, *, v, R, dmax, dt, bounds):
+    """One flyable step toward heading ``desired``: the turn clipped to ``dmax``,
+    an exact arc of length ``v*dt``, and a turn back toward the region's
+    centre instead when the look-ahead point (one turn radius and one step
+    ahead) is within a turn radius of the edge. Works on scalars and arrays.
+    Returns the new ``x, y, psi``.
+    """
+    xmin, xmax, ymin, ymax = bounds
+    lx = x + (R + v * dt) * np.cos(psi)
+    ly = y + (R + v * dt) * np.sin(psi)
+    near = (lx < xmin + R) | (lx > xmax - R) | (ly < ymin + R) | (ly > ymax - R)
+    if np.any(near):
+        desired = np.where(near, np.arctan2(0.5 * (ymin + ymax) - y, 0.5 * (xmin + xmax) - x), desired)
+    turn = np.clip(wrap_angle(desired - psi), -dmax, dmax)
+    mid = psi + 0.5 * turn
+    s = v * dt * np.sinc(turn / (2 * np.pi))
+    return x + s * np.cos(mid), y + s * np.sin(mid), psi + turn
+
+
 def steer_to_waypoints(
     start: np.ndarray,
     heading0: np.ndarray,
@@ -473,7 +492,6 @@ def steer_to_waypoints(
     else:
         margin_b = np.broadcast_to(np.asarray(margin, dtype=float), (B,))
     xmin, xmax, ymin, ymax = bounds
-    cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
     # index of the waypoint due at or after each step
     due = np.searchsorted(steps, np.arange(n_steps), side="left")
     due = np.minimum(due, len(steps) - 1)
@@ -494,19 +512,7 @@ def steer_to_waypoints(
         tx = np.clip(tx, xmin + margin_b, xmax - margin_b)
         ty = np.clip(ty, ymin + margin_b, ymax - margin_b)
         desired = np.arctan2(ty - y, tx - x)
-        # look-ahead of the position after this step, turning back inward near the edge
-        lx = x + (R + v * dt) * np.cos(psi)
-        ly = y + (R + v * dt) * np.sin(psi)
-        near = (lx < xmin + R) | (lx > xmax - R) | (ly < ymin + R) | (ly > ymax - R)
-        if near.any():
-            desired = np.where(near, np.arctan2(cy - y, cx - x), desired)
-        turn = np.clip(wrap_angle(desired - psi), -dmax, dmax)
-        new = psi + turn
-        mid = psi + 0.5 * turn
-        s = v * dt * np.sinc(turn / (2 * np.pi))
-        x = x + s * np.cos(mid)
-        y = y + s * np.sin(mid)
-        psi = new
+        x, y, psi = _steer_step(x, y, psi, desired, v=v, R=R, dmax=dmax, dt=dt, bounds=bounds)
         H[:, k] = psi
         P[:, k, 0] = x
         P[:, k, 1] = y
@@ -585,7 +591,7 @@ def follow_route(
     The vehicle turns toward the current waypoint at up to its turn rate and
     moves on to the next one when within ``capture`` metres (default
     ``0.6 * turn radius + v*dt``) or when the waypoint falls behind it within
-    two turn radii (it cannot be reached without circling). At the end of the
+    1.2 turn radii (it cannot be reached without circling). At the end of the
     route it flies the route backwards (``cycle``) or holds the last heading.
     Near the region's edge it turns inward, so the path stays inside.
     """
@@ -596,7 +602,6 @@ def follow_route(
     R = v / wmax
     cap = 0.6 * R + v * dt if capture is None else float(capture)
     xmin, xmax, ymin, ymax = bounds
-    cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
     x, y = (vehicle.start if start is None else start)
     psi = vehicle.heading if heading is None else heading
     H = np.empty(n_steps)
@@ -609,7 +614,7 @@ def follow_route(
         tx, ty = route[order[idx]]
         dx, dy = tx - x, ty - y
         dist = math.hypot(dx, dy)
-        behind = dist < 2 * R and abs(float(wrap_angle(math.atan2(dy, dx) - psi))) > math.pi / 2 and dist < 1.2 * R
+        behind = dist < 1.2 * R and abs(float(wrap_angle(math.atan2(dy, dx) - psi))) > math.pi / 2
         if dist < cap or behind:
             nxt = idx + direction
             if 0 <= nxt < len(order):
@@ -619,14 +624,7 @@ def follow_route(
                 idx = idx + direction
             tx, ty = route[order[idx]]
         desired = math.atan2(ty - y, tx - x)
-        lx = x + (R + v * dt) * math.cos(psi)
-        ly = y + (R + v * dt) * math.sin(psi)
-        if lx < xmin + R or lx > xmax - R or ly < ymin + R or ly > ymax - R:
-            desired = math.atan2(cy - y, cx - x)
-        turn = float(np.clip(wrap_angle(desired - psi), -wmax * dt, wmax * dt))
-        mid = psi + 0.5 * turn
-        s = v * dt * float(np.sinc(turn / (2 * np.pi)))
-        x, y = x + s * math.cos(mid), y + s * math.sin(mid)
-        psi = psi + turn
+        x, y, psi = (float(a) for a in _steer_step(x, y, psi, desired, v=v, R=R, dmax=wmax * dt, dt=dt,
+                                                   bounds=bounds))
         H[k], P[k] = psi, (x, y)
     return Path(t0 + dt * np.arange(n_steps), P, H)
