@@ -15,9 +15,12 @@ With ``r1, r2, r3`` uniform(0, 1) draws from the planner's Generator (``r1``,
 ``r2`` per particle, waypoint and coordinate; ``r3`` per particle and
 waypoint)::
 
-    v <- w_I v + w_GB r1 (gbest - p) + w_LB r2 (pbest - p) [+ r3 a(p)]     (5.2, 5.5)
+    v <- w_I v + w_GB r1 (gbest - p) + w_LB r2 (pbest - p)               (5.2)
     |v| clipped per waypoint to max_velocity * ell
+    v <- v + r3 a(p)                                                       (5.5)
     p <- repair(p + v)                                                     (5.1)
+
+(with ``clip_attraction=True`` the attraction is added before the clip).
     v <- p_new - p_old          (the velocity is the move actually made)
 
 ``ell`` is the distance a UAV flies between two waypoints (speed x
@@ -38,9 +41,22 @@ radius) so a target under the waypoint does not give an infinite pull::
 ``A`` is the region's area and ``T`` the number of guide targets, so ``g`` is
 dimensionless and independent of the sample size (the pull of a uniform
 prior of one target per ``A/T``, in units of footprints); the cap keeps one
-close target from throwing a waypoint across the map. Only the guide
-targets' positions at the waypoint steps are used (J positions per target,
-not K).
+close target from throwing a waypoint across the map. With the waypoint
+forms (``attraction="all"``, ``"uncovered"``, ``"nearest"``) only the guide
+targets' positions at the waypoint steps are used (J positions per target).
+
+The default form, ``attraction="path"``, follows the seed's description
+more closely ("for every discrete-time location the UAV has, every target
+will have a corresponding location"): ``g`` is evaluated at the particle's
+flown path samples ``x_k`` against the targets' positions at the same steps,
+and carried to the waypoints by the hat functions of linear interpolation
+(each waypoint gets the mean pull on the stretch of path it moves). A
+target that the particle's path already sees (within the typical footprint
+radius) on another UAV's path or more than ``waypoint_every`` steps away
+pulls nothing: only the part of the path that sees it is held by it, the
+rest is pulled toward unseen targets (the seed's Section 5.6: "reducing the
+attraction to undetectable targets", "cover more area rather than
+revisiting").
 
 Repair
 ------
@@ -171,6 +187,23 @@ def nlp_repair() -> RepairFn:
     return fn
 
 
+def _pull_terms(xs: np.ndarray, yx: np.ndarray, yy: np.ndarray, eps2: np.float32):
+    """Offsets dx, dy (.., T), squared distances d2 and weights w = 1 / (d (d^2 + eps^2)), float32.
+
+    xs : (..., 2) points; yx, yy : target coordinates broadcastable to (..., T).
+    A target exactly on the point has dx = dy = 0 and adds nothing.
+    """
+    dx = yx - xs[..., 0, None]
+    dy = yy - xs[..., 1, None]
+    d2 = dx * dx
+    d2 += dy * dy
+    w = np.sqrt(d2)
+    w *= d2 + eps2
+    np.maximum(w, np.float32(1e-30), out=w)
+    np.reciprocal(w, out=w)
+    return dx, dy, d2, w
+
+
 def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
                      *, nearest: bool = False, covered_radius: float | None = None,
                      chunk_pairs: int = 500_000) -> np.ndarray:
@@ -205,22 +238,13 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
     x32 = x.astype(np.float32)
     y32 = y.astype(np.float32)
     eps2 = np.float32(float(softening) ** 2)
-    tiny = np.float32(1e-30)
     out = np.empty_like(x)
     step = max(1, int(chunk_pairs // max(U * J * T, 1)))
     yx = y32[None, None, :, :, 0]  # (1, 1, J, T)
     yy = y32[None, None, :, :, 1]
     for p0 in range(0, P, step):
         xs = x32[p0:p0 + step]
-        dx = yx - xs[..., 0, None]  # (c, U, J, T)
-        dy = yy - xs[..., 1, None]
-        d2 = dx * dx
-        d2 += dy * dy
-        # w = 1 / (d (d^2 + eps^2)); a target exactly on the waypoint has dx = dy = 0 and adds nothing
-        w = np.sqrt(d2)
-        w *= d2 + eps2
-        np.maximum(w, tiny, out=w)
-        np.reciprocal(w, out=w)
+        dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, J, T)
         if covered_radius is not None:
             c = xs.shape[0]
             dmin = d2.reshape(c, U * J, T).min(axis=1)  # (c, T)
@@ -235,6 +259,105 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
         out[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
         out[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
     return out * (area / (math.pi * T))
+
+
+def hat_weights(n_steps: int, wp_steps: np.ndarray) -> np.ndarray:
+    """(J, K) weights of waypoint j on path sample k, normalised to sum 1 per waypoint.
+
+    The hat function of linear interpolation between the waypoints (the
+    start, sample 0, is a fixed knot): waypoint j's weight rises from 0 at
+    the previous waypoint's step to 1 at its own and falls to 0 at the next
+    one's. Averaging a per-sample field with these weights gives each
+    waypoint the pull on the stretch of path it moves.
+    """
+    steps = np.asarray(wp_steps, dtype=np.int64)
+    knots = np.r_[0, steps].astype(float)
+    k = np.arange(n_steps, dtype=float)
+    W = np.zeros((steps.size, n_steps))
+    for j in range(steps.size):
+        a, b = knots[j], knots[j + 1]
+        rise = (k > a) & (k <= b)
+        W[j, rise] = (k[rise] - a) / (b - a)
+        if j + 2 < knots.size:
+            c = knots[j + 2]
+            fall = (k > b) & (k < c)
+            W[j, fall] = (c - k[fall]) / (c - b)
+    return W / W.sum(axis=1, keepdims=True)
+
+
+def path_field_stride(scenario: Scenario, softening: float, every: int) -> int:
+    """Steps between the path samples the attraction of ``attraction="path"`` is evaluated at.
+
+    About eps of flight apart (the field is smooth on that scale), and at
+    least two samples per waypoint leg: ``max(1, min(every // 2,
+    round(eps / (speed dt))))``.
+    """
+    fly = max(v.speed for v in scenario.vehicles) * scenario.dt
+    return max(1, min(int(every) // 2, int(round(float(softening) / fly))))
+
+
+def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
+                          wp_steps: np.ndarray, *, footprint: float | None = None, window: int = 6,
+                          stride: int = 1, chunk_pairs: int = 600_000) -> np.ndarray:
+    """The 1/d^2 pull of guide targets on the path samples, carried to the waypoints.
+
+    positions : (P, U, K, 2) m, the particles' flown paths; guide_xy :
+    (K, T, 2) m, every guide target's position at every step (the seed's
+    "for every discrete-time location the UAV has, every target will have
+    a corresponding location"); softening : eps, m; area : the region's
+    area, m^2; wp_steps : (J,) the waypoint steps. Returns (P, U, J, 2)::
+
+        g_k = area / (pi T) * sum_t w_tk (y_tk - x_k) / |y_tk - x_k| / (|y_tk - x_k|^2 + eps^2)
+        g_j = sum_k h_jk g_k        (h: :func:`hat_weights`)
+
+    over the samples k = 0, stride, 2 stride, ... (a stride well below
+    eps / (distance flown per step) loses nothing of this smooth field).
+    With ``footprint`` (m), ``w_tk = 0`` when target t lies within that
+    distance of the particle's path elsewhere: on another UAV's path, or
+    on this UAV's path more than ``window`` steps away from step k. So a
+    target the path already sees holds the part of the path that sees it
+    and pulls no other part: the path spreads over unseen target mass
+    instead of revisiting what it covers (the seed's Section 5.6 future
+    work). ``w_tk = 1`` otherwise.
+    """
+    x = np.asarray(positions)
+    y = np.asarray(guide_xy)
+    P, U, K, _ = x.shape
+    if y.ndim != 3 or y.shape[0] != K or y.shape[2] != 2:
+        raise ValueError(f"guide_xy must have shape ({K}, T, 2), got {y.shape}")
+    stride = positive_int("stride", stride)
+    # every stride-th sample and every waypoint's own step (so each waypoint's hat has weight)
+    ks = np.union1d(np.arange(0, K, stride), np.asarray(wp_steps, dtype=np.int64))
+    T = y.shape[1]
+    x32 = x[:, :, ks].astype(np.float32)
+    y32 = y[ks].astype(np.float32)
+    Ks = ks.size
+    eps2 = np.float32(float(softening) ** 2)
+    g = np.empty((P, U, Ks, 2), dtype=np.float32)
+    step = max(1, int(chunk_pairs // max(U * Ks * T, 1)))
+    yx = y32[None, None, :, :, 0]  # (1, 1, Ks, T)
+    yy = y32[None, None, :, :, 1]
+    kk = ks[None, None, :, None]
+    for p0 in range(0, P, step):
+        xs = x32[p0:p0 + step]
+        dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, Ks, T)
+        if footprint is not None:
+            seen = d2 <= np.float32(footprint) ** 2  # (c, U, Ks, T)
+            seen_u = seen.any(axis=2)  # (c, U, T)
+            first = np.where(seen_u, ks[seen.argmax(axis=2)], K)
+            last = np.where(seen_u, ks[Ks - 1 - seen[:, :, ::-1].argmax(axis=2)], -1)
+            # target t pulls sample k of UAV u only if no other UAV sees it and
+            # every sample of u that sees it is within `window` steps of k:
+            # last - window <= k <= first + window (any k when u does not see it)
+            by_other = (seen_u.sum(axis=1)[:, None, :] - seen_u) > 0  # (c, U, T)
+            lo = np.where(by_other, K + 1, np.where(seen_u, last - window, -1))[:, :, None, :]
+            hi = np.where(by_other, -1, np.where(seen_u, first + window, K + 1))[:, :, None, :]
+            w *= (kk >= lo) & (kk <= hi)
+        g[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
+        g[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
+    H = hat_weights(K, wp_steps)[:, ks]
+    H /= H.sum(axis=1, keepdims=True)
+    return np.einsum("jk,pukc->pujc", H, g.astype(float)) * (area / (math.pi * T))
 
 
 def attraction_step(g: np.ndarray, spacing: np.ndarray, w_target: float, cap: float) -> np.ndarray:
@@ -277,12 +400,12 @@ def velocity_update(v: np.ndarray, p: np.ndarray, pbest: np.ndarray, gbest: np.n
 
 
 def initial_swarm(problem: PlanningProblem | Scenario, n_particles: int, rng: np.random.Generator | int | None,
-                  *, waypoint_every: int = 6) -> np.ndarray:
+                  *, waypoint_every: int = 6, turn_sigma: tuple[float, float] = (0.15, 1.0)) -> np.ndarray:
     """A random initial swarm (P, U, J, 2) m of flyable waypoint sequences.
 
     Each UAV's waypoints are a correlated random walk from its start: the
     heading changes by a normal step (standard deviation drawn per particle
-    and UAV, uniform in 0.15-1.0 rad per waypoint) and each leg is 60-100 %
+    and UAV, uniform in ``turn_sigma`` rad per waypoint) and each leg is 60-100 %
     of the distance flown between waypoints; legs that would leave the
     region turn back inward. The walk is then flown by
     :func:`repair_geometric` and the flown positions at the waypoint steps
@@ -301,7 +424,10 @@ def initial_swarm(problem: PlanningProblem | Scenario, n_particles: int, rng: np
     xmin, xmax, ymin, ymax = scenario.bounds
     pos = np.broadcast_to(np.array([v.start for v in scenario.vehicles], dtype=float), (n, U, 2)).copy()
     head = np.broadcast_to(np.array([v.heading for v in scenario.vehicles], dtype=float), (n, U)).copy()
-    sigma = rng.uniform(0.15, 1.0, size=(n, U))
+    lo, hi = (float(t) for t in turn_sigma)
+    if not (0 <= lo <= hi and math.isfinite(hi)):
+        raise ValueError(f"turn_sigma must be (lo, hi) with 0 <= lo <= hi (rad), got {tuple(turn_sigma)!r}")
+    sigma = rng.uniform(lo, hi, size=(n, U))
     wps = np.empty((n, U, J, 2))
     cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
     for j in range(J):
@@ -334,7 +460,10 @@ class PSOOptions:
         ceil((K-1)/waypoint_every));
     inertia, w_global, w_local : w_I, w_GB, w_LB (>= 0);
     guide : add the modified term of eq. 5.5 (needs guide sets);
-    attraction : ``"all"`` (every guide target pulls every waypoint, the
+    attraction : ``"path"`` (every guide target pulls every sample of the
+        flown path, targets seen elsewhere on the path excluded, carried to
+        the waypoints: :func:`path_attraction_field`), ``"all"`` (every
+        guide target pulls every waypoint, the
         literal sum of eq. 5.5), ``"uncovered"`` (the same sum over the
         targets the particle's path does not yet see, see
         :func:`attraction_field`), ``"uncovered-nearest"`` (both rules) or
@@ -353,7 +482,9 @@ class PSOOptions:
     time_limit : stop after this many seconds (None: no limit);
     clip_attraction : the attraction is clipped with the PSO terms to
         ``max_velocity`` (True) or added after that clip (False; it is
-        capped by ``attraction_cap`` either way).
+        capped by ``attraction_cap`` either way);
+    path_stride : steps between the path samples of ``attraction="path"``
+        (None: :func:`path_field_stride`).
     """
 
     particles: int = 256
@@ -373,24 +504,32 @@ class PSOOptions:
     gbest_candidates: int = 4
     time_limit: float | None = None
     clip_attraction: bool = True
+    path_stride: int | None = None
 
 
 @dataclass(frozen=True)
 class MPSOOptions(PSOOptions):
     """Options of the modified PSO: :class:`PSOOptions` with ``guide=True``.
 
-    Defaults: the attraction counts only targets the particle's path does
-    not yet see (``attraction="uncovered"``), ``w_target = 8`` and a cap of
-    two waypoint spacings. On the lost-hiker study these beat the literal
-    sum over all targets (``attraction="all"``, ``w_target=4``,
-    ``attraction_cap=1``) at 25 iterations on every seed tried; the literal
-    form stays available.
+    Defaults: the attraction acts on every sample of the flown path and
+    counts only the targets the rest of the path does not see
+    (``attraction="path"``, :func:`path_attraction_field`), ``w_target =
+    8``, a cap of two waypoint spacings, added after the PSO terms are
+    clipped (``clip_attraction=False``) to one waypoint spacing
+    (``max_velocity=1``): the pull of the prior is not diluted by the pull
+    toward a global best that, in the first iterations, is a random path.
+    On the lost-hiker study these beat the waypoint forms (``"all"``, the
+    literal sum of eq. 5.5, and ``"uncovered"``) at 3 and at 25 iterations,
+    and on the Chapter 3 scenario at 3 and 20 iterations (README, "Modified
+    PSO"); the waypoint forms stay available.
     """
 
     guide: bool = True
-    attraction: str = "uncovered"
+    attraction: str = "path"
     w_target: float = 8.0
     attraction_cap: float = 2.0
+    max_velocity: float = 1.0
+    clip_attraction: bool = False
 
 
 @register
@@ -412,8 +551,9 @@ class PSOPlanner(Planner):
             raise ValueError(f"option max_velocity must be positive (waypoint spacings), got {o.max_velocity!r}")
         if o.softening is not None and not (float(o.softening) > 0 and math.isfinite(float(o.softening))):
             raise ValueError(f"option softening must be a positive length in metres, got {o.softening!r}")
-        if o.attraction not in ("all", "nearest", "uncovered", "uncovered-nearest"):
-            raise ValueError(f"option attraction must be 'all', 'uncovered' or 'nearest', got {o.attraction!r}")
+        if o.attraction not in ("all", "nearest", "uncovered", "uncovered-nearest", "path"):
+            raise ValueError("option attraction must be 'path', 'all', 'uncovered', 'uncovered-nearest' or 'nearest', "
+                             f"got {o.attraction!r}")
         if o.repair not in ("geometric", "nlp"):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
         if o.time_limit is not None and not (float(o.time_limit) > 0):
@@ -490,9 +630,13 @@ class PSOPlanner(Planner):
         if progress is not None:
             progress(0, g_score)
 
-        guide_xy = [np.asarray(gs.positions[steps], dtype=float) for gs in problem.guide_sets] if o.guide else []
+        guide_xy = [np.asarray(gs.positions if o.attraction == "path" else gs.positions[steps], dtype=float)
+                    for gs in problem.guide_sets] if o.guide else []
+        foot = typical_footprint(sc)
         eps = softening_length(sc) if o.softening is None else float(o.softening)
         cov = covered_radius(sc, o.waypoint_every)
+        stride = (path_field_stride(sc, eps, o.waypoint_every) if o.path_stride is None
+                  else positive_int("path_stride", o.path_stride))
         xmin, xmax, ymin, ymax = sc.bounds
         area = (xmax - xmin) * (ymax - ymin)
         vmax = o.max_velocity * spacing
@@ -503,7 +647,12 @@ class PSOPlanner(Planner):
                 status = Status.TIME_LIMIT
                 break
             att = None
-            if o.guide:
+            if o.guide and o.attraction == "path":
+                gi = int(rng.integers(len(guide_xy)))
+                field_ = path_attraction_field(pos, guide_xy[gi], eps, area, steps, footprint=foot,
+                                               window=o.waypoint_every, stride=stride)
+                att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
+            elif o.guide:
                 gi = int(rng.integers(len(guide_xy)))
                 field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
                                           covered_radius=cov if o.attraction.startswith("uncovered") else None)

@@ -195,3 +195,113 @@ def test_uncovered_attraction_ignores_targets_the_path_already_sees():
     # a target covered by ANY waypoint of the particle pulls none of them
     only_a = attraction_field(wps, guide[:, :1], 500.0, 1e8, covered_radius=1000.0)
     assert np.all(only_a == 0)
+
+
+def test_hat_weights_interpolate_and_sum_to_one() -> None:
+    from solvers.pso import hat_weights
+
+    steps = np.array([3, 6, 7])
+    H = hat_weights(8, steps)
+    assert H.shape == (3, 8)
+    np.testing.assert_allclose(H.sum(axis=1), 1.0, rtol=1e-12)
+    assert np.all(H >= 0)
+    # the hats of linear interpolation through the knots 0 (the start), 3, 6, 7
+    raw = np.array([[0, 1 / 3, 2 / 3, 1, 2 / 3, 1 / 3, 0, 0],
+                    [0, 0, 0, 0, 1 / 3, 2 / 3, 1, 0],
+                    [0, 0, 0, 0, 0, 0, 0, 1]])
+    np.testing.assert_allclose(H, raw / raw.sum(axis=1, keepdims=True), rtol=1e-12)
+    # with the start's own hat they are a partition of unity
+    start = np.array([1, 2 / 3, 1 / 3, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(raw.sum(axis=0) + start, 1.0, rtol=1e-12)
+    assert np.all(H[:, 0] == 0)  # the start is fixed: no waypoint moves it
+    assert H[0, 7] == 0 and H[1, 2] == 0  # local support
+
+
+def _path_field_brute(pos, guide, eps, area, steps, footprint, window):
+    """Loop reference of path_attraction_field (stride 1)."""
+    from solvers.pso import hat_weights
+
+    P, U, K, _ = pos.shape
+    T = guide.shape[1]
+    g = np.zeros((P, U, K, 2))
+    for p in range(P):
+        for u in range(U):
+            for k in range(K):
+                for t in range(T):
+                    if footprint is not None:
+                        seen_by = [(uu, kk) for uu in range(U) for kk in range(K)
+                                   if np.hypot(*(guide[kk, t] - pos[p, uu, kk])) <= footprint]
+                        if any(uu != u or abs(kk - k) > window for uu, kk in seen_by):
+                            continue
+                    r = guide[k, t] - pos[p, u, k]
+                    d = np.hypot(*r)
+                    if d > 0:
+                        g[p, u, k] += r / d / (d * d + eps * eps)
+    H = hat_weights(K, steps)
+    return np.einsum("jk,pukc->pujc", H, g) * area / (np.pi * T)
+
+
+@pytest.mark.parametrize("footprint", [None, 1500.0])
+def test_path_attraction_field_matches_loop(footprint) -> None:
+    from solvers.pso import path_attraction_field
+
+    rng = np.random.default_rng(3)
+    K, T = 9, 6
+    steps = np.array([3, 6, 8])
+    pos = np.cumsum(rng.normal(0, 800.0, size=(2, 2, K, 2)), axis=2)
+    guide = pos[0, 0][:, None, :] + rng.normal(0, 2000.0, size=(K, T, 2))
+    got = path_attraction_field(pos, guide, 700.0, 1e8, steps, footprint=footprint, window=2)
+    want = _path_field_brute(pos, guide, 700.0, 1e8, steps, footprint, 2)
+    np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-6 * np.abs(want).max())
+    if footprint is not None:
+        assert not np.allclose(got, path_attraction_field(pos, guide, 700.0, 1e8, steps, window=2))
+
+
+def test_path_attraction_target_seen_elsewhere_pulls_nothing() -> None:
+    from solvers.pso import path_attraction_field
+
+    K = 13
+    steps = np.array([6, 12])
+    pos = np.zeros((1, 2, K, 2))
+    pos[0, 0, :, 0] = np.linspace(0.0, 12_000.0, K)  # UAV 0 flies east along y = 0
+    pos[0, 1, :, 0] = np.linspace(0.0, 12_000.0, K)
+    pos[0, 1, :, 1] = 50_000.0  # UAV 1 flies far to the north
+    target = np.broadcast_to(np.array([[12_000.0, 500.0]]), (K, 1, 2))  # beside UAV 0's last sample
+    alone = path_attraction_field(pos, target, 500.0, 1e8, steps, footprint=1000.0, window=0)
+    # UAV 0 sees it from its last sample only (window 0): its first waypoint is not pulled, its last is pulled north
+    assert np.all(alone[0, 0, 0] == 0)
+    assert alone[0, 0, 1, 1] > 0
+    # UAV 0 sees it, so it does not pull UAV 1 either
+    assert np.all(alone[0, 1] == 0)
+    # a target neither sees pulls both: UAV 0 north, UAV 1 south
+    free = np.broadcast_to(np.array([[6_000.0, 25_000.0]]), (K, 1, 2))
+    g = path_attraction_field(pos, free, 500.0, 1e8, steps, footprint=1000.0, window=0)
+    assert np.all(g[0, 0, :, 1] > 0) and np.all(g[0, 1, :, 1] < 0)
+    # once UAV 1 also sees it, it pulls neither
+    pos2 = pos.copy()
+    pos2[0, 1, -1] = (12_000.0, 900.0)
+    both = path_attraction_field(pos2, target, 500.0, 1e8, steps, footprint=1000.0, window=0)
+    assert np.all(both[0, :, 1] == 0)
+    # a stride keeps each waypoint's own step and gives the same direction here
+    strided = path_attraction_field(pos, target, 500.0, 1e8, steps, footprint=1000.0, window=0, stride=4)
+    assert np.all(strided[0, 0, 0] == 0) and strided[0, 0, 1, 1] > 0
+    with pytest.raises(ValueError, match="stride"):
+        path_attraction_field(pos, target, 500.0, 1e8, steps, stride=0)
+    with pytest.raises(ValueError, match="guide_xy"):
+        path_attraction_field(pos, target[:3], 500.0, 1e8, steps)
+
+
+def test_initial_swarm_turn_sigma() -> None:
+    sc = builtin_scenario("park").with_rate(60)
+    def turning(sw):  # mean absolute heading change between consecutive legs, rad
+        d = np.diff(sw, axis=2)
+        a = np.diff(np.unwrap(np.arctan2(d[..., 1], d[..., 0]), axis=2), axis=2)
+        return float(np.abs(a).mean())
+
+    smooth = turning(initial_swarm(sc, 40, np.random.default_rng(0), turn_sigma=(0.0, 0.05)))
+    rough = turning(initial_swarm(sc, 40, np.random.default_rng(0), turn_sigma=(0.5, 1.0)))
+    assert smooth < 0.5 * rough
+    with pytest.raises(ValueError, match="turn_sigma"):
+        initial_swarm(sc, 4, 0, turn_sigma=(0.5, 0.1))
+    with pytest.raises(ValueError, match="turn_sigma"):
+        initial_swarm(sc, 4, 0, turn_sigma=(-1.0, 0.1))

@@ -31,3 +31,17 @@ def test_quick_study(tmp_path) -> None:
     assert main(["--quick", "--out", str(out), "--seeds", "1", "--seed", "3", "--no-figures"]) == 0
     assert (out / "runs" / "seed3_pso.json").stat().st_mtime_ns == before  # resumed, not rerun
     assert json.loads((out / "results.json").read_text())["cdp"] == res["cdp"]
+
+
+def test_study_options_recorded_and_checked(tmp_path, capsys) -> None:
+    import pytest
+
+    out = tmp_path / "hiker"
+    assert main(["--quick", "--out", str(out), "--seeds", "1", "--no-figures",
+                 "--turn-sigma", "0.15", "1.0", "--max-velocity", "1.5"]) == 0
+    cfg = json.loads((out / "results.json").read_text())["config"]
+    assert cfg["turn_sigma"] == [0.15, 1.0] and cfg["max_velocity"] == 1.5
+    for bad, word in ((["--turn-sigma", "0.5", "0.1"], "--turn-sigma"), (["--max-velocity", "0"], "--max-velocity")):
+        with pytest.raises(SystemExit):
+            main(["--quick", "--out", str(tmp_path / "x"), *bad])
+        assert word in capsys.readouterr().err
