@@ -58,6 +58,10 @@ rest is pulled toward unseen targets (the seed's Section 5.6: "reducing the
 attraction to undetectable targets", "cover more area rather than
 revisiting").
 
+In every form, a guide target position inside the kill radius of a threat
+active at that step attracts nothing (:func:`safe_targets`): the prior
+should not pull a UAV into a threat.
+
 Repair
 ------
 Before scoring, each particle's waypoints are flown by
@@ -187,6 +191,27 @@ def nlp_repair() -> RepairFn:
     return fn
 
 
+def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | None = None) -> np.ndarray | None:
+    """(S, T) mask of guide target positions outside every active threat's kill radius (None: no threats).
+
+    guide_xy : (S, T, 2) m, positions at the steps ``steps`` (default 0..S-1);
+    a threat is active at step k when ``t_k >= appears_at``. A target inside
+    a kill radius cannot be looked at safely, so it attracts nothing (the
+    seed's "modifying the weights to improve the safety of the searcher",
+    Section 5.6).
+    """
+    if not scenario.threats:
+        return None
+    y = np.asarray(guide_xy, dtype=float)
+    idx = np.arange(y.shape[0]) if steps is None else np.asarray(steps, dtype=np.int64)
+    t = np.asarray(scenario.times, dtype=float)[idx]
+    ok = np.ones(y.shape[:2], dtype=bool)
+    for th in scenario.threats:
+        d2 = (y[..., 0] - th.position[0]) ** 2 + (y[..., 1] - th.position[1]) ** 2
+        ok &= ~((d2 <= th.radius ** 2) & (t[:, None] >= th.appears_at))
+    return ok
+
+
 def _pull_terms(xs: np.ndarray, yx: np.ndarray, yy: np.ndarray, eps2: np.float32):
     """Offsets dx, dy (.., T), squared distances d2 and weights w = 1 / (d (d^2 + eps^2)), float32.
 
@@ -206,7 +231,7 @@ def _pull_terms(xs: np.ndarray, yx: np.ndarray, yy: np.ndarray, eps2: np.float32
 
 def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
                      *, nearest: bool = False, covered_radius: float | None = None,
-                     chunk_pairs: int = 500_000) -> np.ndarray:
+                     target_mask: np.ndarray | None = None, chunk_pairs: int = 500_000) -> np.ndarray:
     """The dimensionless 1/d^2 pull ``g`` of guide targets on every waypoint.
 
     waypoints : (P, U, J, 2) m; guide_xy : (J, T, 2) m, each guide target's
@@ -225,7 +250,8 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
     uncovered target mass instead of revisiting what it covers (the seed's
     suggested "reducing the attraction to undetectable targets" and "cover
     more area rather than revisiting", Section 5.6). Computed in chunks of
-    about ``chunk_pairs`` (waypoint, target) pairs.
+    about ``chunk_pairs`` (waypoint, target) pairs. ``target_mask`` (J, T)
+    bool: False drops that target position (e.g. :func:`safe_targets`).
     """
     x = np.asarray(waypoints, dtype=float)
     y = np.asarray(guide_xy)
@@ -245,6 +271,8 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
     for p0 in range(0, P, step):
         xs = x32[p0:p0 + step]
         dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, J, T)
+        if target_mask is not None:
+            w *= target_mask
         if covered_radius is not None:
             c = xs.shape[0]
             dmin = d2.reshape(c, U * J, T).min(axis=1)  # (c, T)
@@ -298,7 +326,8 @@ def path_field_stride(scenario: Scenario, softening: float, every: int) -> int:
 
 def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
                           wp_steps: np.ndarray, *, footprint: float | None = None, window: int = 6,
-                          stride: int = 1, chunk_pairs: int = 600_000) -> np.ndarray:
+                          stride: int = 1, target_mask: np.ndarray | None = None,
+                          chunk_pairs: int = 600_000) -> np.ndarray:
     """The 1/d^2 pull of guide targets on the path samples, carried to the waypoints.
 
     positions : (P, U, K, 2) m, the particles' flown paths; guide_xy :
@@ -318,7 +347,8 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
     target the path already sees holds the part of the path that sees it
     and pulls no other part: the path spreads over unseen target mass
     instead of revisiting what it covers (the seed's Section 5.6 future
-    work). ``w_tk = 1`` otherwise.
+    work). ``w_tk = 1`` otherwise, and 0 where ``target_mask`` (K, T) bool
+    is False (e.g. :func:`safe_targets`).
     """
     x = np.asarray(positions)
     y = np.asarray(guide_xy)
@@ -332,6 +362,7 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
     x32 = x[:, :, ks].astype(np.float32)
     y32 = y[ks].astype(np.float32)
     Ks = ks.size
+    mask = None if target_mask is None else np.asarray(target_mask, dtype=bool)[ks]
     eps2 = np.float32(float(softening) ** 2)
     g = np.empty((P, U, Ks, 2), dtype=np.float32)
     step = max(1, int(chunk_pairs // max(U * Ks * T, 1)))
@@ -341,6 +372,8 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
     for p0 in range(0, P, step):
         xs = x32[p0:p0 + step]
         dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, Ks, T)
+        if mask is not None:
+            w *= mask
         if footprint is not None:
             seen = d2 <= np.float32(footprint) ** 2  # (c, U, Ks, T)
             seen_u = seen.any(axis=2)  # (c, U, T)
@@ -632,6 +665,7 @@ class PSOPlanner(Planner):
 
         guide_xy = [np.asarray(gs.positions if o.attraction == "path" else gs.positions[steps], dtype=float)
                     for gs in problem.guide_sets] if o.guide else []
+        guide_ok = [safe_targets(sc, y, None if o.attraction == "path" else steps) for y in guide_xy]
         foot = typical_footprint(sc)
         eps = softening_length(sc) if o.softening is None else float(o.softening)
         cov = covered_radius(sc, o.waypoint_every)
@@ -650,12 +684,13 @@ class PSOPlanner(Planner):
             if o.guide and o.attraction == "path":
                 gi = int(rng.integers(len(guide_xy)))
                 field_ = path_attraction_field(pos, guide_xy[gi], eps, area, steps, footprint=foot,
-                                               window=o.waypoint_every, stride=stride)
+                                               window=o.waypoint_every, stride=stride, target_mask=guide_ok[gi])
                 att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
             elif o.guide:
                 gi = int(rng.integers(len(guide_xy)))
                 field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
-                                          covered_radius=cov if o.attraction.startswith("uncovered") else None)
+                                          covered_radius=cov if o.attraction.startswith("uncovered") else None,
+                                          target_mask=guide_ok[gi])
                 att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,
@@ -709,6 +744,6 @@ class MPSOPlanner(PSOPlanner):
 
 __all__ = [
     "PSOOptions", "MPSOOptions", "PSOPlanner", "MPSOPlanner", "initial_swarm", "waypoint_steps",
-    "waypoint_spacing", "softening_length", "repair_geometric", "nlp_repair", "attraction_field",
-    "attraction_step", "clip_velocity", "velocity_update", "CONSTRICTION_INERTIA", "CONSTRICTION_ACCEL",
+    "waypoint_spacing", "softening_length", "safe_targets", "path_attraction_field", "hat_weights",
+    "path_field_stride", "repair_geometric", "nlp_repair", "attraction_field", "attraction_step", "clip_velocity", "velocity_update", "CONSTRICTION_INERTIA", "CONSTRICTION_ACCEL",
 ]

@@ -305,3 +305,34 @@ def test_initial_swarm_turn_sigma() -> None:
         initial_swarm(sc, 4, 0, turn_sigma=(0.5, 0.1))
     with pytest.raises(ValueError, match="turn_sigma"):
         initial_swarm(sc, 4, 0, turn_sigma=(-1.0, 0.1))
+
+
+def test_targets_inside_an_active_threat_do_not_attract() -> None:
+    from solvers.pso import path_attraction_field, safe_targets
+    from trajopt_sat.scenario import Threat
+
+    sc = builtin_scenario("park").with_rate(60)
+    K = sc.n_steps
+    late = float(sc.times[K // 2])
+    sc = sc.with_threats([Threat((30_000.0, 30_000.0), 2_000.0, appears_at=late)])
+    guide = np.zeros((K, 2, 2))
+    guide[:, 0] = (30_500.0, 30_000.0)  # inside the kill radius
+    guide[:, 1] = (60_000.0, 30_000.0)  # far from it
+    ok = safe_targets(sc, guide)
+    assert ok.shape == (K, 2)
+    assert np.all(ok[:, 1]) and np.all(ok[:K // 2, 0]) and not np.any(ok[K // 2:, 0])
+    # at waypoint steps
+    steps = waypoint_steps(K, 6)
+    assert np.array_equal(safe_targets(sc, guide[steps], steps), ok[steps])
+    assert safe_targets(builtin_scenario("park"), guide) is None
+    # the masked target adds nothing: the field equals the one of the far target alone
+    pos = np.broadcast_to(np.array([30_000.0, 20_000.0]), (1, 1, K, 2)).copy()
+    masked = path_attraction_field(pos, guide, 1000.0, 1e8, steps, target_mask=ok)
+    only_far = path_attraction_field(pos, guide[:, 1:], 1000.0, 1e8, steps) / 2  # 1/T with T = 2
+    early = path_attraction_field(pos, guide[:, :1], 1000.0, 1e8, steps, target_mask=ok[:, :1]) / 2
+    np.testing.assert_allclose(masked, only_far + early, rtol=1e-5)
+    assert np.all(early[0, 0, steps > K // 2 + 6] == 0)
+    g = attraction_field(pos[:, :, steps], guide[steps], 1000.0, 1e8, target_mask=ok[steps])
+    g_far = attraction_field(pos[:, :, steps], guide[steps][:, 1:], 1000.0, 1e8) / 2
+    late_wp = steps >= K // 2
+    np.testing.assert_allclose(g[0, 0, late_wp], g_far[0, 0, late_wp], rtol=1e-5)
