@@ -29,6 +29,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, fields
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import numpy as np
@@ -516,9 +517,19 @@ class MPSONLPPlanner(Planner):
     scenario (e.g. ``trail`` on a map without trails) is skipped and named
     in the result's ``stats.extra["patterns_skipped"]``. The history is the
     swarm's best score per iteration followed by the refined score.
+
+    The swarm uses the waypoint form of the attraction
+    (:data:`SWARM_DEFAULTS`: ``attraction="uncovered"``, ``max_velocity=2``,
+    the attraction clipped with the PSO terms) unless ``pso_options`` says
+    otherwise: with the path form (``mpso``'s default) the small NLP-repaired
+    swarm reached higher scores on the planning sets that generalised worse
+    (Chapter 3, 5 seeds, 16 x 3 + 100 iterations: G 3.30e9 on the evaluation
+    targets against 3.50e9 with the waypoint form).
     """
 
     name = "mpso-nlp"
+    #: options of the internal ``mpso`` swarm that differ from ``mpso``'s defaults
+    SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True})
 
     @dataclass(frozen=True)
     class Options(RefineSettings):
@@ -549,10 +560,11 @@ class MPSONLPPlanner(Planner):
         from .base import get_planner
 
         o = self.options
-        extra = dict(o.pso_options or {})
+        given = dict(o.pso_options or {})
         for k in ("repair", "particles", "iterations", "waypoint_every"):
-            if k in extra:
+            if k in given:
                 raise ValueError(f"option pso_options must not set {k!r}: it is set by planner {self.name!r}")
+        extra = {**self.SWARM_DEFAULTS, **given}
         return get_planner("mpso", repair="nlp", particles=o.particles, iterations=o.iterations,
                            waypoint_every=o.waypoint_every, **extra)
 

@@ -303,3 +303,14 @@ def test_mpso_nlp_never_below_its_best_pattern():
 
     with _pytest.raises(ValueError, match="patterns"):
         get_planner("mpso-nlp", patterns=("pso",))
+
+
+def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
+    from solvers.base import get_planner
+
+    sw = get_planner("mpso-nlp")._swarm().options
+    assert (sw.attraction, sw.max_velocity, sw.clip_attraction, sw.repair) == ("uncovered", 2.0, True, "nlp")
+    sw = get_planner("mpso-nlp", pso_options={"attraction": "path", "max_velocity": 1.0})._swarm().options
+    assert (sw.attraction, sw.max_velocity, sw.clip_attraction) == ("path", 1.0, True)
+    with pytest.raises(ValueError, match="particles"):
+        get_planner("mpso-nlp", pso_options={"particles": 3})
