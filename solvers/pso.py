@@ -339,8 +339,9 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
         g_k = area / (pi T) * sum_t w_tk (y_tk - x_k) / |y_tk - x_k| / (|y_tk - x_k|^2 + eps^2)
         g_j = sum_k h_jk g_k        (h: :func:`hat_weights`)
 
-    over the samples k = 0, stride, 2 stride, ... (a stride well below
-    eps / (distance flown per step) loses nothing of this smooth field).
+    over the samples k = 0, stride, 2 stride, ... and the waypoint steps
+    (the field is smooth on the scale of eps, so samples about eps of flight
+    apart lose little of it: :func:`path_field_stride`).
     With ``footprint`` (m), ``w_tk = 0`` when target t lies within that
     distance of the particle's path elsewhere: on another UAV's path, or
     on this UAV's path more than ``window`` steps away from step k. So a
