@@ -520,7 +520,7 @@ class MPSONLPPlanner(Planner):
 
     The swarm uses the waypoint form of the attraction
     (:data:`SWARM_DEFAULTS`: ``attraction="uncovered"``, ``max_velocity=2``,
-    the attraction clipped with the PSO terms) unless ``pso_options`` says
+    the attraction clipped with the PSO terms, not fading) unless ``pso_options`` says
     otherwise: with the path form (``mpso``'s default) the small NLP-repaired
     swarm reached higher scores on the planning sets that generalised worse
     (Chapter 3, 5 seeds, 16 x 3 + 100 iterations: G 3.30e9 on the evaluation
@@ -529,7 +529,8 @@ class MPSONLPPlanner(Planner):
 
     name = "mpso-nlp"
     #: options of the internal ``mpso`` swarm that differ from ``mpso``'s defaults
-    SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True})
+    SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True,
+                                       "attraction_decay": 1.0})
 
     @dataclass(frozen=True)
     class Options(RefineSettings):

@@ -518,7 +518,11 @@ class PSOOptions:
         ``max_velocity`` (True) or added after that clip (False; it is
         capped by ``attraction_cap`` either way);
     path_stride : steps between the path samples of ``attraction="path"``
-        (None: :func:`path_field_stride`).
+        (None: :func:`path_field_stride`);
+    attraction_decay : the attraction's weight and cap are multiplied by
+        this factor each iteration (``w_target * decay**(k-1)`` at iteration
+        k; 1: constant), so the prior shapes the paths early and the PSO
+        terms refine them late.
     """
 
     particles: int = 256
@@ -539,6 +543,7 @@ class PSOOptions:
     time_limit: float | None = None
     clip_attraction: bool = True
     path_stride: int | None = None
+    attraction_decay: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -552,10 +557,12 @@ class MPSOOptions(PSOOptions):
     clipped (``clip_attraction=False``) to one waypoint spacing
     (``max_velocity=1``): the pull of the prior is not diluted by the pull
     toward a global best that, in the first iterations, is a random path.
-    On the lost-hiker study these beat the waypoint forms (``"all"``, the
-    literal sum of eq. 5.5, and ``"uncovered"``) at 3 and at 25 iterations,
-    and on the Chapter 3 scenario at 3 and 20 iterations (README, "Modified
-    PSO"); the waypoint forms stay available.
+    The attraction fades by ``attraction_decay = 0.9`` per iteration, so the
+    late iterations refine with the PSO terms instead of hovering where the
+    prior pulls (without it the swarm stalled after ~8 iterations on the
+    lost-hiker study). On the lost-hiker study these beat the waypoint forms
+    (``"all"``, the literal sum of eq. 5.5, and ``"uncovered"``) at 3 and at
+    25 iterations (README, "Lost hiker"); the waypoint forms stay available.
     """
 
     guide: bool = True
@@ -564,6 +571,7 @@ class MPSOOptions(PSOOptions):
     attraction_cap: float = 2.0
     max_velocity: float = 1.0
     clip_attraction: bool = False
+    attraction_decay: float = 0.9
 
 
 @register
@@ -592,6 +600,8 @@ class PSOPlanner(Planner):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
         if o.time_limit is not None and not (float(o.time_limit) > 0):
             raise ValueError(f"option time_limit must be positive (s), got {o.time_limit!r}")
+        if not (0 < float(o.attraction_decay) <= 1):
+            raise ValueError(f"option attraction_decay must be in (0, 1], got {o.attraction_decay!r}")
         if not isinstance(o.clip_attraction, (bool, np.bool_)):
             raise ValueError(f"option clip_attraction must be True or False, got {o.clip_attraction!r}")
         if not isinstance(o.guide, (bool, np.bool_)):
@@ -682,17 +692,18 @@ class PSOPlanner(Planner):
                 status = Status.TIME_LIMIT
                 break
             att = None
+            fade = float(o.attraction_decay) ** (it - 1)  # the attraction's weight and cap at this iteration
             if o.guide and o.attraction == "path":
                 gi = int(rng.integers(len(guide_xy)))
                 field_ = path_attraction_field(pos, guide_xy[gi], eps, area, steps, footprint=foot,
                                                window=o.waypoint_every, stride=stride, target_mask=guide_ok[gi])
-                att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
+                att = attraction_step(field_, spacing, o.w_target * fade, o.attraction_cap * fade)
             elif o.guide:
                 gi = int(rng.integers(len(guide_xy)))
                 field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
                                           covered_radius=cov if o.attraction.startswith("uncovered") else None,
                                           target_mask=guide_ok[gi])
-                att = attraction_step(field_, spacing, o.w_target, o.attraction_cap)
+                att = attraction_step(field_, spacing, o.w_target * fade, o.attraction_cap * fade)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,
                                     w_local=o.w_local, attraction=att if o.clip_attraction else None)

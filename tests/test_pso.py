@@ -336,3 +336,22 @@ def test_targets_inside_an_active_threat_do_not_attract() -> None:
     g_far = attraction_field(pos[:, :, steps], guide[steps][:, 1:], 1000.0, 1e8) / 2
     late_wp = steps >= K // 2
     np.testing.assert_allclose(g[0, 0, late_wp], g_far[0, 0, late_wp], rtol=1e-5)
+
+
+def test_attraction_decay_fades_the_pull(park_problem) -> None:
+    with pytest.raises(ValueError, match="attraction_decay"):
+        get_planner("mpso", attraction_decay=0.0)
+    with pytest.raises(ValueError, match="attraction_decay"):
+        get_planner("mpso", attraction_decay=1.5)
+    # without a pull (w_target=0) the decay changes nothing; with one, it leaves the
+    # first iteration alone and changes the later ones
+    sw = initial_swarm(park_problem, 6, np.random.default_rng(2))
+    plain = get_planner("mpso", particles=6, iterations=3, w_target=0.0).plan(park_problem, rng=4, initial=sw)
+    same = get_planner("mpso", particles=6, iterations=3, w_target=0.0, attraction_decay=0.5).plan(
+        park_problem, rng=4, initial=sw)
+    assert np.array_equal(plain.plan.positions, same.plan.positions)
+    pulled = get_planner("mpso", particles=6, iterations=3).plan(park_problem, rng=4, initial=sw)
+    faded = get_planner("mpso", particles=6, iterations=3, attraction_decay=1e-9).plan(park_problem, rng=4, initial=sw)
+    full = get_planner("mpso", particles=6, iterations=3, attraction_decay=1.0).plan(park_problem, rng=4, initial=sw)
+    assert not np.array_equal(faded.plan.positions, full.plan.positions)
+    assert pulled.history[1] == full.history[1] == faded.history[1]  # the first iteration is not faded
