@@ -327,7 +327,7 @@ def path_field_stride(scenario: Scenario, softening: float, every: int) -> int:
 def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
                           wp_steps: np.ndarray, *, footprint: float | None = None, window: int = 6,
                           stride: int = 1, target_mask: np.ndarray | None = None,
-                          chunk_pairs: int = 600_000) -> np.ndarray:
+                          chunk_pairs: int = 200_000) -> np.ndarray:
     """The 1/d^2 pull of guide targets on the path samples, carried to the waypoints.
 
     positions : (P, U, K, 2) m, the particles' flown paths; guide_xy :
