@@ -600,6 +600,8 @@ class PSOPlanner(Planner):
             raise ValueError(f"option repair must be 'geometric' or 'nlp', got {o.repair!r}")
         if o.time_limit is not None and not (float(o.time_limit) > 0):
             raise ValueError(f"option time_limit must be positive (s), got {o.time_limit!r}")
+        if o.path_stride is not None:
+            positive_int("path_stride", o.path_stride)
         if not (0 < float(o.attraction_decay) <= 1):
             raise ValueError(f"option attraction_decay must be in (0, 1], got {o.attraction_decay!r}")
         if not isinstance(o.clip_attraction, (bool, np.bool_)):
@@ -680,8 +682,7 @@ class PSOPlanner(Planner):
         foot = typical_footprint(sc)
         eps = softening_length(sc) if o.softening is None else float(o.softening)
         cov = covered_radius(sc, o.waypoint_every)
-        stride = (path_field_stride(sc, eps, o.waypoint_every) if o.path_stride is None
-                  else positive_int("path_stride", o.path_stride))
+        stride = path_field_stride(sc, eps, o.waypoint_every) if o.path_stride is None else int(o.path_stride)
         xmin, xmax, ymin, ymax = sc.bounds
         area = (xmax - xmin) * (ymax - ymin)
         vmax = o.max_velocity * spacing
@@ -693,16 +694,15 @@ class PSOPlanner(Planner):
                 break
             att = None
             fade = float(o.attraction_decay) ** (it - 1)  # the attraction's weight and cap at this iteration
-            if o.guide and o.attraction == "path":
+            if o.guide:
                 gi = int(rng.integers(len(guide_xy)))
-                field_ = path_attraction_field(pos, guide_xy[gi], eps, area, steps, footprint=foot,
-                                               window=o.waypoint_every, stride=stride, target_mask=guide_ok[gi])
-                att = attraction_step(field_, spacing, o.w_target * fade, o.attraction_cap * fade)
-            elif o.guide:
-                gi = int(rng.integers(len(guide_xy)))
-                field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
-                                          covered_radius=cov if o.attraction.startswith("uncovered") else None,
-                                          target_mask=guide_ok[gi])
+                if o.attraction == "path":
+                    field_ = path_attraction_field(pos, guide_xy[gi], eps, area, steps, footprint=foot,
+                                                   window=o.waypoint_every, stride=stride, target_mask=guide_ok[gi])
+                else:
+                    field_ = attraction_field(p, guide_xy[gi], eps, area, nearest=o.attraction.endswith("nearest"),
+                                              covered_radius=cov if o.attraction.startswith("uncovered") else None,
+                                              target_mask=guide_ok[gi])
                 att = attraction_step(field_, spacing, o.w_target * fade, o.attraction_cap * fade)
             s = int(rng.integers(S))
             v_new = velocity_update(v, p, pb_w, g_w, rng, inertia=o.inertia, w_global=o.w_global,

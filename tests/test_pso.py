@@ -355,3 +355,10 @@ def test_attraction_decay_fades_the_pull(park_problem) -> None:
     full = get_planner("mpso", particles=6, iterations=3, attraction_decay=1.0).plan(park_problem, rng=4, initial=sw)
     assert not np.array_equal(faded.plan.positions, full.plan.positions)
     assert pulled.history[1] == full.history[1] == faded.history[1]  # the first iteration is not faded
+
+
+def test_path_stride_option_checked() -> None:
+    with pytest.raises(ValueError, match="path_stride"):
+        get_planner("mpso", path_stride=0)
+    with pytest.raises(ValueError, match="path_stride"):
+        get_planner("mpso", path_stride=1.5)
