@@ -212,21 +212,41 @@ def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | N
     return ok
 
 
-def _pull_terms(xs: np.ndarray, yx: np.ndarray, yy: np.ndarray, eps2: np.float32):
-    """Offsets dx, dy (.., T), squared distances d2 and weights w = 1 / (d (d^2 + eps^2)), float32.
+def _pull_chunks(points: np.ndarray, guide: np.ndarray, softening: float, chunk_pairs: int,
+                 mask: np.ndarray | None = None):
+    """The terms of the 1/d^2 pull of guide targets on points, in chunks of particles.
 
-    xs : (..., 2) points; yx, yy : target coordinates broadcastable to (..., T).
-    A target exactly on the point has dx = dy = 0 and adds nothing.
+    points : (P, U, S, 2) m; guide : (S, T, 2) m, each target's position at
+    the step of each point; mask : (S, T), 0/False drops a target position.
+    Yields ``(rows, dx, dy, d2, w)`` per chunk of about ``chunk_pairs``
+    (point, target) pairs: ``rows`` the slice of particles, the offsets
+    ``dx, dy`` and squared distances ``d2`` (c, U, S, T), and the weights
+    ``w = mask / (d (d^2 + eps^2))``. A target exactly on a point has dx = dy
+    = 0 and adds nothing. float32 arithmetic (relative error ~1e-5 of the
+    field, far below the randomness of the update) is ~20x faster than
+    float64 here.
     """
-    dx = yx - xs[..., 0, None]
-    dy = yy - xs[..., 1, None]
-    d2 = dx * dx
-    d2 += dy * dy
-    w = np.sqrt(d2)
-    w *= d2 + eps2
-    np.maximum(w, np.float32(1e-30), out=w)
-    np.reciprocal(w, out=w)
-    return dx, dy, d2, w
+    x32 = np.asarray(points).astype(np.float32)
+    y32 = np.asarray(guide).astype(np.float32)
+    P, U, S = x32.shape[:3]
+    T = y32.shape[1]
+    eps2 = np.float32(float(softening) ** 2)
+    step = max(1, int(chunk_pairs // max(U * S * T, 1)))
+    yx = y32[None, None, :, :, 0]  # (1, 1, S, T)
+    yy = y32[None, None, :, :, 1]
+    for p0 in range(0, P, step):
+        xs = x32[p0:p0 + step]
+        dx = yx - xs[..., 0, None]
+        dy = yy - xs[..., 1, None]
+        d2 = dx * dx
+        d2 += dy * dy
+        w = np.sqrt(d2)
+        w *= d2 + eps2
+        np.maximum(w, np.float32(1e-30), out=w)
+        np.reciprocal(w, out=w)
+        if mask is not None:
+            w *= mask
+        yield slice(p0, p0 + step), dx, dy, d2, w
 
 
 def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: float, area: float,
@@ -259,33 +279,20 @@ def attraction_field(waypoints: np.ndarray, guide_xy: np.ndarray, softening: flo
     if y.ndim != 3 or y.shape[0] != J or y.shape[2] != 2:
         raise ValueError(f"guide_xy must have shape ({J}, T, 2), got {y.shape}")
     T = y.shape[1]
-    # float32 arithmetic (relative error ~1e-5 of the field, far below the
-    # randomness of the update) is ~20x faster than float64 here
-    x32 = x.astype(np.float32)
-    y32 = y.astype(np.float32)
-    eps2 = np.float32(float(softening) ** 2)
     out = np.empty_like(x)
-    step = max(1, int(chunk_pairs // max(U * J * T, 1)))
-    yx = y32[None, None, :, :, 0]  # (1, 1, J, T)
-    yy = y32[None, None, :, :, 1]
-    for p0 in range(0, P, step):
-        xs = x32[p0:p0 + step]
-        dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, J, T)
-        if target_mask is not None:
-            w *= target_mask
+    for rows, dx, dy, d2, w in _pull_chunks(x, y, softening, chunk_pairs, target_mask):  # (c, U, J, T)
+        c = d2.shape[0]
         if covered_radius is not None:
-            c = xs.shape[0]
             dmin = d2.reshape(c, U * J, T).min(axis=1)  # (c, T)
             w *= (dmin > np.float32(covered_radius) ** 2)[:, None, None, :]
         if nearest:
-            c = xs.shape[0]
             flat = d2.reshape(c, U * J, T)
             own = flat.argmin(axis=1)  # (c, T): the waypoint of each particle nearest to each target
             keep = np.zeros(flat.shape, dtype=bool)
             keep[np.arange(c)[:, None], own, np.arange(T)[None, :]] = True
             w *= keep.reshape(w.shape)
-        out[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
-        out[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
+        out[rows, ..., 0] = np.einsum("...t,...t->...", dx, w)
+        out[rows, ..., 1] = np.einsum("...t,...t->...", dy, w)
     return out * (area / (math.pi * T))
 
 
@@ -360,21 +367,11 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
     # every stride-th sample and every waypoint's own step (so each waypoint's hat has weight)
     ks = np.union1d(np.arange(0, K, stride), np.asarray(wp_steps, dtype=np.int64))
     T = y.shape[1]
-    x32 = x[:, :, ks].astype(np.float32)
-    y32 = y[ks].astype(np.float32)
     Ks = ks.size
     mask = None if target_mask is None else np.asarray(target_mask, dtype=bool)[ks]
-    eps2 = np.float32(float(softening) ** 2)
     g = np.empty((P, U, Ks, 2), dtype=np.float32)
-    step = max(1, int(chunk_pairs // max(U * Ks * T, 1)))
-    yx = y32[None, None, :, :, 0]  # (1, 1, Ks, T)
-    yy = y32[None, None, :, :, 1]
     kk = ks[None, None, :, None]
-    for p0 in range(0, P, step):
-        xs = x32[p0:p0 + step]
-        dx, dy, d2, w = _pull_terms(xs, yx, yy, eps2)  # (c, U, Ks, T)
-        if mask is not None:
-            w *= mask
+    for rows, dx, dy, d2, w in _pull_chunks(x[:, :, ks], y[ks], softening, chunk_pairs, mask):  # (c, U, Ks, T)
         if footprint is not None:
             seen = d2 <= np.float32(footprint) ** 2  # (c, U, Ks, T)
             seen_u = seen.any(axis=2)  # (c, U, T)
@@ -387,8 +384,8 @@ def path_attraction_field(positions: np.ndarray, guide_xy: np.ndarray, softening
             lo = np.where(by_other, K + 1, np.where(seen_u, last - window, -1))[:, :, None, :]
             hi = np.where(by_other, -1, np.where(seen_u, first + window, K + 1))[:, :, None, :]
             w *= (kk >= lo) & (kk <= hi)
-        g[p0:p0 + step, ..., 0] = np.einsum("...t,...t->...", dx, w)
-        g[p0:p0 + step, ..., 1] = np.einsum("...t,...t->...", dy, w)
+        g[rows, ..., 0] = np.einsum("...t,...t->...", dx, w)
+        g[rows, ..., 1] = np.einsum("...t,...t->...", dy, w)
     H = hat_weights(K, wp_steps)[:, ks]
     H /= H.sum(axis=1, keepdims=True)
     return np.einsum("jk,pukc->pujc", H, g.astype(float)) * (area / (math.pi * T))
