@@ -233,3 +233,19 @@ def test_plots_render(ch3, park, tmp_path):
     with pytest.raises(ValueError, match=r"paths\[0\]"):
         plot_world(park, paths=[np.zeros((3, 3))])
     plt.close("all")
+
+
+def test_save_figure_writes_and_closes(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trajopt_sat.plotting import save_figure
+
+    for tight_bbox in (False, True):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [0, 1])
+        path = save_figure(fig, tmp_path / f"f{tight_bbox}.png", dpi=50, tight_bbox=tight_bbox)
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert not plt.fignum_exists(fig.number)

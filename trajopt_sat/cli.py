@@ -188,7 +188,7 @@ def cmd_run(args) -> int:
     from solvers.patterns import ladder_plan
 
     from .evaluation import evaluate, metrics_table
-    from .plotting import plot_world
+    from .plotting import plot_world, save_figure
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -219,14 +219,12 @@ def cmd_run(args) -> int:
     plot_world(sc.world, ax=ax, paths=[p.positions for _, plan in plans[:1] for p in plan.paths],
                threats=np.array([t.position for t in sc.threats]) if sc.threats else None)
     ax.set_title(f"{sc.name}: {plans[0][0]}")
-    fig.savefig(out / "map.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, out / "map.png", dpi=110, tight_bbox=True)
     fig, axs = plt.subplots(1, len(plans), figsize=(6 * len(plans), 6))
     for ax, (name, plan) in zip(np.atleast_1d(axs), plans):
         plot_world(sc.world, ax=ax, paths=[p.positions for p in plan.paths])
         ax.set_title(name)
-    fig.savefig(out / "paths.png", dpi=90, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, out / "paths.png", dpi=90, tight_bbox=True)
     print(f"wrote {out / 'table.txt'}, {out / 'results.json'}, {out / 'map.png'}, {out / 'paths.png'}")
     return 0
 

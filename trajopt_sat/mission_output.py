@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .mission_runner import MissionResult
-from .plotting import _pyplot, plot_world
+from .plotting import _pyplot, plot_world, save_figure
 from .units import length_factor
 
 _COLOURS = ("#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf", "#e377c2")
@@ -66,8 +66,7 @@ def plot_map(result: MissionResult, path: Path) -> Path:
     if result.truth.targets is not None:
         tp = result.truth.targets.positions[-1]
         ax.plot(tp[:, 0] / f, tp[:, 1] / f, "o", mfc="none", mec="w", ms=4)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=100, tight_bbox=True)
     return path
 
 
@@ -85,8 +84,7 @@ def plot_phi(result: MissionResult, path: Path) -> Path:
     ax.set_ylabel("Σ tr(I)  (1/m² + s²/m²)")
     ax.set_title(f"{result.spec.name}: Φ_k over time (grey: replans)")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path, dpi=100, tight_bbox=True)
     return path
 
 

@@ -14,6 +14,7 @@ a world named ``"park"`` and ``"nmi"`` otherwise); any unit of
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from .units import length_factor
 from .world import Terrain, World
 
-__all__ = ["TERRAIN_COLOURS", "default_unit", "plot_world", "plot_altitude", "plot_density"]
+__all__ = ["TERRAIN_COLOURS", "default_unit", "plot_world", "plot_altitude", "plot_density", "save_figure"]
 
 TERRAIN_COLOURS: dict[int, str] = {
     int(Terrain.MOUNTAIN): "#8c6d5a",  # only used in the legend: mountains are shaded by altitude
@@ -52,6 +53,24 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, path, *, dpi: int, tight_bbox: bool = False) -> Path:
+    """Write ``fig`` to ``path`` and close it; returns the path.
+
+    The figure is laid out tightly: ``fig.tight_layout()`` before saving, or
+    with ``tight_bbox`` the saved area cropped to the drawing
+    (``bbox_inches="tight"``) instead.
+    """
+    import matplotlib.pyplot as plt
+
+    if tight_bbox:
+        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    else:
+        fig.tight_layout()
+        fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
 
 
 def _axes(ax):

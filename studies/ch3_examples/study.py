@@ -219,6 +219,8 @@ def _plot(comp: Comparison, path: Path, ylabel: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from trajopt_sat.plotting import save_figure
+
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
     for i, (name, phi) in enumerate(comp.phi.items()):
         k = np.arange(1, phi.size + 1)
@@ -228,9 +230,7 @@ def _plot(comp: Comparison, path: Path, ylabel: str) -> None:
     ax.set_title(comp.title)
     ax.legend()
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def _plot_time_factor(cfg: ExamplesConfig, path: Path) -> None:
@@ -239,6 +239,8 @@ def _plot_time_factor(cfg: ExamplesConfig, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from trajopt_sat.plotting import save_figure
+
     k = np.arange(1, cfg.n_samples + 1)
     fig, ax = plt.subplots(figsize=(7.0, 3.0))
     ax.plot(k, k / cfg.n_samples, color="k")
@@ -246,9 +248,7 @@ def _plot_time_factor(cfg: ExamplesConfig, path: Path) -> None:
     ax.set_ylabel(r"time factor $\lambda_k$")
     ax.set_title("3.2: time factor")
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def run(out_dir: str | Path, cfg: ExamplesConfig | None = None, *, figures: bool = True) -> dict[str, object]:

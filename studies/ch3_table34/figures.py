@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from trajopt_sat import units
-from trajopt_sat.plotting import plot_altitude, plot_density, plot_world
+from trajopt_sat.plotting import plot_altitude, plot_density, plot_world, save_figure
 from trajopt_sat.vehicles import Plan
 
 
@@ -38,9 +38,7 @@ def sigma_figure(scenario, path: Path) -> Path:
     ax.set_ylabel("σ_v per axis (ft)")
     ax.set_title("Measurement noise vs Δalt")
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -48,7 +46,7 @@ def write_figures(out: Path, plans: Mapping[str, Plan], sets: Mapping, cfg) -> l
     """The map, altitude, prior and sigma_v figures and one map per path set (threats drawn on threat sets)."""
     from .study import study_scenario
 
-    plt = _plt()
+    _plt()  # the Agg back end unless MPLBACKEND says otherwise
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     sc = study_scenario("ch3", cfg.eval_rate, cfg.duration_h)
@@ -57,11 +55,7 @@ def write_figures(out: Path, plans: Mapping[str, Plan], sets: Mapping, cfg) -> l
     written = []
 
     def save(ax, name):
-        p = fig_dir / f"{name}.png"
-        ax.figure.tight_layout()
-        ax.figure.savefig(p, dpi=110)
-        plt.close(ax.figure)
-        written.append(p)
+        written.append(save_figure(ax.figure, fig_dir / f"{name}.png", dpi=110))
 
     save(plot_world(world, title="Terrain of the search region (Fig. 3.7)"), "fig_3_7_terrain")
     save(plot_altitude(world, alt_unit="ft", title="Altitude, ft (Fig. 3.8)"), "fig_3_8_altitude")

@@ -86,6 +86,8 @@ def plot_all(rows: list[dict], rho: float, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from trajopt_sat.plotting import save_figure
+
     paths: list[Path] = []
 
     # Figure 4.4
@@ -97,11 +99,7 @@ def plot_all(rows: list[dict], rho: float, out: Path) -> list[Path]:
     ax.set_ylabel("f(t, λ) / λ")
     ax.set_title("Figure 4.4: normalised exponential density (any λ)")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out / "fig4_4_exponential_density.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "fig4_4_exponential_density.png", dpi=120))
 
     # Figure 4.8
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -115,11 +113,7 @@ def plot_all(rows: list[dict], rho: float, out: Path) -> list[Path]:
     ax.set_title("Figure 4.8: the derivative's numerator vanishes at x = ρ")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out / "fig4_8_derivative_numerator.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "fig4_8_derivative_numerator.png", dpi=120))
 
     # closed form vs Monte Carlo
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -144,11 +138,7 @@ def plot_all(rows: list[dict], rho: float, out: Path) -> list[Path]:
     ax.set_title("Closed form (lines) vs Monte Carlo (points, 95% CI); ▼ at τ = ρ/λ")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    p = out / "fig_mc_vs_closed_form.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "fig_mc_vs_closed_form.png", dpi=120))
     return paths
 
 

@@ -168,6 +168,8 @@ def plot_results(results: dict, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from trajopt_sat.plotting import save_figure
+
     paths: list[Path] = []
     rho_exact = results["rho_exact"]
     for fig_no, key in zip(range(9, 15), results["curves"]):
@@ -188,11 +190,7 @@ def plot_results(results: dict, out: Path) -> list[Path]:
         ax.set_title(f"Figure 4.{fig_no}: initial separation {key} m ({results['runs']} runs)")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        p = out / f"fig4_{fig_no}_capture_time_d{key}m.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(save_figure(fig, out / f"fig4_{fig_no}_capture_time_d{key}m.png", dpi=120))
 
     fig, ax = plt.subplots(figsize=(6, 4))
     keys = list(results["best_rho"])
@@ -208,11 +206,7 @@ def plot_results(results: dict, out: Path) -> list[Path]:
     ax.set_title("Figure 4.15: best horizon vs initial distance")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    p = out / "fig4_15_best_rho_vs_distance.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out / "fig4_15_best_rho_vs_distance.png", dpi=120))
     return paths
 
 

@@ -247,15 +247,13 @@ def make_figures(results: dict, out: Path, scenario: Scenario) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from trajopt_sat.plotting import plot_world
+    from trajopt_sat.plotting import plot_world, save_figure
 
     world = scenario.world
     files = []
     fig, ax = plt.subplots(figsize=(6, 6))
     plot_world(world, ax, title="Figure 5.1: the park (trails, forest, campsites, water)")
-    files.append(out / "fig5_1_map.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(save_figure(fig, out / "fig5_1_map.png", dpi=110, tight_bbox=True))
     seed0 = str(results["seeds"][0])
     titles = {"modified_pso": "Figure 5.2: modified PSO", "pso": "Figure 5.3: PSO", "handmade": "Figure 5.4: trail following"}
     for num, v in zip((2, 3, 4), ("modified_pso", "pso", "handmade")):
@@ -264,9 +262,7 @@ def make_figures(results: dict, out: Path, scenario: Scenario) -> list[Path]:
         fig, ax = plt.subplots(figsize=(6, 6))
         plot_world(world, ax, paths=[p.positions for p in plan.paths],
                    title=f"{titles[v]} (seed {seed0}): CDP {100 * cdp:.1f} %")
-        files.append(out / f"fig5_{num}_{v}.png")
-        fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-        plt.close(fig)
+        files.append(save_figure(fig, out / f"fig5_{num}_{v}.png", dpi=110, tight_bbox=True))
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for v, col, lab in (("modified_pso", "tab:blue", "modified PSO"), ("pso", "tab:orange", "PSO")):
         h = results["history"][v]
@@ -281,9 +277,7 @@ def make_figures(results: dict, out: Path, scenario: Scenario) -> list[Path]:
     ax.set_title("Figure 5.5: CDP of the best particle vs iteration")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    files.append(out / "fig5_5_cdp_vs_iteration.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(save_figure(fig, out / "fig5_5_cdp_vs_iteration.png", dpi=110, tight_bbox=True))
     return files
 
 

@@ -201,7 +201,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from trajopt_sat.plotting import plot_world
+    from trajopt_sat.plotting import plot_world, save_figure
 
     for name in cfg.scenarios:
         rs = [r for r in rows if r["scenario"] == name]
@@ -216,9 +216,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         ax.set_ylabel("CDP" if OBJECTIVES[name].metric == "CDP" else "G (evaluation sample)")
         ax.set_title(f"{name}: evaluator score vs planning time")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / f"score_vs_time_{name}.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / f"score_vs_time_{name}.png", dpi=110)
         seed = min(r["seed"] for r in rs)
         best: dict[str, dict] = {}
         for r in rs:
@@ -235,9 +233,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
                        title=f"{p} {r['budget']}: CDP {100 * r['cdp']:.1f} %")
         for ax in axes.ravel()[n:]:
             ax.axis("off")
-        fig.tight_layout()
-        fig.savefig(out / f"paths_{name}.png", dpi=90)
-        plt.close(fig)
+        save_figure(fig, out / f"paths_{name}.png", dpi=90)
 
 
 def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
