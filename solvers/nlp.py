@@ -40,7 +40,7 @@ from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, positive_int, register
-from .nlp_model import OBJECTIVES, TeamNLP, check_solver, starts_of, target_columns
+from .nlp_model import DEFAULT_FOOTPRINT_ORDER, OBJECTIVES, TeamNLP, check_solver, starts_of, target_columns
 
 # ---------------------------------------------------------------------------
 # model cache: one dict of built models per scenario object
@@ -151,6 +151,38 @@ def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generato
                               max_turn_rate=np.tile([v.max_turn_rate for v in scenario.vehicles], B),
                               dt=scenario.dt, bounds=scenario.bounds)
     return P.reshape(B, U, K, 2)
+
+
+def perturbed_flyable_positions(scenario: Scenario, plan: Plan, n: int, scale: float, rng: np.random.Generator, *,
+                                waypoint_every: int = 6, correlation: float = 3.0) -> np.ndarray:
+    """(n, U, K, 2) m flyable team paths near ``plan``: small moves, the regime a local refiner works in.
+
+    The plan's positions every ``waypoint_every`` steps are displaced by a
+    smooth random field (independent Gaussian offsets smoothed along the
+    path with a Gaussian kernel of ``correlation`` waypoints, rescaled to an
+    RMS displacement of ``scale`` metres per UAV) and flown from the start
+    state by :func:`trajopt_sat.vehicles.steer_to_waypoints`.
+    """
+    from .pso import repair_geometric, waypoint_steps
+
+    B = positive_int("n", n)
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive distance in m, got {scale!r}")
+    steps = waypoint_steps(scenario.n_steps, waypoint_every)
+    base = np.asarray(plan.positions, float)[:, steps]  # (U, J, 2)
+    U, J = base.shape[:2]
+    noise = rng.standard_normal((B, U, J, 2))
+    if correlation > 0:
+        j = np.arange(J)
+        ker = np.exp(-0.5 * ((j[:, None] - j[None, :]) / correlation) ** 2)
+        noise = np.einsum("ij,bujc->buic", ker, noise)
+    rms = np.sqrt((noise ** 2).sum(axis=-1).mean(axis=2, keepdims=True))[..., None]
+    wps = base[None] + scale * noise / np.maximum(rms, 1e-12)
+    xmin, xmax, ymin, ymax = scenario.bounds
+    wps[..., 0] = np.clip(wps[..., 0], xmin, xmax)
+    wps[..., 1] = np.clip(wps[..., 1], ymin, ymax)
+    pos, _ = repair_geometric(scenario, wps, steps)
+    return pos
 
 
 def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
@@ -308,21 +340,33 @@ class RefineSettings:
     """Settings of :func:`refine` (see :class:`~solvers.nlp_model.TeamNLP` for the model ones).
 
     solver : CasADi NLP plugin (``"ipopt"``, ``"sqpmethod"``, ...);
-    solver_options : passed through (validated); max_iter : iterations per
-    round; rounds : solves in a row, each from the best flyable iterate so
-    far; objective : ``"auto"`` (from the problem) or one of
-    ``"cdp"``, ``"g1"``, ``"g2"``; max_guide_targets : at most this many
-    guide targets in the surrogate; footprint_order, margin, smoothing : model
-    settings; seed : draws the guide subsample.
+    solver_options : passed through (validated); max_iter : NLP iterations
+    in all, over at most ``rounds`` trust-region rounds (each round gets an
+    equal share, ``ceil(max_iter / rounds)``, and ends earlier when the solver
+    converges); confirm_every : iterates scored by the evaluator (on the
+    score sets) every this many iterations, plus each round's last;
+    trust_radius : m, initial half-width (per axis) of the box around the
+    centre plan's positions that a round may move in (0: no trust region);
+    min_trust_radius : m, stop when the region has shrunk below it;
+    objective : ``"auto"`` (from the problem) or one of ``"cdp"``, ``"g1"``,
+    ``"g2"``; max_guide_targets : at most this many guide targets drawn from
+    the guide sets; cutoff : drop, per round, the guide targets no UAV can
+    see from anywhere in the trust region (exact: they add a constant to the
+    surrogate), so larger guide sets cost less; footprint_order, margin,
+    smoothing : model settings; seed : draws the guide subsample.
     """
 
     solver: str = "ipopt"
     solver_options: Mapping[str, Any] | None = None
     max_iter: int = 100
-    rounds: int = 1
+    rounds: int = 4
+    confirm_every: int = 5
+    trust_radius: float = 3000.0
+    min_trust_radius: float = 200.0
     objective: str = "auto"
-    max_guide_targets: int = 1000
-    footprint_order: int = 2
+    max_guide_targets: int = 1500
+    cutoff: bool = True
+    footprint_order: int = DEFAULT_FOOTPRINT_ORDER
     margin: float = 5.0
     smoothing: float = 1e-5
     seed: int = 0
@@ -331,26 +375,37 @@ class RefineSettings:
         check_solver(self.solver)
         positive_int("max_iter", self.max_iter)
         positive_int("rounds", self.rounds)
+        positive_int("confirm_every", self.confirm_every)
         positive_int("max_guide_targets", self.max_guide_targets)
         positive_int("footprint_order", self.footprint_order)
         if self.objective != "auto" and self.objective not in OBJECTIVES[1:]:
             raise ValueError(f"objective must be 'auto' or one of {OBJECTIVES[1:]}, got {self.objective!r}")
-        if not (self.margin >= 0 and math.isfinite(self.margin)):
-            raise ValueError(f"margin must be >= 0 m, got {self.margin!r}")
+        for name in ("margin", "trust_radius", "min_trust_radius"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"option {name} must be a finite number >= 0 (m), got {v!r}")
         if not (self.smoothing >= 0 and math.isfinite(self.smoothing)):
             raise ValueError(f"smoothing must be >= 0, got {self.smoothing!r}")
+        if not isinstance(self.cutoff, bool):
+            raise ValueError(f"option cutoff must be true or false, got {self.cutoff!r}")
 
 
 @dataclass(frozen=True, eq=False)
 class RefineResult:
     """What :func:`refine` returns.
 
-    plan : the best flyable plan (at worst the warm start); status : the
-    solver's canonical status, or NOT_IMPROVED when the warm start is
-    returned; score, warm_score : evaluator scores on the score sets;
-    surrogate_before / surrogate_after : the surrogate (diagnostic only, never
-    a score); iterations, solve_time (s), build_time (s, 0 when the model
-    was cached); return_status : the back end's own code.
+    plan : the best flyable plan the evaluator confirmed (at worst the warm
+    start); status : the last solve's canonical status, or NOT_IMPROVED when
+    the warm start is returned; score, warm_score : evaluator scores on the
+    score sets; surrogate_before / surrogate_after : the surrogate
+    (diagnostic only, never a score); iterations, solve_time (s),
+    build_time (s, 0 when the models were cached); return_status : the back
+    end's own code (last solve); rounds : trust-region rounds run;
+    confirmed : iterates scored by the evaluator; final_not_best : rounds
+    whose last iterate was not the best confirmed one of the round;
+    history : best confirmed score after each round; trust_radius : m,
+    the region's half-width at the end; guide_targets : guide targets per
+    round after the cut-off.
     """
 
     plan: Plan
@@ -364,6 +419,12 @@ class RefineResult:
     build_time: float
     return_status: str
     message: str = ""
+    rounds: int = 0
+    confirmed: int = 0
+    final_not_best: int = 0
+    history: tuple = ()
+    trust_radius: float = 0.0
+    guide_targets: tuple = ()
 
     @property
     def improved(self) -> bool:
@@ -379,14 +440,58 @@ def _solver_opts(settings: RefineSettings) -> dict:
     return opts
 
 
-def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None) -> RefineResult:
-    """Local ascent of the smooth surrogate from a flyable ``warm_start``.
+def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of ``targets`` some UAV could see from a path within ``radius`` m (per axis) of ``centre``.
 
-    The surrogate uses the problem's guide targets only; the result is
-    scored by the evaluator on the score sets and never scores below
-    ``warm_start`` (then it *is* the warm start, status NOT_IMPROVED).
-    Raises ValueError for a warm start that is not flyable or a start state
-    from which no flyable path exists.
+    centre : (U, K, 2) m. A target is kept when, at some step, its distance
+    to a centre position is below the sensor's largest footprint radius plus
+    ``radius * sqrt(2)`` (the box's half-diagonal) plus 1 m. The others are
+    seen by no path of the trust region, so their surrogate terms are
+    constant there.
+    """
+    c = np.asarray(centre, float)
+    reach = float(scenario.max_detection_range()) + math.sqrt(2.0) * float(radius) + 1.0
+    tp = targets.positions  # (K, N, 2) float32
+    keep = np.zeros(targets.n, dtype=bool)
+    for u in range(c.shape[0]):
+        for k0 in range(0, c.shape[1], 64):
+            k1 = min(c.shape[1], k0 + 64)
+            d2 = ((tp[k0:k1, :, 0] - c[u, k0:k1, 0, None]) ** 2 + (tp[k0:k1, :, 1] - c[u, k0:k1, 1, None]) ** 2)
+            keep |= (d2 < reach * reach).any(axis=0)
+    return np.flatnonzero(keep)
+
+
+def _padded(n: int) -> int:
+    """Model size for ``n`` active guide targets: a multiple of 250 (few distinct models, each built once)."""
+    return max(250, int(math.ceil(n / 250.0)) * 250)
+
+
+def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Columns and weights padded to ``n_model`` with weightless targets far outside any region."""
+    n = cols.shape[1]
+    if n == n_model:
+        return cols, weights
+    pad = np.zeros((cols.shape[0], n_model - n))
+    pad[:2 * K] = 1e5  # km: ten thousand kilometres away
+    pad[2 * K:] = cols[2 * K:, :1] if n else 1.0  # valid 1/r^2; weights 0 below
+    pad[cols.shape[0] - (cols.shape[0] - 2 * K) // 2:] = 0.0  # look weights 0
+    return np.concatenate([cols, pad], axis=1), np.concatenate([weights, np.zeros(n_model - n)])
+
+
+def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None) -> RefineResult:
+    """Local ascent of the smooth surrogate from a flyable ``warm_start``, with confirmed iterates.
+
+    Trust-region rounds: each round solves the NLP (the surrogate over the
+    guide targets some UAV can see from the region) with every position
+    within ``trust_radius`` of the centre plan, records an iterate every
+    ``confirm_every`` iterations, makes each one flyable (exact
+    re-integration) and scores them all with the evaluator on the score
+    sets. The best confirmed iterate becomes the next centre and the region
+    grows; a round in which no iterate beats the centre halves the region.
+    The result never scores below ``warm_start`` on the score sets (then it
+    *is* the warm start, status NOT_IMPROVED). Raises ValueError for a warm
+    start that is not flyable or a start state from which no flyable path
+    exists.
     """
     s = settings or RefineSettings()
     sc = problem.scenario
@@ -396,53 +501,105 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     check_start_feasible(sc)
     kind = objective_kind(problem.objective) if s.objective == "auto" else s.objective
     rng = np.random.default_rng(s.seed)
-    targets, weights = guide_targets(problem, s.max_guide_targets, rng)
-    n_before = len(_MODELS.get(sc, {}))
-    nlp = _model(sc, kind=kind, n_targets=targets.n, solver=s.solver, options=_solver_opts(s),
-                 footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
-    build_time = nlp.build_time if len(_MODELS.get(sc, {})) > n_before else 0.0
-    cols = target_columns(sc, targets, kind)
+    pool, pool_w = guide_targets(problem, s.max_guide_targets, rng)
+    pool_cols = target_columns(sc, pool, kind, footprint_order=s.footprint_order)
     st = starts_of(sc)
+    K = sc.n_steps
+    opts = _solver_opts(s)
     warm_score = problem.score_plan(warm_start)
-    sur0 = float(nlp.surrogate(warm_start.positions[None], cols, weights, gradient=False)[0][0])
-    scale = 100.0 / max(abs(sur0), 1e-12) if kind != "cdp" else 100.0
-    p = nlp.params(st, columns=cols, weights=weights, scale=scale)
-    best_plan, best_score, best_sur = warm_start, warm_score, sur0
-    status, rs, iters, t_solve, msg = Status.NOT_IMPROVED, "", 0, 0.0, ""
-    cur = warm_start
-    for _ in range(s.rounds):
-        w0 = nlp.layout.pack(cur.headings, cur.positions)
+    per_round = int(math.ceil(s.max_iter / s.rounds))
+    radius = float(s.trust_radius)
+    best_plan, best_score = warm_start, warm_score
+    status, rs, iters, t_solve, build_time, msg = Status.NOT_IMPROVED, "", 0, 0.0, 0.0, ""
+    n_conf, not_best, hist, n_active = 0, 0, [], []
+    sur0 = sur1 = float("nan")
+    rounds_run = 0
+    while rounds_run < s.rounds and iters < s.max_iter and (radius >= s.min_trust_radius or s.trust_radius == 0):
+        rounds_run += 1
+        centre = best_plan
+        if s.cutoff and s.trust_radius > 0:
+            act = visible_targets(sc, pool, centre.positions, radius)
+        else:
+            act = np.arange(pool.n)
+        n_active.append(int(act.size))
+        if act.size == 0:
+            msg = "no guide target is visible from the trust region"
+            radius *= 2.0
+            continue
+        n_model = _padded(act.size) if s.cutoff else pool.n
+        n_before = len(_MODELS.get(sc, {}))
+        nlp = _model(sc, kind=kind, n_targets=n_model, solver=s.solver, options=opts,
+                     footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
+        if len(_MODELS.get(sc, {})) > n_before:
+            build_time += nlp.build_time
+        cols, w = _pad_columns(pool_cols[:, act], pool_w[act], n_model, K)
+        w_sum = float(pool_w[act].sum())
+        w = w / max(w_sum, 1e-300)
+        sur_c = float(nlp.surrogate(centre.positions[None], cols, w, gradient=False)[0][0])
+        if rounds_run == 1:
+            sur0 = sur_c * w_sum
+        scale = 100.0 / max(abs(sur_c), 1e-12) if kind != "cdp" else 100.0
+        p = nlp.params(st, columns=cols, weights=w, scale=scale)
+        w0 = nlp.layout.pack(centre.headings, centre.positions)
         if nlp.layout.n_extra:
             w0[nlp.layout.n_path:] = nlp.hazards(w0, p)
-        sol = nlp.solve(w0, p)
+        lbx, ubx = nlp.position_bounds(centre.positions, radius) if s.trust_radius > 0 else (None, None)
+        sol = nlp.solve(w0, p, lbx=lbx, ubx=ubx, record_every=s.confirm_every,
+                        max_iter=min(per_round, s.max_iter - iters))
         iters += sol.iterations
         t_solve += sol.solve_time
         rs = sol.return_status
-        pos, hd, ok = make_flyable(sc, sol.headings, st)
-        if not ok:
-            try:
-                cand = repair_plan(sc, sol.positions)
-            except ValueError as exc:
-                msg = f"iterate could not be made flyable: {exc}"
-                break
-        else:
-            cand = _plan(sc, pos, hd)
-        sc_new = problem.score_plan(cand)
-        if sc_new > best_score:
-            best_plan, best_score = cand, sc_new
-            best_sur = float(nlp.surrogate(cand.positions[None], cols, weights, gradient=False)[0][0])
+        # candidates: the recorded iterates and the last one, each made flyable
+        cands, final_idx = [], -1
+        for it, wv in sol.iterates + [(sol.iterations, None)]:
+            hd = sol.headings if wv is None else nlp.layout.unpack(wv)[0]
+            pos, hd, ok = make_flyable(sc, hd, st)
+            if ok:
+                cands.append(_plan(sc, pos, hd))
+                if wv is None:
+                    final_idx = len(cands) - 1
+            elif wv is None:
+                try:
+                    cands.append(repair_plan(sc, sol.positions))
+                    final_idx = len(cands) - 1
+                except ValueError as exc:
+                    msg = f"iterate could not be made flyable: {exc}"
+        if not cands:
+            radius *= 0.5
+            hist.append(best_score)
+            continue
+        scores = problem.score_positions(np.stack([c.positions for c in cands]))
+        n_conf += len(cands)
+        i_best = int(np.argmax(scores))
+        if final_idx >= 0 and scores[final_idx] < scores[i_best]:
+            not_best += 1
+        if scores[i_best] > best_score:
+            best_plan, best_score = cands[i_best], float(scores[i_best])
             status = sol.status
-            cur = cand
+            radius = radius * 2.0 if i_best == final_idx else radius
+            sur1 = float(nlp.surrogate(best_plan.positions[None], cols, w, gradient=False)[0][0]) * w_sum
         else:
-            break
+            radius *= 0.5
+        hist.append(best_score)
+        if not sol.status.ok:
+            msg = msg or f"solver reported {rs}"
     if best_plan is warm_start:
         status = Status.NOT_IMPROVED
-        msg = msg or f"the solve ({rs}) did not beat the warm start by the evaluator; warm start returned"
-    return RefineResult(best_plan, status, best_score, warm_score, sur0, best_sur, iters, t_solve, build_time, rs, msg)
+        msg = msg or f"no confirmed iterate ({rs}) beat the warm start by the evaluator; warm start returned"
+        sur1 = sur0
+    return RefineResult(best_plan, status, best_score, warm_score, sur0, sur1, iters, t_solve, build_time, rs, msg,
+                        rounds=rounds_run, confirmed=n_conf, final_not_best=not_best, history=tuple(hist),
+                        trust_radius=radius, guide_targets=tuple(n_active))
 
 
 # ---------------------------------------------------------------------------
 # planners
+
+
+def _refine_stats(res: RefineResult) -> dict:
+    """The refinement's trust-region figures for a planner's ``stats.extra``."""
+    return {"refine_rounds": res.rounds, "confirmed_iterates": res.confirmed, "final_not_best": res.final_not_best,
+            "trust_radius_end": res.trust_radius, "guide_targets_active": max(res.guide_targets, default=0)}
 
 
 def _refine_settings(o: RefineSettings) -> RefineSettings:
@@ -493,11 +650,12 @@ class NLPRefinePlanner(Planner):
         out = self._finish(self.name, problem, res.plan, res.status, [res.warm_score, res.score], t0, 2,
                            res.iterations, res.message, return_status=res.return_status,
                            solve_time=res.solve_time, build_time=res.build_time,
-                           surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after)
+                           surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
+                           **_refine_stats(res))
         return out
 
 
-__all__ = ["random_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
+__all__ = ["visible_targets", "random_flyable_positions", "perturbed_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 
@@ -596,7 +754,8 @@ class MPSONLPPlanner(Planner):
                             swarm_score=swarm.score, swarm_status=swarm.status.value, refine_status=res.status.value,
                             refined_from=start_name, refined_from_score=start_score, patterns_skipped=skipped,
                             return_status=res.return_status, refine_time=res.solve_time, build_time=res.build_time,
-                            surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after)
+                            surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
+                           **_refine_stats(res))
 
 
 __all__ += ["MPSONLPPlanner"]

@@ -87,6 +87,9 @@ from trajopt_sat.targets import TargetSet
 from .base import Status, UnknownOptionError
 
 SCALE = 1000.0  #: metres per NLP length unit
+#: order m of the smooth footprint exp(-ln2 (d/r)^(2m)); with the pass calibration, 8 ranks small moves around
+#: good plans like the evaluator (see solvers.calibration and the README)
+DEFAULT_FOOTPRINT_ORDER = 8
 OBJECTIVES = ("repair", "cdp", "g1", "g2")
 
 # ---------------------------------------------------------------------------
@@ -270,16 +273,33 @@ class Layout:
         return a[:, 0].copy(), np.stack([a[:, 1], a[:, 2]], axis=-1) * SCALE
 
 
-def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, p_cap: float = 0.99) -> np.ndarray:
+def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int = DEFAULT_FOOTPRINT_ORDER,
+                   calibration: str = "pass", p_cap: float = 0.99) -> np.ndarray:
     """Per-target parameter columns, shape (2K + 2UK, N).
 
     Rows: track x (K) and y (K) in km; ``1/r^2`` (km^-2) per (UAV, step),
-    UAV-major; the per-look weight per (UAV, step): the hazard
-    ``-ln(1 - min(P_D, p_cap))`` for ``"cdp"`` and ``"g1"``, the information weight
+    UAV-major; the per-look weight per (UAV, step). Looks the sensor cannot
+    make (UAV not above the terrain) get weight 0.
+
+    The look weight of ``"cdp"`` and ``"g1"`` is a detection hazard. With
+    ``calibration="pass"`` (the default) it is
+    :func:`solvers.calibration.calibrated_hazard` of the look's ``P_D`` and
+    of ``rho = r / (v dt)`` (footprint radius over the distance flown per
+    sample of this grid) for the footprint ``footprint_order``: a straight
+    pass of the smooth footprint then detects a target with probability 1/2
+    at the same offset as the evaluator on this grid, and the hazard does not
+    saturate as the ~``2 rho`` looks of a pass accumulate. With
+    ``calibration="look"`` it is the single-look ``-ln(1 - min(P_D, p_cap))``.
+    The look weight of ``"g2"`` is the information weight
     ``P_D * (sigma_ref/sigma)^2`` (sigma_ref = the sensor's sigma at the
-    median height above the targets) for ``"g1"``/``"g2"``. Looks the sensor
-    cannot make (UAV not above the terrain) get weight 0.
+    median height above the targets), times
+    :func:`solvers.calibration.observation_scale` with ``"pass"`` (a centred
+    pass counts the evaluator's expected observations).
     """
+    from .calibration import calibrated_hazard, observation_scale
+
+    if calibration not in ("pass", "look"):
+        raise ValueError(f"calibration must be 'pass' or 'look', got {calibration!r}")
     sensor = scenario.sensor
     K, N = targets.n_steps, targets.n
     U = len(scenario.vehicles)
@@ -290,16 +310,22 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, p_cap: 
     wgt = np.empty((U, K, N))
     dalts = np.stack([v.altitude - alt for v in scenario.vehicles])  # (U, K, N)
     sig_ref = float(np.median(sensor.sigma(np.maximum(dalts, 0.0))))
-    for u in range(U):
+    for u, v in enumerate(scenario.vehicles):
         dalt = dalts[u]
-        r = sensor.detection_range(dalt) / SCALE
+        r_m = sensor.detection_range(dalt)
+        r = r_m / SCALE
         ok = r > 1e-6
         inv_r2[u] = np.where(ok, 1.0 / np.maximum(r, 1e-6) ** 2, 1e6)
         if kind in ("cdp", "g1"):
-            w = -np.log1p(-np.minimum(pd, p_cap))
+            if calibration == "pass":
+                w = calibrated_hazard(pd, r_m / (v.speed * scenario.dt), footprint_order)
+            else:
+                w = -np.log1p(-np.minimum(pd, p_cap))
         else:
             sig = sensor.sigma(np.maximum(dalt, 0.0))
             w = pd * (sig_ref / sig) ** 2
+            if calibration == "pass":
+                w = w * observation_scale(footprint_order)
         wgt[u] = np.where(ok, w, 0.0)
     cols = np.concatenate([
         pos[..., 0] / SCALE, pos[..., 1] / SCALE,
@@ -339,6 +365,60 @@ def _target_kernel(U: int, K: int, kind: str, order: int, eta: float) -> ca.Func
 # the model
 
 
+class _IterateRecorder(ca.Callback):
+    """IPOPT / CasADi iteration callback: keeps every ``every``-th iterate and stops the solve at ``limit`` iterations.
+
+    The first call is the initial point (iteration 0); returning 1 asks the
+    solver to stop (IPOPT reports ``User_Requested_Stop``).
+    """
+
+    def __init__(self, nx: int, ng: int, npar: int) -> None:
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.npar = nx, ng, npar
+        self.reset(0, None)
+        self.construct("iterate_recorder", {})
+
+    def reset(self, every: int, limit: int | None) -> None:
+        self.every, self.limit = int(every), limit
+        self.calls = 0
+        self.iterates: list[tuple[int, np.ndarray]] = []
+        self.stopped = False
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.dense(1)
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        if n == "lam_p":
+            return ca.Sparsity.dense(self.npar)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        it = self.calls
+        self.calls += 1
+        if self.every > 0 and it > 0 and it % self.every == 0:
+            self.iterates.append((it, np.asarray(arg[0], dtype=float).ravel().copy()))
+        if self.limit is not None and it >= self.limit:
+            self.stopped = True
+            return [1]
+        return [0]
+
+
 @dataclass
 class Solution:
     """One solve: headings (U, K) rad, positions (U, K, 2) m (the solver's iterate, not yet re-integrated)."""
@@ -352,6 +432,8 @@ class Solution:
     solve_time: float
     objective: float
     max_violation: float
+    #: (iteration, decision vector) every ``record_every`` iterations (see :meth:`TeamNLP.solve`)
+    iterates: list = field(default_factory=list)
 
 
 @dataclass
@@ -391,7 +473,7 @@ class TeamNLP:
     options: Mapping[str, Any] | None = None
     hessian: str | None = None
     margin: float = 5.0
-    footprint_order: int = 2
+    footprint_order: int = DEFAULT_FOOTPRINT_ORDER
     eta: float = 0.01 ** 0.1
     smoothing: float = 1e-4
     parallel: str = "serial"
@@ -538,8 +620,13 @@ class TeamNLP:
         if L.n_extra:
             lbx[L.n_path:] = 0.0
         self._lbx, self._ubx = lbx, ubx
+        opts = dict(self._opts)
+        self._recorder = None
+        if self.kind != "repair" and "iteration_callback" not in opts:
+            self._recorder = _IterateRecorder(L.n, int(g.size1()), int(P.size1()))
+            opts["iteration_callback"] = self._recorder
         try:
-            self._solver = ca.nlpsol("team_nlp", self.solver, {"x": X, "p": P, "f": f, "g": g}, self._opts)
+            self._solver = ca.nlpsol("team_nlp", self.solver, {"x": X, "p": P, "f": f, "g": g}, opts)
         except RuntimeError as exc:
             msg = str(exc)
             raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: {msg.splitlines()[-1] if msg else msg}") from None
@@ -600,13 +687,47 @@ class TeamNLP:
         return np.asarray(self._terms_fun(w0, p)).ravel()
 
     # ------------------------------------------------------------------ solve
-    def solve(self, w0: np.ndarray, p: np.ndarray) -> Solution:
-        """Solve from the initial decision vector ``w0`` with parameters ``p``."""
+    def position_bounds(self, centre_m: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds with every position within ``radius`` m (per axis) of ``centre_m`` (U, K, 2) m.
+
+        The trust region of a refinement, intersected with the region's
+        bounds (less the margin); headings and other variables keep theirs.
+        """
+        L = self.layout
+        c = np.asarray(centre_m, float).reshape(L.U, L.K, 2) / SCALE
+        lbx, ubx = self._lbx.copy(), self._ubx.copy()
+        r = float(radius) / SCALE
+        for u in range(L.U):
+            o = 3 * u * L.K
+            for a, off in ((0, L.K), (1, 2 * L.K)):
+                sl = slice(o + off, o + off + L.K)
+                lbx[sl] = np.maximum(lbx[sl], c[u, :, a] - r)
+                ubx[sl] = np.minimum(ubx[sl], c[u, :, a] + r)
+        return lbx, ubx
+
+    def solve(self, w0: np.ndarray, p: np.ndarray, *, lbx: np.ndarray | None = None, ubx: np.ndarray | None = None,
+              record_every: int = 0, max_iter: int | None = None) -> Solution:
+        """Solve from the initial decision vector ``w0`` with parameters ``p``.
+
+        lbx, ubx : variable bounds (default: the model's; see
+        :meth:`position_bounds` for a trust region). record_every : keep every
+        such iterate in :attr:`Solution.iterates` (surrogate models only).
+        max_iter : stop after this many iterations (surrogate models; below
+        the back end's own limit); the status is then MAX_ITERATIONS.
+        """
         t0 = time.perf_counter()
+        rec = self._recorder
+        if rec is not None:
+            rec.reset(record_every, max_iter)
+        elif record_every or max_iter is not None:
+            raise ValueError("record_every and max_iter need a surrogate model with the iterate recorder")
         try:
-            r = self._solver(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+            r = self._solver(x0=w0, p=p, lbx=self._lbx if lbx is None else lbx,
+                             ubx=self._ubx if ubx is None else ubx, lbg=self._lbg, ubg=self._ubg)
             stats = self._solver.stats()
             status = canonical_status(stats)
+            if rec is not None and rec.stopped and stats.get("return_status") == "User_Requested_Stop":
+                status = Status.MAX_ITERATIONS
             wopt = np.asarray(r["x"]).ravel()
             fval = float(r["f"])
         except RuntimeError as exc:  # a plugin that raises instead of reporting
@@ -620,8 +741,9 @@ class TeamNLP:
         gv = np.asarray(self._g_fun(wopt, p)).ravel()
         viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg])))
         h, pos = self.layout.unpack(wopt)
+        its = list(rec.iterates) if rec is not None else []
         return Solution(h, pos, wopt[self.layout.n_path:], status, str(stats.get("return_status", "")),
-                        int(stats.get("iter_count", 0) or 0), el, fval, viol)
+                        int(stats.get("iter_count", 0) or 0), el, fval, viol, its)
 
 
 def starts_of(scenario: Scenario) -> np.ndarray:
@@ -629,5 +751,5 @@ def starts_of(scenario: Scenario) -> np.ndarray:
     return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
 
 
-__all__ = ["SCALE", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
+__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
            "solver_options", "sinc_half", "target_columns", "starts_of"]
