@@ -335,6 +335,47 @@ def guide_targets(problem: PlanningProblem, max_targets: int, rng: np.random.Gen
     return ts, w / w.sum()
 
 
+def prior_guide_targets(scenario: Scenario, *, coarsen: int = 1) -> tuple[TargetSet, np.ndarray]:
+    """The prior itself as guide targets: one stationary point per (block of) map cell(s), weighted by its mass.
+
+    For stationary targets the surrogate's expectation over the prior is a
+    sum over cells; using it instead of a sample of guide targets removes
+    the sampling noise a refiner would otherwise fit. coarsen : blocks of
+    ``coarsen x coarsen`` cells are merged into one point at their
+    mass-weighted centroid (terrain and road flag of the block's heaviest
+    cell). Returns the targets (positions constant over the scenario's grid)
+    and weights (N,) summing to 1. Raises ValueError when the scenario's
+    targets move.
+    """
+    c = positive_int("coarsen", coarsen)
+    if scenario.motion.max_speed > 0:
+        raise ValueError(f"prior guide targets need stationary targets; scenario {scenario.name!r} has targets "
+                         f"moving at up to {scenario.motion.max_speed:.3g} m/s (use guide='samples')")
+    world = scenario.world
+    d = np.asarray(scenario.density(), float)
+    H, W = d.shape
+    cs = world.cell_size
+    ii, jj = np.nonzero(d > 0)
+    m = d[ii, jj]
+    blk = (ii // c) * ((W + c - 1) // c) + (jj // c)
+    ub, inv = np.unique(blk, return_inverse=True)
+    mass = np.bincount(inv, weights=m)
+    x = np.bincount(inv, weights=m * (jj + 0.5) * cs) / mass
+    y = np.bincount(inv, weights=m * (ii + 0.5) * cs) / mass
+    heavy = np.zeros(ub.size, dtype=np.int64)  # index of each block's heaviest cell
+    order = np.lexsort((-m, inv))
+    first = np.concatenate([[True], inv[order][1:] != inv[order][:-1]])
+    heavy[inv[order][first]] = order[first]
+    terr = world.terrain[ii[heavy], jj[heavy]].astype(np.int8)
+    road = world.road_mask[ii[heavy], jj[heavy]]
+    K, N = scenario.n_steps, ub.size
+    pos = np.broadcast_to(np.stack([x, y], axis=1).astype(np.float32)[None], (K, N, 2))
+    ts = TargetSet(times=scenario.times, positions=np.ascontiguousarray(pos),
+                   terrain=np.ascontiguousarray(np.broadcast_to(terr[None], (K, N))), on_road=road.astype(bool),
+                   ids=np.arange(N, dtype=np.int64), speeds=np.zeros(N))
+    return ts, mass / mass.sum()
+
+
 @dataclass(frozen=True)
 class RefineSettings:
     """Settings of :func:`refine` (see :class:`~solvers.nlp_model.TeamNLP` for the model ones).
@@ -346,11 +387,17 @@ class RefineSettings:
     converges); confirm_every : iterates scored by the evaluator (on the
     score sets) every this many iterations, plus each round's last;
     trust_radius : m, initial half-width (per axis) of the box around the
-    centre plan's positions that a round may move in (0: no trust region);
+    centre plan's positions that a round may move in (0: the first round is
+    unbounded, as a refinement from a rough plan needs); a round whose best
+    confirmed iterate is not its last, or that confirms no improvement,
+    sets the region to half the largest move of its last iterate;
     min_trust_radius : m, stop when the region has shrunk below it;
     objective : ``"auto"`` (from the problem) or one of ``"cdp"``, ``"g1"``,
     ``"g2"``; max_guide_targets : at most this many guide targets drawn from
-    the guide sets; cutoff : drop, per round, the guide targets no UAV can
+    the guide sets; guide : ``"samples"`` (the problem's guide sets) or
+    ``"prior"`` (stationary targets only: the prior's cell masses,
+    :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
+    cutoff : drop, per round, the guide targets no UAV can
     see from anywhere in the trust region (exact: they add a constant to the
     surrogate), so larger guide sets cost less; footprint_order, margin,
     smoothing : model settings; seed : draws the guide subsample.
@@ -359,12 +406,14 @@ class RefineSettings:
     solver: str = "ipopt"
     solver_options: Mapping[str, Any] | None = None
     max_iter: int = 100
-    rounds: int = 4
+    rounds: int = 2
     confirm_every: int = 5
-    trust_radius: float = 3000.0
+    trust_radius: float = 0.0
     min_trust_radius: float = 200.0
     objective: str = "auto"
     max_guide_targets: int = 1500
+    guide: str = "samples"
+    prior_coarsen: int = 1
     cutoff: bool = True
     footprint_order: int = DEFAULT_FOOTPRINT_ORDER
     margin: float = 5.0
@@ -386,6 +435,9 @@ class RefineSettings:
                 raise ValueError(f"option {name} must be a finite number >= 0 (m), got {v!r}")
         if not (self.smoothing >= 0 and math.isfinite(self.smoothing)):
             raise ValueError(f"smoothing must be >= 0, got {self.smoothing!r}")
+        if self.guide not in ("samples", "prior"):
+            raise ValueError(f"option guide must be 'samples' or 'prior', got {self.guide!r}")
+        positive_int("prior_coarsen", self.prior_coarsen)
         if not isinstance(self.cutoff, bool):
             raise ValueError(f"option cutoff must be true or false, got {self.cutoff!r}")
 
@@ -501,23 +553,27 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     check_start_feasible(sc)
     kind = objective_kind(problem.objective) if s.objective == "auto" else s.objective
     rng = np.random.default_rng(s.seed)
-    pool, pool_w = guide_targets(problem, s.max_guide_targets, rng)
+    if s.guide == "prior":
+        pool, pool_w = prior_guide_targets(sc, coarsen=s.prior_coarsen)
+    else:
+        pool, pool_w = guide_targets(problem, s.max_guide_targets, rng)
     pool_cols = target_columns(sc, pool, kind, footprint_order=s.footprint_order)
     st = starts_of(sc)
     K = sc.n_steps
     opts = _solver_opts(s)
     warm_score = problem.score_plan(warm_start)
     per_round = int(math.ceil(s.max_iter / s.rounds))
-    radius = float(s.trust_radius)
+    radius = float(s.trust_radius) if s.trust_radius > 0 else math.inf
     best_plan, best_score = warm_start, warm_score
     status, rs, iters, t_solve, build_time, msg = Status.NOT_IMPROVED, "", 0, 0.0, 0.0, ""
     n_conf, not_best, hist, n_active = 0, 0, [], []
     sur0 = sur1 = float("nan")
     rounds_run = 0
-    while rounds_run < s.rounds and iters < s.max_iter and (radius >= s.min_trust_radius or s.trust_radius == 0):
+    while rounds_run < s.rounds and iters < s.max_iter and radius >= s.min_trust_radius:
         rounds_run += 1
         centre = best_plan
-        if s.cutoff and s.trust_radius > 0:
+        bounded = math.isfinite(radius)
+        if s.cutoff and bounded:
             act = visible_targets(sc, pool, centre.positions, radius)
         else:
             act = np.arange(pool.n)
@@ -526,7 +582,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             msg = "no guide target is visible from the trust region"
             radius *= 2.0
             continue
-        n_model = _padded(act.size) if s.cutoff else pool.n
+        n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
         n_before = len(_MODELS.get(sc, {}))
         nlp = _model(sc, kind=kind, n_targets=n_model, solver=s.solver, options=opts,
                      footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
@@ -543,7 +599,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         w0 = nlp.layout.pack(centre.headings, centre.positions)
         if nlp.layout.n_extra:
             w0[nlp.layout.n_path:] = nlp.hazards(w0, p)
-        lbx, ubx = nlp.position_bounds(centre.positions, radius) if s.trust_radius > 0 else (None, None)
+        lbx, ubx = nlp.position_bounds(centre.positions, radius) if bounded else (None, None)
         sol = nlp.solve(w0, p, lbx=lbx, ubx=ubx, record_every=s.confirm_every,
                         max_iter=min(per_round, s.max_iter - iters))
         iters += sol.iterations
@@ -564,8 +620,9 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
                     final_idx = len(cands) - 1
                 except ValueError as exc:
                     msg = f"iterate could not be made flyable: {exc}"
+        step = float(np.abs(sol.positions - centre.positions).max())  # largest move of the last iterate, m
         if not cands:
-            radius *= 0.5
+            radius = 0.5 * min(radius, step)
             hist.append(best_score)
             continue
         scores = problem.score_positions(np.stack([c.positions for c in cands]))
@@ -576,10 +633,11 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         if scores[i_best] > best_score:
             best_plan, best_score = cands[i_best], float(scores[i_best])
             status = sol.status
-            radius = radius * 2.0 if i_best == final_idx else radius
+            if i_best != final_idx:  # the surrogate led past the confirmed best: trust it less far
+                radius = 0.5 * min(radius, step)
             sur1 = float(nlp.surrogate(best_plan.positions[None], cols, w, gradient=False)[0][0]) * w_sum
         else:
-            radius *= 0.5
+            radius = 0.5 * min(radius, step)
         hist.append(best_score)
         if not sol.status.ok:
             msg = msg or f"solver reported {rs}"
@@ -655,7 +713,7 @@ class NLPRefinePlanner(Planner):
         return out
 
 
-__all__ = ["visible_targets", "random_flyable_positions", "perturbed_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
+__all__ = ["prior_guide_targets", "visible_targets", "random_flyable_positions", "perturbed_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 

@@ -314,3 +314,66 @@ def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
     assert (sw.attraction, sw.max_velocity, sw.clip_attraction) == ("path", 1.0, True)
     with pytest.raises(ValueError, match="particles"):
         get_planner("mpso-nlp", pso_options={"particles": 3})
+
+
+def test_surrogate_ranks_small_moves_around_the_trail_plan_like_the_evaluator():
+    """Where a refiner works: 3 km moves around a good plan (the park's trail path), Spearman >= 0.8 against the
+    evaluator on the same targets; the single-look calibration of footprint order 2 does not reach it there."""
+    from solvers.nlp import perturbed_flyable_positions
+    from trajopt_sat.evaluation import score_batch
+
+    sc = builtin_scenario("park").with_rate(120)
+    pr = PlanningProblem.sample(sc, n_targets=300, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=0)
+    plan = get_planner("trail").plan(pr, rng=0).plan
+    ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+    P = perturbed_flyable_positions(sc, plan, 60, 3000.0, np.random.default_rng(7))
+    step = np.linalg.norm(np.diff(P, axis=2), axis=-1)  # chords of constant-speed arcs: never longer than v dt
+    assert step.max() <= sc.vehicles[0].speed * sc.dt * (1 + 1e-9)
+    xmin, xmax, ymin, ymax = sc.bounds
+    assert P[..., 0].min() >= xmin and P[..., 0].max() <= xmax and P[..., 1].min() >= ymin and P[..., 1].max() <= ymax
+    moved = np.sqrt(((P - plan.positions[None]) ** 2).sum(-1).mean(axis=(1, 2)))
+    assert 500 < np.median(moved) < 10_000  # metres: small moves, not new paths
+    ev = score_batch(P, sc, ts, objective=CDP_OBJECTIVE, seed=0, information=False).cdp
+    rho = {}
+    for order, cal in ((8, "pass"), (2, "look")):
+        nlp = _model(sc, kind="cdp", n_targets=ts.n, solver="ipopt", options={"max_iter": 1}, footprint_order=order)
+        sur, _ = nlp.surrogate(P, target_columns(sc, ts, "cdp", footprint_order=order, calibration=cal), w,
+                               gradient=False)
+        rho[cal] = spearmanr(sur, ev)[0]
+    assert rho["pass"] >= 0.8, rho
+    assert rho["look"] < rho["pass"], rho
+
+
+def test_trust_region_bounds_the_move_and_history_is_monotone(park):
+    sc = park
+    pr = PlanningProblem.sample(sc, n_targets=200, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
+    warm = ladder_plan(sc, use_prior=True)
+    res = refine(pr, warm, RefineSettings(max_iter=20, rounds=1, trust_radius=800.0, confirm_every=5))
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert res.score >= res.warm_score
+    # one round: every position stays in the box around the warm start (plus the re-integration's small drift)
+    assert np.abs(res.plan.positions - warm.positions).max() <= 800.0 + 50.0
+    assert res.rounds == 1 and res.confirmed >= 2 and 0 <= res.final_not_best <= 1
+    res4 = refine(pr, warm, RefineSettings(max_iter=40, rounds=4, confirm_every=5))
+    h = np.array(res4.history)
+    assert h.size == res4.rounds and np.all(np.diff(h) >= 0) and h[-1] == pytest.approx(res4.score)
+    assert res4.score >= res.score - 1e-12 or res4.score >= res4.warm_score
+
+
+def test_cutoff_drops_only_targets_no_path_in_the_region_can_see(park):
+    from solvers.nlp import perturbed_flyable_positions, visible_targets
+
+    sc = park
+    pr = PlanningProblem.sample(sc, n_targets=400, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=5)
+    ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+    warm = ladder_plan(sc, use_prior=True)
+    radius = 1000.0
+    act = visible_targets(sc, ts, warm.positions, radius)
+    assert 0 < act.size < ts.n
+    # paths inside the box (moves of 300 m RMS, clipped to the box) see none of the dropped targets
+    P = perturbed_flyable_positions(sc, warm, 8, 300.0, np.random.default_rng(1))
+    P = np.clip(P, warm.positions[None] - radius, warm.positions[None] + radius)
+    drop = np.setdiff1d(np.arange(ts.n), act)
+    r = sc.max_detection_range()
+    d = np.linalg.norm(P[:, :, :, None, :] - ts.positions[None, None, :, drop, :], axis=-1)  # (B, U, K, dropped)
+    assert d.min() > r

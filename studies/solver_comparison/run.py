@@ -16,7 +16,9 @@ Outputs in ``--out DIR``: ``rows/<key>.json`` (one per planner x budget x
 seed, written as it finishes; a rerun skips finished rows), ``plans/<key>.json``
 (every plan, :meth:`Plan.save`), ``results.json`` (all rows),
 ``bound.json``, ``surrogate.json`` (Spearman rank correlation of the NLP
-surrogates with the evaluator over random flyable paths), ``table.txt`` and
+surrogates with the evaluator over random flyable paths),
+``surrogate_local.json`` (the same on 1 km and 3 km moves around good plans,
+:func:`local_rank_check`), ``table.txt`` and
 figures ``score_vs_time_<scenario>.png`` and ``paths_<scenario>.png``.
 """
 
@@ -175,6 +177,62 @@ def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
     return out
 
 
+def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200, scales=(1000.0, 3000.0),
+                     n_independent: int = 5000) -> dict:
+    """Spearman rank agreement of the NLP surrogates with the evaluator on small moves around good plans.
+
+    The regime a refiner works in: ``n_paths`` flyable perturbations
+    (:func:`solvers.nlp.perturbed_flyable_positions`, RMS displacement 1 km
+    and 3 km) of the park's ``trail`` plan and of Chapter 3's ``mpso-nlp``
+    plan (seed 0's plan of this study when it is in ``out/plans``, else the
+    informed ladder; the figure says which). Each case is reported for the
+    pass-calibrated surrogate (the default, footprint order 8) and for the
+    single-look calibration with order 2, against the evaluator on the same
+    guide targets and on ``n_independent`` other targets.
+    """
+    from scipy.stats import spearmanr
+
+    from solvers.nlp import _model, guide_targets, objective_kind, perturbed_flyable_positions
+    from solvers.nlp_model import DEFAULT_FOOTPRINT_ORDER, target_columns
+    from trajopt_sat.evaluation import score_batch
+
+    res = {}
+    cases = [("park", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)]
+    for name, obj in cases:
+        if name not in cfg.scenarios:
+            continue
+        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        pr = PlanningProblem.sample(sc, n_targets=cfg.n_targets, objective=obj, seed=0)
+        if name == "park":
+            plan, plan_name = get_planner("trail").plan(pr, rng=0).plan, "trail"
+        else:
+            f = None if out is None else next(iter(sorted((out / "plans").glob("ch3__mpso-nlp__*__s0.json"))), None)
+            if f is not None:
+                plan, plan_name = read_plan(f), f"mpso-nlp ({f.name})"
+            else:
+                plan, plan_name = get_planner("ladder").plan(pr).plan, "ladder (no mpso-nlp plan in the study yet)"
+        kind = objective_kind(obj)
+        ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+        indep_t = sc.sample_targets(n_independent, np.random.default_rng(12345), id_offset=90_000_000)
+        info = obj.metric != "CDP"
+        for scale in scales:
+            P = perturbed_flyable_positions(sc, plan, n_paths, scale, np.random.default_rng(7))
+            same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
+            indep = score_batch(P, sc, indep_t, objective=obj, seed=pr.seed, information=info).score(obj)
+            for label, order, cal in (("pass", DEFAULT_FOOTPRINT_ORDER, "pass"), ("look-order2", 2, "look")):
+                nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
+                             footprint_order=order)
+                cols = target_columns(sc, ts, kind, footprint_order=order, calibration=cal)
+                sur, _ = nlp.surrogate(P, cols, w, gradient=False)
+                res[f"{name}:{kind}:{scale / 1000:g}km:{label}"] = {
+                    "spearman": float(spearmanr(sur, same)[0]),
+                    "spearman_independent": float(spearmanr(sur, indep)[0]),
+                    "evaluator_same_vs_independent": float(spearmanr(same, indep)[0]),
+                    "paths": n_paths, "scale_m": scale, "plan": plan_name, "footprint_order": order,
+                    "calibration": cal, "guide_targets": ts.n, "independent_targets": n_independent}
+    return res
+
+
 def _table(rows: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -292,6 +350,9 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
     rows = [r for r in rows if r["scenario"] in cfg.scenarios]
     if not (out / "surrogate.json").exists():
         (out / "surrogate.json").write_text(json.dumps(surrogate_check(cfg), indent=1))
+    if not (out / "surrogate_local.json").exists():
+        (out / "surrogate_local.json").write_text(json.dumps(
+            local_rank_check(cfg, out, n_paths=cfg.surrogate_paths), indent=1))
     (out / "results.json").write_text(json.dumps({"rows": rows, "config": {
         "scenarios": cfg.scenarios, "seeds": cfg.seeds, "n_targets": cfg.n_targets, "n_eval": cfg.n_eval,
         "plan_rate": cfg.plan_rate, "eval_rate": cfg.eval_rate,
