@@ -1,0 +1,488 @@
+"""Evaluator-level polish: a derivative-free local search on a flyable plan.
+
+:func:`polish` improves a flyable, threat-clear team plan as scored by the
+evaluator itself (:func:`trajopt_sat.evaluation.score_batch`, never a
+surrogate). The decision variables are the per-step heading increments of
+every UAV (rad per step, clipped to the turn limit). A candidate move adds a
+smooth raised-cosine perturbation over a window of steps of one UAV:
+
+* ``"shift"`` -- a local sideways displacement of the track by about ``A``
+  metres (heading perturbation ``y'/v`` for a bump ``y`` of height ``A``);
+  the track returns to its old heading after the window;
+* ``"swing"`` -- a heading bump over the window: the rest of the track is
+  shifted sideways by about ``A`` metres;
+* ``"turn"`` -- a turn-rate bump: the rest of the track is rotated so that
+  the point one window later moves by about ``A`` metres.
+
+Every candidate is re-integrated exactly from the start state
+(:func:`trajopt_sat.vehicles.integrate_headings`, constant-speed arcs);
+candidates that leave the region or enter a threat's kill radius (while it
+is active) are discarded before scoring.
+
+The scheme is a (1+lambda) evolution strategy with a success rule on the
+step length ``A``: each round scores ``batch_size`` candidates around the
+incumbent (plus sums of the best improving moves, which often act on
+different UAVs or windows), accepts the best if it beats the incumbent,
+grows the step on success and shrinks it on failure. It stops at the
+evaluation budget, the minimum step or the wall-time budget.
+
+Candidates are scored on a *polish sample*: by default a fresh sample of
+``n_targets`` targets drawn from the scenario (ids above every id of the
+problem's own sets), with the problem's objective and common-random-number
+seed, so that comparisons between candidates are low-noise. The returned plan
+is never worse than the input on the polish sample.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+
+from trajopt_sat.evaluation import score_batch
+from trajopt_sat.scenario import Scenario
+from trajopt_sat.targets import TargetSet
+from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
+
+from .base import Planner, PlanningProblem, PlanResult, Status, get_planner, register
+
+MOVES = ("shift", "swing", "turn")
+
+
+def _check_positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"polish setting {name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _check_positive(name: str, value, *, allow_none: bool = False, allow_inf: bool = False) -> float | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"polish setting {name} must be a positive number, got {value!r}")
+    v = float(value)
+    if not (v > 0) or (math.isinf(v) and not allow_inf) or math.isnan(v):
+        raise ValueError(f"polish setting {name} must be a positive {'' if allow_inf else 'finite '}number, "
+                         f"got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class PolishSettings:
+    """Settings of :func:`polish` (validated: a bad value raises ValueError naming the field).
+
+    n_targets : size of the default polish sample (targets drawn fresh from
+        the scenario); ignored when the caller passes its own target sets.
+    batch_size : random candidates per round (lambda).
+    max_evaluations : budget of scored candidate plans (the input counts one).
+    max_seconds : wall-time budget in s (None: none); checked between rounds,
+        so a round in progress finishes. A run stopped by it depends on the
+        machine's speed; the other stops are deterministic.
+    initial_step : first step length A in m (None: half the sensor's
+        largest detection range).
+    min_step : when the step falls below this many m (None:
+        ``initial_step / 50``) the search restarts from ``initial_step``
+        around the incumbent, or stops once ``restarts`` restarts are used.
+    restarts : restarts allowed after the step has collapsed (0: stop at the
+        first collapse).
+    max_step : the step never grows beyond this many m (None:
+        ``4 * initial_step``).
+    grow, shrink : step factors after an accepted / a failed round
+        (grow > 1, 0 < shrink < 1).
+    widths : window lengths of the moves in s (each at least two steps of
+        the scenario's grid once rounded).
+    moves : the move kinds used (see the module docstring), drawn uniformly.
+    combine : at most this many of a round's improving moves are summed
+        into extra candidates (top 2, top 3, ...); 1 disables combining.
+    min_gain : a candidate is accepted only if it beats the incumbent by more
+        than this (in the objective's units; 0: any strict improvement).
+    """
+
+    n_targets: int = 5000
+    batch_size: int = 32
+    max_evaluations: int = 1200
+    max_seconds: float | None = None
+    initial_step: float | None = None
+    min_step: float | None = None
+    max_step: float | None = None
+    grow: float = 1.5
+    shrink: float = 0.6
+    widths: tuple[float, ...] = (300.0, 600.0, 1200.0, 2400.0)
+    moves: tuple[str, ...] = MOVES
+    combine: int = 6
+    min_gain: float = 0.0
+    restarts: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("n_targets", "batch_size", "max_evaluations", "combine"):
+            _check_positive_int(name, getattr(self, name))
+        r = self.restarts
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise ValueError(f"polish setting restarts must be a non-negative integer, got {r!r}")
+        _check_positive("max_seconds", self.max_seconds, allow_none=True, allow_inf=True)
+        for name in ("initial_step", "min_step", "max_step"):
+            _check_positive(name, getattr(self, name), allow_none=True)
+        if not (_check_positive("grow", self.grow) > 1):
+            raise ValueError(f"polish setting grow must be > 1, got {self.grow!r}")
+        if not (_check_positive("shrink", self.shrink) < 1):
+            raise ValueError(f"polish setting shrink must lie in (0, 1), got {self.shrink!r}")
+        w = (self.widths,) if isinstance(self.widths, (int, float, np.number)) else self.widths
+        try:
+            w = tuple(w)
+        except TypeError:
+            raise ValueError(f"polish setting widths must be positive durations in s, got {self.widths!r}") from None
+        if not w:
+            raise ValueError(f"polish setting widths must be positive durations in s, got {self.widths!r}")
+        for x in w:
+            _check_positive("widths", x)
+        object.__setattr__(self, "widths", tuple(float(x) for x in w))
+        mv = (self.moves,) if isinstance(self.moves, str) else tuple(self.moves)
+        if not mv or any(m not in MOVES for m in mv):
+            raise ValueError(f"polish setting moves must be a non-empty selection of {MOVES}, got {self.moves!r}")
+        object.__setattr__(self, "moves", mv)
+        g = self.min_gain
+        if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(float(g)) and float(g) >= 0):
+            raise ValueError(f"polish setting min_gain must be a non-negative number, got {g!r}")
+        if self.initial_step is not None:
+            lo = self.min_step if self.min_step is not None else self.initial_step / 50
+            hi = self.max_step if self.max_step is not None else 4 * self.initial_step
+            if not (lo <= self.initial_step <= hi):
+                raise ValueError(f"polish setting initial_step must lie in [min_step, max_step] = [{lo}, {hi}] m, "
+                                 f"got {self.initial_step!r}")
+        if self.min_step is not None and self.max_step is not None and self.min_step > self.max_step:
+            raise ValueError(f"polish setting min_step {self.min_step!r} m exceeds max_step {self.max_step!r} m")
+
+
+@dataclass(frozen=True, eq=False)
+class PolishResult:
+    """What :func:`polish` returns.
+
+    plan : the incumbent (the input plan object itself when no move was
+        accepted); status : SUCCESS (stopped at the minimum step),
+        MAX_ITERATIONS (evaluation budget), TIME_LIMIT, or NOT_IMPROVED (no
+        move accepted, whatever the stop); score / initial_score : the
+        objective on the polish sample after / before (mean over its sets);
+        evaluations : candidate plans scored (the input included); accepted :
+        moves accepted (a combined candidate counts one); rounds : rounds
+        run; rejected : candidates discarded unscored (outside the region or
+        inside a kill radius); history : incumbent score after each round
+        (entry 0 = the input); step : the final step length in m;
+        wall_time : s; n_targets : targets in the polish sample.
+    """
+
+    plan: Plan
+    status: Status
+    score: float
+    initial_score: float
+    evaluations: int
+    accepted: int
+    rounds: int
+    rejected: int
+    history: tuple[float, ...]
+    step: float
+    wall_time: float
+    n_targets: int
+    message: str = ""
+
+    @property
+    def improved(self) -> bool:
+        return self.score > self.initial_score
+
+    @property
+    def gain(self) -> float:
+        return self.score - self.initial_score
+
+
+# ---------------------------------------------------------------------------
+# helpers
+
+
+def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Generator) -> TargetSet:
+    """A fresh sample of ``n_targets`` targets on the problem's grid, ids above all of the problem's ids."""
+    sets = problem.guide_sets + problem.score_sets
+    top = max((int(s.ids.max()) for s in sets if s.n), default=-1) + 1
+    offset = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
+    return problem.scenario.sample_targets(int(n_targets), rng, id_offset=offset)
+
+
+def _starts(scenario: Scenario) -> np.ndarray:
+    return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
+
+
+def _turn_limits(scenario: Scenario) -> np.ndarray:
+    """(U,) largest heading change per step, rad (a hair inside the limit)."""
+    return np.array([v.max_turn_rate * scenario.dt * (1 - 1e-9) for v in scenario.vehicles])
+
+
+def _integrate(scenario: Scenario, incr: np.ndarray, starts: np.ndarray, lim: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact positions (..., U, K, 2) m and headings (..., U, K) rad of heading increments (..., U, K-1)."""
+    d = np.clip(incr, -lim[:, None], lim[:, None])
+    h0 = np.broadcast_to(starts[:, 2, None], d.shape[:-1] + (1,))
+    h = np.concatenate([h0, h0 + np.cumsum(d, axis=-1)], axis=-1)
+    speed = np.broadcast_to(np.array([v.speed for v in scenario.vehicles]), h.shape[:-1])
+    xy = np.broadcast_to(starts[:, :2], h.shape[:-1] + (2,))
+    return integrate_headings(xy, h, speed, scenario.dt), h
+
+
+def _valid(scenario: Scenario, pos: np.ndarray) -> np.ndarray:
+    """(B,) candidates (B, U, K, 2) inside the region and outside every active kill radius."""
+    xmin, xmax, ymin, ymax = scenario.bounds
+    x, y = pos[..., 0], pos[..., 1]
+    ok = ((x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax)).all(axis=(1, 2))
+    times = scenario.times
+    for th in scenario.threats:
+        act = times >= th.appears_at - 1e-9
+        d2 = (x - th.position[0]) ** 2 + (y - th.position[1]) ** 2
+        ok &= ~((d2 < th.radius ** 2) & act).any(axis=(1, 2))
+    return ok
+
+
+def _threat_hit(scenario: Scenario, positions: np.ndarray) -> str | None:
+    times = scenario.times
+    for i, th in enumerate(scenario.threats):
+        act = times >= th.appears_at - 1e-9
+        d2 = (positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2
+        inside = (d2 < th.radius ** 2) & act
+        if inside.any():
+            u, k = np.argwhere(inside)[0]
+            return f"UAV {int(u)} is inside threat {i}'s kill radius at sample {int(k)}"
+    return None
+
+
+def _bump_increments(kind: str, amp: float, width: int, speed: float, dt: float) -> np.ndarray:
+    """Heading increments (width,) rad per step of one move of size ``amp`` m over ``width`` steps."""
+    s = (np.arange(width + 1)) / width  # 0..1 over the window, heading samples
+    c = 0.5 * (1 - np.cos(2 * np.pi * s))  # raised cosine, 0 at both ends, peak 1
+    T = width * dt  # window, s
+    if kind == "shift":
+        # lateral bump y(t) = amp * c; heading perturbation y'/v
+        dy = amp * np.pi / T * np.sin(2 * np.pi * s)  # dy/dt, m/s
+        psi = np.arcsin(np.clip(dy / speed, -0.999, 0.999))
+        return np.diff(psi)
+    if kind == "swing":
+        # heading bump whose integral shifts the rest of the track by ~amp
+        theta = amp / (speed * T / 2)
+        psi = min(theta, math.pi / 2) * c if theta >= 0 else max(theta, -math.pi / 2) * c
+        return np.diff(psi)
+    # turn: a turn-rate bump of total rotation amp / (speed * T)
+    theta = float(np.clip(amp / (speed * T), -math.pi / 2, math.pi / 2))
+    w = c[1:] / c[1:].sum()
+    return theta * w
+
+
+# ---------------------------------------------------------------------------
+# the search
+
+
+def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None = None, *,
+           targets: TargetSet | Sequence[TargetSet] | None = None,
+           rng: np.random.Generator | int | None = 0, **overrides) -> PolishResult:
+    """Improve a flyable, threat-clear ``plan`` by a derivative-free evaluator search.
+
+    problem : the scenario (its grid), the objective and the CRN seed; its
+        target sets are not used for scoring (only their ids, to keep the
+        polish sample's ids apart).
+    plan : flyable on the problem's grid (check_plan at 1e-6) and clear of
+        every active kill radius; otherwise ValueError.
+    settings : :class:`PolishSettings`; keyword ``overrides`` replace single
+        fields (``polish(pb, plan, max_evaluations=500)``).
+    targets : the polish sample (one set, or several: the score is their
+        mean); None draws ``settings.n_targets`` fresh targets with ``rng``.
+    rng : seed or Generator; the polish sample and the moves come from two
+        independent streams spawned from it, so a run is reproducible.
+
+    Returns a :class:`PolishResult`; its plan passes check_plan at 1e-6 and is
+    threat-clear, and its score on the polish sample is never below the input's.
+    """
+    t0 = time.perf_counter()
+    s = settings or PolishSettings()
+    if overrides:
+        known = {f.name for f in fields(PolishSettings)}
+        bad = sorted(set(overrides) - known)
+        if bad:
+            raise ValueError(f"unknown polish setting(s) {bad}; known: {sorted(known)}")
+        s = PolishSettings(**{**{f.name: getattr(s, f.name) for f in fields(PolishSettings)}, **overrides})
+    sc = problem.scenario
+    U, K = len(sc.vehicles), sc.n_steps
+    feas = check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6)
+    if not feas.ok:
+        raise ValueError(f"plan to polish is not flyable: {feas.summary()}")
+    if plan.positions.shape[1] != K or not np.allclose(plan.times, sc.times, atol=1e-6):
+        raise ValueError(f"plan has {plan.positions.shape[1]} samples (dt={plan.dt:.6g} s), the problem's grid "
+                         f"{K} (dt={sc.dt:.6g} s): resample the plan first")
+    hit = _threat_hit(sc, plan.positions)
+    if hit:
+        raise ValueError(f"plan to polish is not threat-clear: {hit}")
+
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    sample_rng, move_rng = gen.spawn(2)
+    if targets is None:
+        sets: tuple[TargetSet, ...] = (polish_sample(problem, s.n_targets, sample_rng),)
+    else:
+        sets = (targets,) if isinstance(targets, TargetSet) else tuple(targets)
+        if not sets:
+            raise ValueError("targets: need at least one target set")
+        for i, ts in enumerate(sets):
+            if ts.n_steps != K:
+                raise ValueError(f"targets[{i}] have {ts.n_steps} steps, the problem's grid has {K}")
+    n_targets = int(sum(ts.n for ts in sets))
+    need_info = problem.objective.metric != "CDP"
+
+    def score(pos: np.ndarray) -> np.ndarray:
+        tot = np.zeros(pos.shape[0])
+        for ts in sets:
+            tot += score_batch(pos, sc, ts, objective=problem.objective, seed=problem.seed,
+                               information=need_info).score(problem.objective)
+        return tot / len(sets)
+
+    starts = _starts(sc)
+    lim = _turn_limits(sc)
+    speeds = np.array([v.speed for v in sc.vehicles])
+    inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)
+    init_score = float(score(plan.positions[None])[0])
+    best_score = init_score
+    evaluations, accepted, rounds, rejected = 1, 0, 0, 0
+    history = [init_score]
+
+    step0 = s.initial_step if s.initial_step is not None else 0.5 * sc.max_detection_range()
+    min_step = s.min_step if s.min_step is not None else step0 / 50
+    max_step = s.max_step if s.max_step is not None else 4 * step0
+    step0 = float(np.clip(step0, min_step, max_step))
+    step = step0
+    widths = sorted({max(2, min(K - 1, int(round(w / sc.dt)))) for w in s.widths})
+    stop = Status.MAX_ITERATIONS
+    min_gain = float(s.min_gain)
+    best_inc, best_pos, best_h = None, None, None
+    restarts_left = int(s.restarts)
+
+    while True:
+        if step < min_step:
+            if restarts_left == 0:
+                stop = Status.SUCCESS
+                break
+            restarts_left -= 1
+            step = step0
+        if evaluations >= s.max_evaluations:
+            stop = Status.MAX_ITERATIONS
+            break
+        if s.max_seconds is not None and time.perf_counter() - t0 >= s.max_seconds:
+            stop = Status.TIME_LIMIT
+            break
+        lam = min(s.batch_size, s.max_evaluations - evaluations)
+        base = inc if best_inc is None else best_inc
+        deltas = np.zeros((lam, U, K - 1))
+        for j in range(lam):
+            u = int(move_rng.integers(U))
+            kind = s.moves[int(move_rng.integers(len(s.moves)))]
+            w = widths[int(move_rng.integers(len(widths)))]
+            amp = step * float(move_rng.standard_normal())
+            c0 = int(move_rng.integers(0, K - 1))
+            d = _bump_increments(kind, amp, w, float(speeds[u]), sc.dt)
+            n = min(d.size, K - 1 - c0)
+            deltas[j, u, c0:c0 + n] = d[:n]
+        pos, hd = _integrate(sc, base[None] + deltas, starts, lim)
+        ok = _valid(sc, pos)
+        rejected += int((~ok).sum())
+        idx = np.flatnonzero(ok)
+        rounds += 1
+        cand_pos, cand_h, cand_inc, cand_sc = [], [], [], []
+        if idx.size:
+            sc_ok = score(pos[idx])
+            evaluations += idx.size
+            cand_pos.append(pos[idx])
+            cand_h.append(hd[idx])
+            cand_inc.append(base[None] + deltas[idx])
+            cand_sc.append(sc_ok)
+            good = idx[np.argsort(-sc_ok, kind="stable")]
+            good = good[np.sort(sc_ok)[::-1] > best_score + min_gain]
+            m = min(s.combine, good.size, s.max_evaluations - evaluations + 1)
+            if m >= 2:
+                combo = np.cumsum(deltas[good[:m]], axis=0)[1:]  # top-2 .. top-m
+                cpos, ch = _integrate(sc, base[None] + combo, starts, lim)
+                cok = _valid(sc, cpos)
+                rejected += int((~cok).sum())
+                if cok.any():
+                    csc = score(cpos[cok])
+                    evaluations += int(cok.sum())
+                    cand_pos.append(cpos[cok])
+                    cand_h.append(ch[cok])
+                    cand_inc.append(base[None] + combo[cok])
+                    cand_sc.append(csc)
+        improved = False
+        if cand_sc:
+            allsc = np.concatenate(cand_sc)
+            j = int(np.argmax(allsc))
+            if allsc[j] > best_score + min_gain:
+                best_score = float(allsc[j])
+                best_pos = np.concatenate(cand_pos)[j]
+                best_h = np.concatenate(cand_h)[j]
+                best_inc = np.concatenate(cand_inc)[j]
+                accepted += 1
+                improved = True
+        step = min(step * s.grow, max_step) if improved else step * s.shrink
+        history.append(best_score)
+
+    if best_pos is None:
+        out_plan, status = plan, Status.NOT_IMPROVED
+        msg = f"no move beat the input on the polish sample ({rounds} rounds, {evaluations} evaluations)"
+    else:
+        t = sc.times
+        out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), tuple(v.name for v in sc.vehicles))
+        feas = check_plan(out_plan, sc.vehicles, sc.bounds, tol=1e-6)
+        if not feas.ok or _threat_hit(sc, best_pos):  # pragma: no cover - guarded by construction
+            raise AssertionError(f"polished plan is not flyable: {feas.summary()} {_threat_hit(sc, best_pos) or ''}")
+        status = stop
+        msg = (f"{accepted} moves accepted in {rounds} rounds: {init_score:.6g} -> {best_score:.6g} on "
+               f"{n_targets} polish targets; stopped: {stop.value}")
+    return PolishResult(out_plan, status, best_score, init_score, evaluations, accepted, rounds, rejected,
+                        tuple(history), float(step), time.perf_counter() - t0, n_targets, msg)
+
+
+# ---------------------------------------------------------------------------
+# planner
+
+
+@register
+class PolishPlanner(Planner):
+    """Polish a warm start (given, or the plan of the ``warm`` planner) with :func:`polish`.
+
+    Options: the fields of :class:`PolishSettings`, plus ``warm`` (the
+    planner run when no warm start is given, with its default options).
+    The result is scored on the problem's score sets like every planner; the
+    polish itself uses its own polish sample.
+    """
+
+    name = "polish"
+
+    @dataclass(frozen=True)
+    class Options(PolishSettings):
+        warm: str = "ladder"
+
+    def _validate(self, o) -> None:
+        if not isinstance(o.warm, str) or o.warm == self.name:
+            raise ValueError(f"option warm must name another planner, got {o.warm!r}")
+
+    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None
+             ) -> PlanResult:
+        t0 = time.perf_counter()
+        gen = np.random.default_rng(rng)
+        evals = 0
+        if warm_start is None:
+            res = get_planner(self.options.warm).plan(problem, rng=gen)
+            warm_start, evals = res.plan, res.stats.evaluations
+        settings = PolishSettings(**{f.name: getattr(self.options, f.name) for f in fields(PolishSettings)})
+        pr = polish(problem, warm_start, settings, rng=gen)
+        if progress is not None:
+            for i, h in enumerate(pr.history):
+                progress(i, float(h))
+        return self._finish(self.name, problem, pr.plan, pr.status, pr.history, t0, evals + pr.evaluations,
+                            pr.rounds, pr.message, polish_score=pr.score, polish_initial=pr.initial_score,
+                            accepted=pr.accepted)
+
+
+__all__ = ["MOVES", "PolishSettings", "PolishResult", "PolishPlanner", "polish", "polish_sample"]
