@@ -1,0 +1,188 @@
+"""The evaluator-level polish: flyable, threat-clear, never worse, reproducible, and it finds a missed cluster."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from solvers.base import PlanningProblem, Status
+from solvers.polish import PolishPlanner, PolishSettings, polish, polish_sample
+from trajopt_sat import units
+from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, score_batch
+from trajopt_sat.scenario import Threat, builtin_scenario
+from trajopt_sat.targets import TargetSet
+from trajopt_sat.vehicles import Plan, check_plan
+
+
+@pytest.fixture(scope="module")
+def tiny_park():
+    """The park cut to 20 minutes at 120 samples/h (41 samples)."""
+    return builtin_scenario("park", samples_per_hour=120).replace(duration=20 * units.MIN)
+
+
+def straight_plan(sc) -> Plan:
+    h = np.array([[v.heading] * sc.n_steps for v in sc.vehicles])
+    plan = Plan.from_headings(sc.vehicles, h, sc.dt)
+    assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    return plan
+
+
+def cluster(template: TargetSet, centre, n: int = 100, spread: float = 300.0, seed: int = 0,
+            id_offset: int = 7_000_000) -> TargetSet:
+    """``n`` stationary targets scattered (uniform, +-spread m) around ``centre``, on ``template``'s grid."""
+    rng = np.random.default_rng(seed)
+    xy = np.asarray(centre, float) + rng.uniform(-spread, spread, size=(n, 2))
+    K = template.n_steps
+    pos = np.broadcast_to(xy.astype(np.float32), (K, n, 2)).copy()
+    return TargetSet(template.times, pos, np.zeros((K, n), dtype=np.int8), np.zeros(n, dtype=bool),
+                     id_offset + np.arange(n, dtype=np.int64), np.zeros(n))
+
+
+def beside_track(sc, plan: Plan, uav: int, step: int, offset: float) -> np.ndarray:
+    """A point ``offset`` m to the left of UAV ``uav``'s track at sample ``step``."""
+    p = plan.positions[uav, step]
+    h = plan.headings[uav, step]
+    return p + offset * np.array([-math.sin(h), math.cos(h)])
+
+
+def clear_of_threats(sc, positions) -> bool:
+    for th in sc.threats:
+        act = sc.times >= th.appears_at - 1e-9
+        d2 = ((positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2)[..., act]
+        if np.any(d2 < th.radius ** 2):
+            return False
+    return True
+
+
+def cdp_problem(sc, seed: int = 0) -> PlanningProblem:
+    return PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=seed)
+
+
+# ---------------------------------------------------------------------------
+# behaviour
+
+
+def test_moves_the_track_to_a_missed_cluster(tiny_park):
+    sc = tiny_park
+    plan = straight_plan(sc)
+    pb = cdp_problem(sc)
+    r = sc.sensor.radius
+    ts = cluster(pb.score_sets[0], beside_track(sc, plan, 0, sc.n_steps // 2, 1.4 * r))
+    before = score_batch(plan.positions[None], sc, ts, objective=CDP_OBJECTIVE).cdp[0]
+    assert before == 0.0
+    res = polish(pb, plan, targets=ts, rng=1, max_evaluations=400)
+    assert res.initial_score == 0.0
+    assert res.score > 0.9  # (nearly) the whole cluster is now in view
+    assert res.accepted >= 1 and res.status is not Status.NOT_IMPROVED
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    after = score_batch(res.plan.positions[None], sc, ts, objective=CDP_OBJECTIVE, seed=pb.seed).cdp[0]
+    assert after == pytest.approx(res.score)
+    assert res.history[0] == 0.0 and res.history[-1] == res.score
+    assert all(b >= a for a, b in zip(res.history, res.history[1:]))
+
+
+def test_never_worse_and_deterministic(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc, seed=3)
+    plan = straight_plan(sc)
+    a = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=5)
+    b = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=np.random.default_rng(5))
+    assert a.score >= a.initial_score
+    assert a.evaluations <= 160
+    assert np.array_equal(a.plan.positions, b.plan.positions)
+    assert a.history == b.history and a.accepted == b.accepted
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    c = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=6)
+    assert c.initial_score != a.initial_score  # another rng: another polish sample
+
+
+def test_not_improved_returns_the_input(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc)
+    plan = straight_plan(sc)
+    far = cluster(pb.score_sets[0], (sc.bounds[1] - 1000.0, sc.bounds[3] - 1000.0))  # out of reach in 20 min
+    res = polish(pb, plan, targets=far, max_evaluations=100)
+    assert res.status is Status.NOT_IMPROVED
+    assert res.plan is plan and res.accepted == 0 and res.score == res.initial_score == 0.0
+
+
+def test_threats_are_never_entered(tiny_park):
+    # a threat beside the track with the targets inside it: the polish is drawn towards it
+    sc0 = tiny_park
+    plan = straight_plan(sc0)
+    centre = beside_track(sc0, plan, 0, sc0.n_steps // 2, 4000.0)
+    sc = sc0.with_threats([Threat(tuple(centre), radius=2500.0, cost=0.0)])
+    pb = cdp_problem(sc)
+    ts = cluster(pb.score_sets[0], centre, spread=1500.0)
+    res = polish(pb, plan, targets=ts, rng=2, max_evaluations=300)
+    assert res.rejected > 0
+    assert res.score >= res.initial_score
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert clear_of_threats(sc, res.plan.positions)
+
+
+def test_ch3_threats_g1():
+    sc = builtin_scenario("ch3-threats", samples_per_hour=120).replace(duration=20 * units.MIN)
+    pb = PlanningProblem.sample(sc, n_targets=200, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=1)
+    plan = straight_plan(sc)
+    assert clear_of_threats(sc, plan.positions)
+    res = polish(pb, plan, n_targets=1000, max_evaluations=120, rng=0)
+    assert res.score >= res.initial_score
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert clear_of_threats(sc, res.plan.positions)
+
+
+def test_polish_sample_ids_are_apart(tiny_park):
+    pb = cdp_problem(tiny_park)
+    ts = polish_sample(pb, 300, np.random.default_rng(0))
+    own = np.concatenate([s.ids for s in pb.guide_sets + pb.score_sets])
+    assert ts.n == 300 and ts.n_steps == tiny_park.n_steps
+    assert ts.ids.min() > own.max()
+
+
+def test_planner(tiny_park):
+    pb = cdp_problem(tiny_park)
+    res = PolishPlanner(max_evaluations=60, n_targets=500, warm="ladder").plan(pb, rng=0)
+    assert res.success and res.stats.planner == "polish"
+    assert check_plan(res.plan, tiny_park.vehicles, tiny_park.bounds, tol=1e-6).ok
+
+
+# ---------------------------------------------------------------------------
+# bad input
+
+
+@pytest.mark.parametrize("field, value", [
+    ("n_targets", 0), ("n_targets", True), ("batch_size", 2.5), ("max_evaluations", -1),
+    ("max_seconds", 0.0), ("max_seconds", float("nan")), ("initial_step", float("inf")),
+    ("min_step", -1.0), ("max_step", "big"), ("grow", 1.0), ("shrink", 1.5), ("shrink", 0.0),
+    ("widths", ()), ("widths", (300.0, -1.0)), ("moves", ("wiggle",)), ("moves", ()),
+    ("combine", 0), ("min_gain", -0.1), ("restarts", -1),
+])
+def test_bad_settings_name_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        PolishSettings(**{field: value})
+
+
+def test_bad_input(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc)
+    plan = straight_plan(sc)
+    with pytest.raises(ValueError, match="initial_step"):
+        PolishSettings(initial_step=10.0, min_step=20.0)
+    with pytest.raises(ValueError, match="unknown polish setting"):
+        polish(pb, plan, batchsize=4)
+    with pytest.raises(ValueError, match="max_evaluations"):
+        polish(pb, plan, max_evaluations=0)
+    bad = Plan.from_headings(sc.vehicles, plan.headings + np.arange(sc.n_steps) * 4.0, sc.dt)  # 4 rad a step: too fast
+    with pytest.raises(ValueError, match="not flyable"):
+        polish(pb, bad)
+    coarse = builtin_scenario("park", samples_per_hour=60).replace(duration=20 * units.MIN)
+    with pytest.raises(ValueError, match="steps"):
+        polish(pb, plan, targets=coarse.sample_targets(10, np.random.default_rng(0)))
+    centre = plan.positions[0, 10]
+    threatened = PlanningProblem(sc.with_threats([Threat(tuple(centre), radius=500.0)]), pb.guide_sets,
+                                 pb.score_sets, CDP_OBJECTIVE, 0)
+    with pytest.raises(ValueError, match="threat"):
+        polish(threatened, plan)
