@@ -429,7 +429,8 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 
     if best_pos is None:
         out_plan, status = plan, Status.NOT_IMPROVED
-        msg = f"no move beat the input on the polish sample ({rounds} rounds, {evaluations} evaluations)"
+        msg = (f"no move beat the input on the polish sample ({rounds} rounds, {evaluations} evaluations); "
+               f"stopped: {stop.value}; the input plan is returned")
     else:
         t = sc.times
         out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), tuple(v.name for v in sc.vehicles))

@@ -108,6 +108,14 @@ def test_not_improved_returns_the_input(tiny_park):
     assert res.plan is plan and res.accepted == 0 and res.score == res.initial_score == 0.0
 
 
+def test_wall_time_budget_stops_between_rounds(tiny_park):
+    pb = cdp_problem(tiny_park)
+    plan = straight_plan(tiny_park)
+    res = polish(pb, plan, n_targets=200, max_seconds=1e-9)  # spent on scoring the input
+    assert res.rounds == 0 and res.evaluations == 1
+    assert res.status is Status.NOT_IMPROVED and "time_limit" in res.message and res.plan is plan
+
+
 def test_threats_are_never_entered(tiny_park):
     # a threat beside the track with the targets inside it: the polish is drawn towards it
     sc0 = tiny_park
