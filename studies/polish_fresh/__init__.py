@@ -1,0 +1,1 @@
+"""Fresh-target gain of :func:`solvers.polish.polish`: ``python -m studies.polish_fresh``."""
