@@ -203,7 +203,7 @@ def register(cls: type[Planner]) -> type[Planner]:
 def _load_builtin() -> None:
     # importing the modules registers their planners
     from . import patterns  # noqa: F401
-    for mod in ("pso", "trail", "nlp"):
+    for mod in ("pso", "trail", "nlp", "polish"):
         try:
             __import__(f"solvers.{mod}")
         except ModuleNotFoundError as exc:  # a module not present in this build

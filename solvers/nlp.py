@@ -40,7 +40,7 @@ from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, positive_int, register
-from .nlp_model import DEFAULT_FOOTPRINT_ORDER, OBJECTIVES, TeamNLP, check_solver, starts_of, target_columns
+from .nlp_model import OBJECTIVES, TeamNLP, default_footprint_order, check_solver, starts_of, target_columns
 
 # ---------------------------------------------------------------------------
 # model cache: one dict of built models per scenario object
@@ -399,7 +399,8 @@ class RefineSettings:
     :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
     cutoff : drop, per round, the guide targets no UAV can
     see from anywhere in the trust region (exact: they add a constant to the
-    surrogate), so larger guide sets cost less; footprint_order, margin,
+    surrogate), so larger guide sets cost less; footprint_order (None: by
+    the sensor, :func:`solvers.nlp_model.default_footprint_order`), margin,
     smoothing : model settings; seed : draws the guide subsample.
     """
 
@@ -415,7 +416,7 @@ class RefineSettings:
     guide: str = "samples"
     prior_coarsen: int = 1
     cutoff: bool = True
-    footprint_order: int = DEFAULT_FOOTPRINT_ORDER
+    footprint_order: int | None = None
     margin: float = 5.0
     smoothing: float = 1e-5
     seed: int = 0
@@ -426,7 +427,8 @@ class RefineSettings:
         positive_int("rounds", self.rounds)
         positive_int("confirm_every", self.confirm_every)
         positive_int("max_guide_targets", self.max_guide_targets)
-        positive_int("footprint_order", self.footprint_order)
+        if self.footprint_order is not None:
+            positive_int("footprint_order", self.footprint_order)
         if self.objective != "auto" and self.objective not in OBJECTIVES[1:]:
             raise ValueError(f"objective must be 'auto' or one of {OBJECTIVES[1:]}, got {self.objective!r}")
         for name in ("margin", "trust_radius", "min_trust_radius"):
@@ -557,7 +559,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         pool, pool_w = prior_guide_targets(sc, coarsen=s.prior_coarsen)
     else:
         pool, pool_w = guide_targets(problem, s.max_guide_targets, rng)
-    pool_cols = target_columns(sc, pool, kind, footprint_order=s.footprint_order)
+    order = s.footprint_order if s.footprint_order is not None else default_footprint_order(sc)
+    pool_cols = target_columns(sc, pool, kind, footprint_order=order)
     st = starts_of(sc)
     K = sc.n_steps
     opts = _solver_opts(s)
@@ -585,7 +588,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
         n_before = len(_MODELS.get(sc, {}))
         nlp = _model(sc, kind=kind, n_targets=n_model, solver=s.solver, options=opts,
-                     footprint_order=s.footprint_order, margin=s.margin, smoothing=s.smoothing)
+                     footprint_order=order, margin=s.margin, smoothing=s.smoothing)
         if len(_MODELS.get(sc, {})) > n_before:
             build_time += nlp.build_time
         cols, w = _pad_columns(pool_cols[:, act], pool_w[act], n_model, K)
@@ -654,6 +657,20 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 # planners
 
 
+def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng) -> tuple[Plan, dict]:
+    """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
+    targets (0 evaluations: the plan as it is). Returns the plan and its figures for ``stats.extra``."""
+    if evaluations <= 0:
+        return plan, {}
+    from .polish import PolishSettings, polish
+
+    if rng is None or isinstance(rng, (int, np.integer)):
+        rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
+    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations), rng=rng)
+    return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
+                    "polish_accepted": r.accepted, "polish_time": r.wall_time}
+
+
 def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
     return {"refine_rounds": res.rounds, "confirmed_iterates": res.confirmed, "final_not_best": res.final_not_best,
@@ -663,6 +680,13 @@ def _refine_stats(res: RefineResult) -> dict:
 def _refine_settings(o: RefineSettings) -> RefineSettings:
     """The plain :class:`RefineSettings` part of a planner's options (which extend it)."""
     return RefineSettings(**{f.name: getattr(o, f.name) for f in fields(RefineSettings)})
+
+
+def _validate_polish_options(o) -> None:
+    if isinstance(o.polish_evaluations, bool) or not isinstance(o.polish_evaluations, (int, np.integer)) \
+            or o.polish_evaluations < 0:
+        raise ValueError(f"option polish_evaluations must be an integer >= 0, got {o.polish_evaluations!r}")
+    positive_int("polish_targets", o.polish_targets)
 
 
 def _validate_refine_options(o: RefineSettings) -> None:
@@ -679,10 +703,11 @@ def _validate_refine_options(o: RefineSettings) -> None:
 class NLPRefinePlanner(Planner):
     """Refine a warm start (given, or a ladder) by the CasADi NLP; see :func:`refine`.
 
-    Options: solver, solver_options, max_iter, rounds, objective,
-    max_guide_targets, footprint_order, margin, smoothing, seed (as in
-    :class:`RefineSettings`) and ``warm``: the pattern used when no warm
-    start is given (``"ladder"`` or ``"ladder-noprior"``).
+    Options: those of :class:`RefineSettings`, ``warm``: the pattern used
+    when no warm start is given (``"ladder"`` or ``"ladder-noprior"``), and
+    ``polish_evaluations`` / ``polish_targets``: an evaluator-level polish of
+    the refined plan (:func:`solvers.polish.polish`; 0 evaluations, the
+    default, skips it).
     """
 
     name = "nlp-refine"
@@ -690,11 +715,14 @@ class NLPRefinePlanner(Planner):
     @dataclass(frozen=True)
     class Options(RefineSettings):
         warm: str = "ladder"
+        polish_evaluations: int = 0
+        polish_targets: int = 10_000
 
     def _validate(self, o) -> None:
         if o.warm not in ("ladder", "ladder-noprior"):
             raise ValueError(f"option warm must be 'ladder' or 'ladder-noprior', got {o.warm!r}")
         _validate_refine_options(o)
+        _validate_polish_options(o)
 
     def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
         from .patterns import ladder_plan
@@ -703,13 +731,14 @@ class NLPRefinePlanner(Planner):
         warm = warm_start if warm_start is not None else ladder_plan(problem.scenario,
                                                                      use_prior=self.options.warm == "ladder")
         res = refine(problem, warm, _refine_settings(self.options))
+        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng)
         if progress is not None:
             progress(1, res.score)
-        out = self._finish(self.name, problem, res.plan, res.status, [res.warm_score, res.score], t0, 2,
+        out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
                            res.iterations, res.message, return_status=res.return_status,
                            solve_time=res.solve_time, build_time=res.build_time,
                            surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
-                           **_refine_stats(res))
+                           **_refine_stats(res), **pol)
         return out
 
 
@@ -734,6 +763,14 @@ class MPSONLPPlanner(Planner):
     in the result's ``stats.extra["patterns_skipped"]``. The history is the
     swarm's best score per iteration followed by the refined score.
 
+    Last, the refined plan is polished at the evaluator's level
+    (:func:`solvers.polish.polish`: ``polish_evaluations`` candidate moves,
+    scored on ``polish_targets`` fresh targets drawn from the scenario, a
+    larger sample than the score sets; 0 evaluations skips it). The polish
+    never returns a plan worse than its input on its own sample, which is the
+    larger and independent one, so the final plan may score a little lower
+    than the refined one on the score sets.
+
     The swarm uses the waypoint form of the attraction
     (:data:`SWARM_DEFAULTS`: ``attraction="uncovered"``, ``max_velocity=2``,
     the attraction clipped with the PSO terms, not fading) unless ``pso_options`` says
@@ -755,6 +792,8 @@ class MPSONLPPlanner(Planner):
         waypoint_every: int = 6
         pso_options: Mapping[str, Any] | None = None
         patterns: tuple = ("ladder", "trail")
+        polish_evaluations: int = 1000
+        polish_targets: int = 10_000
 
     @property
     def pattern_names(self) -> tuple[str, ...]:
@@ -764,6 +803,7 @@ class MPSONLPPlanner(Planner):
 
     def _validate(self, o) -> None:
         _validate_refine_options(o)
+        _validate_polish_options(o)
         from .base import available_planners
 
         for name in self.pattern_names:
@@ -802,18 +842,19 @@ class MPSONLPPlanner(Planner):
             if pat.score > start_score:
                 start, start_score, start_name = pat.plan, pat.score, name
         res = refine(problem, start, _refine_settings(self.options))
+        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng)
         if progress is not None:
             progress(len(swarm.history), res.score)
         status = res.status if res.status is not Status.NOT_IMPROVED else swarm.status
         if res.status is Status.NOT_IMPROVED and not swarm.status.ok:
             status = swarm.status
-        return self._finish(self.name, problem, res.plan, status, list(swarm.history) + [res.score], t0,
+        return self._finish(self.name, problem, plan, status, list(swarm.history) + [res.score], t0,
                             swarm.stats.evaluations + 2, swarm.stats.iterations + res.iterations, res.message,
                             swarm_score=swarm.score, swarm_status=swarm.status.value, refine_status=res.status.value,
                             refined_from=start_name, refined_from_score=start_score, patterns_skipped=skipped,
                             return_status=res.return_status, refine_time=res.solve_time, build_time=res.build_time,
                             surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
-                           **_refine_stats(res))
+                           **_refine_stats(res), **pol)
 
 
 __all__ += ["MPSONLPPlanner"]

@@ -87,9 +87,31 @@ from trajopt_sat.targets import TargetSet
 from .base import Status, UnknownOptionError
 
 SCALE = 1000.0  #: metres per NLP length unit
-#: order m of the smooth footprint exp(-ln2 (d/r)^(2m)); with the pass calibration, 8 ranks small moves around
-#: good plans like the evaluator (see solvers.calibration and the README)
+#: order m of the smooth footprint exp(-ln2 (d/r)^(2m)) for a definite-range sensor (P_D = 1 everywhere)
 DEFAULT_FOOTPRINT_ORDER = 8
+#: the order for a sensor with P_D < 1 somewhere (e.g. the Chapter 3 camera)
+SOFT_FOOTPRINT_ORDER = 2
+
+
+def default_footprint_order(scenario: Scenario) -> int:
+    """Footprint order of the surrogates for ``scenario``: 8 for certain detection in range, 2 otherwise.
+
+    Both are calibrated over a pass (:mod:`solvers.calibration`), so the
+    choice is about shape. With certain detection the evaluator's pass
+    profile is a step at the footprint radius and the sharp footprint follows
+    it: on the park, 3 km moves around the trail plan are ranked with
+    Spearman 0.99 (order 2: 0.95) and the refinement gains more on fresh
+    hikers. With P_D < 1 the pass profile is gradual, and the long tails of
+    order 2 let a refinement from a rough plan feel targets beyond the
+    footprint: on Chapter 3, refining the informed ladder raised G1 on fresh
+    targets 1.51x with order 2 against 1.22x with order 8 (seed 0,
+    100 iterations).
+    """
+    sensor = scenario.sensor
+    codes = np.unique(scenario.world.terrain)
+    pd = np.concatenate([sensor.detection_probability(codes, np.zeros(codes.size, bool)),
+                         sensor.detection_probability(codes, np.ones(codes.size, bool))])
+    return DEFAULT_FOOTPRINT_ORDER if bool(np.all(pd >= 1.0)) else SOFT_FOOTPRINT_ORDER
 OBJECTIVES = ("repair", "cdp", "g1", "g2")
 
 # ---------------------------------------------------------------------------
@@ -273,7 +295,7 @@ class Layout:
         return a[:, 0].copy(), np.stack([a[:, 1], a[:, 2]], axis=-1) * SCALE
 
 
-def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int = DEFAULT_FOOTPRINT_ORDER,
+def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int | None = None,
                    calibration: str = "pass", p_cap: float = 0.99) -> np.ndarray:
     """Per-target parameter columns, shape (2K + 2UK, N).
 
@@ -285,7 +307,8 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     ``calibration="pass"`` (the default) it is
     :func:`solvers.calibration.calibrated_hazard` of the look's ``P_D`` and
     of ``rho = r / (v dt)`` (footprint radius over the distance flown per
-    sample of this grid) for the footprint ``footprint_order``: a straight
+    sample of this grid) for the footprint ``footprint_order`` (None:
+    :func:`default_footprint_order`): a straight
     pass of the smooth footprint then detects a target with probability 1/2
     at the same offset as the evaluator on this grid, and the hazard does not
     saturate as the ~``2 rho`` looks of a pass accumulate. With
@@ -298,6 +321,8 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     """
     from .calibration import calibrated_hazard, observation_scale
 
+    if footprint_order is None:
+        footprint_order = default_footprint_order(scenario)
     if calibration not in ("pass", "look"):
         raise ValueError(f"calibration must be 'pass' or 'look', got {calibration!r}")
     sensor = scenario.sensor
@@ -452,7 +477,8 @@ class TeamNLP:
         limited-memory otherwise).
     margin : m kept inside the region and outside threats, so that the exact
         re-integration of the solution stays flyable.
-    footprint_order : m of the smooth footprint ``exp(-ln2 (d/r)^(2m))``.
+    footprint_order : m of the smooth footprint ``exp(-ln2 (d/r)^(2m))``
+        (None: :func:`default_footprint_order` of the scenario).
     eta : decay per observation of ``"g2"``.
     smoothing : weight of the turn-rate regulariser sum((dpsi/(omega dt))^2)
         (relative to the objective's scale).
@@ -473,7 +499,7 @@ class TeamNLP:
     options: Mapping[str, Any] | None = None
     hessian: str | None = None
     margin: float = 5.0
-    footprint_order: int = DEFAULT_FOOTPRINT_ORDER
+    footprint_order: int | None = None
     eta: float = 0.01 ** 0.1
     smoothing: float = 1e-4
     parallel: str = "serial"
@@ -492,6 +518,8 @@ class TeamNLP:
             raise ValueError("a repair NLP needs waypoint steps")
         if self.kind != "repair" and self.n_targets < 1:
             raise ValueError(f"a {self.kind!r} NLP needs at least one guide target")
+        if self.footprint_order is None:
+            self.footprint_order = default_footprint_order(self.scenario)
         if int(self.footprint_order) != self.footprint_order or self.footprint_order < 1:
             raise ValueError(f"footprint_order must be a positive integer, got {self.footprint_order!r}")
         if self.parallel not in ("serial", "thread", "openmp"):
@@ -751,5 +779,5 @@ def starts_of(scenario: Scenario) -> np.ndarray:
     return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
 
 
-__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
+__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
            "solver_options", "sinc_half", "target_columns", "starts_of"]

@@ -7,10 +7,10 @@ import pytest
 
 from solvers.calibration import (calibrated_hazard, half_chord, half_point, pass_detection, pass_integral,
                                  straight_pass_profile, surrogate_pass_detection)
-from solvers.nlp_model import target_columns
+from solvers.nlp_model import default_footprint_order, target_columns
 from trajopt_sat.scenario import builtin_scenario
 
-ORDER = 8  # the refiner's default footprint order
+ORDER = 8  # the definite-range default; Chapter 3's camera uses 2 (both checked below)
 
 # (scenario, samples/h, terrain code, on road): the park's hiker (P_D = 1) and the Chapter 3 classes of Table 3.1
 CASES = [("park", 120, 0, False), ("park", 360, 0, False)] + [
@@ -60,7 +60,7 @@ def test_surrogate_detection_over_a_pass_matches_the_evaluator(scenarios, name, 
     """The CDP / G1 hazard: the 50 % point of a straight pass within 5 % of the evaluator's (or, where even a
     centred pass detects less than half the time, the centre within 0.05)."""
     sc = scenarios[(name, rate)]
-    r = straight_pass_profile(sc, kind="cdp", footprint_order=ORDER, terrain=terrain, on_road=road,
+    r = straight_pass_profile(sc, kind="cdp", footprint_order=default_footprint_order(sc), terrain=terrain, on_road=road,
                               n_targets=1500, n_seeds=24, rng=1)
     if np.isnan(r["half_evaluator"]):
         assert r["centre_evaluator"] < 0.5
@@ -79,7 +79,7 @@ def test_surrogate_observations_over_a_pass_match_the_evaluator(scenarios, name,
     """The G2 look weights: expected observations of a centred pass within 5 %, and the offset at which they
     fall to half within 5 % of the evaluator's."""
     sc = scenarios[(name, rate)]
-    r = straight_pass_profile(sc, kind="g2", footprint_order=ORDER, terrain=terrain, on_road=road,
+    r = straight_pass_profile(sc, kind="g2", footprint_order=default_footprint_order(sc), terrain=terrain, on_road=road,
                               n_targets=3000, n_seeds=8, rng=2)
     assert r["centre_surrogate"] == pytest.approx(r["centre_evaluator"], rel=0.05)
     assert r["half_surrogate"] == pytest.approx(r["half_evaluator"], rel=0.05)
@@ -92,3 +92,8 @@ def test_g1_uses_the_cdp_hazard(scenarios):
                                   target_columns(sc, ts, "g1", footprint_order=ORDER))
     with pytest.raises(ValueError, match="calibration"):
         target_columns(sc, ts, "cdp", calibration="per-look")
+
+
+def test_default_footprint_order_follows_the_sensor(scenarios):
+    assert default_footprint_order(scenarios[("park", 120)]) == 8  # certain detection within 2 miles
+    assert default_footprint_order(scenarios[("ch3", 120)]) == 2  # the camera's P_D < 1

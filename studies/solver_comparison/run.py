@@ -186,14 +186,14 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
     and 3 km) of the park's ``trail`` plan and of Chapter 3's ``mpso-nlp``
     plan (seed 0's plan of this study when it is in ``out/plans``, else the
     informed ladder; the figure says which). Each case is reported for the
-    pass-calibrated surrogate (the default, footprint order 8) and for the
+    pass-calibrated surrogate (the default footprint order of the scenario) and for the
     single-look calibration with order 2, against the evaluator on the same
     guide targets and on ``n_independent`` other targets.
     """
     from scipy.stats import spearmanr
 
     from solvers.nlp import _model, guide_targets, objective_kind, perturbed_flyable_positions
-    from solvers.nlp_model import DEFAULT_FOOTPRINT_ORDER, target_columns
+    from solvers.nlp_model import default_footprint_order, target_columns
     from trajopt_sat.evaluation import score_batch
 
     res = {}
@@ -219,7 +219,7 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
             P = perturbed_flyable_positions(sc, plan, n_paths, scale, np.random.default_rng(7))
             same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
             indep = score_batch(P, sc, indep_t, objective=obj, seed=pr.seed, information=info).score(obj)
-            for label, order, cal in (("pass", DEFAULT_FOOTPRINT_ORDER, "pass"), ("look-order2", 2, "look")):
+            for label, order, cal in (("pass", default_footprint_order(sc), "pass"), ("look-order2", 2, "look")):
                 nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
                              footprint_order=order)
                 cols = target_columns(sc, ts, kind, footprint_order=order, calibration=cal)

@@ -1,0 +1,1 @@
+"""The NLP refiner on targets never used in planning: guide-set size, guide form, polish, mpso-nlp."""
