@@ -270,7 +270,7 @@ def test_planners_under_the_contract(park):
     assert r.score == pytest.approx(pr.score_plan(r.plan))
     assert r.score >= pr.score_plan(ladder_plan(park))
     assert r.stats.planner == "nlp-refine" and isinstance(r.status, Status)
-    r2 = get_planner("mpso-nlp", particles=4, iterations=1, max_iter=10).plan(pr, rng=1)
+    r2 = get_planner("mpso-nlp", particles=4, iterations=1, max_iter=10, polish_evaluations=0).plan(pr, rng=1)
     assert check_plan(r2.plan, park.vehicles, park.bounds, tol=1e-6).ok
     assert r2.score >= r2.stats.extra["swarm_score"]
     assert r2.history[-1] == pytest.approx(r2.score)
@@ -296,7 +296,8 @@ def test_mpso_nlp_never_below_its_best_pattern():
     prob = PlanningProblem.sample(sc, n_targets=150, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
     trail = get_planner("trail").plan(prob, rng=0)
     ladder = get_planner("ladder").plan(prob, rng=0)
-    res = get_planner("mpso-nlp", particles=3, iterations=1, max_iter=10, max_guide_targets=150).plan(prob, rng=0)
+    res = get_planner("mpso-nlp", particles=3, iterations=1, max_iter=10, max_guide_targets=150,
+                      polish_evaluations=0).plan(prob, rng=0)
     assert res.score >= max(trail.score, ladder.score) - 1e-12
     assert res.stats.extra["refined_from"] in ("swarm", "ladder", "trail")
     import pytest as _pytest
@@ -377,3 +378,18 @@ def test_cutoff_drops_only_targets_no_path_in_the_region_can_see(park):
     r = sc.max_detection_range()
     d = np.linalg.norm(P[:, :, :, None, :] - ts.positions[None, None, :, drop, :], axis=-1)  # (B, U, K, dropped)
     assert d.min() > r
+
+
+def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
+    pr = PlanningProblem.sample(park, n_targets=150, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=6)
+    opts = dict(particles=3, iterations=1, max_iter=5, max_guide_targets=150, polish_targets=400)
+    a = get_planner("mpso-nlp", polish_evaluations=64, **opts).plan(pr, rng=3)
+    b = get_planner("mpso-nlp", polish_evaluations=64, **opts).plan(pr, rng=3)
+    assert check_plan(a.plan, park.vehicles, park.bounds, tol=1e-6).ok
+    np.testing.assert_array_equal(a.plan.positions, b.plan.positions)  # deterministic for a seed
+    ex = a.stats.extra
+    assert ex["polish_evaluations"] > 0 and ex["polish_gain"] >= 0.0 and ex["polish_status"] in {s.value for s in Status}
+    with pytest.raises(ValueError, match="polish_evaluations"):
+        get_planner("mpso-nlp", polish_evaluations=-1)
+    with pytest.raises(ValueError, match="polish_targets"):
+        get_planner("nlp-refine", polish_targets=0)

@@ -155,7 +155,8 @@ class StudyConfig:
 
 FULL = StudyConfig()
 QUICK = StudyConfig(particles=24, iterations=4, restarts=1, plan_targets=120, eval_chunks=4, runs_per_chunk=5,
-                    targets_per_run=250, nlp_options=(("particles", 4), ("iterations", 1), ("max_iter", 10)))
+                    targets_per_run=250, nlp_options=(("particles", 4), ("iterations", 1), ("max_iter", 10),
+                                                  ("polish_evaluations", 32), ("polish_targets", 500)))
 
 
 @dataclass(frozen=True)

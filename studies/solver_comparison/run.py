@@ -78,7 +78,8 @@ def quick_config() -> Config:
         "trail": [("-", {})],
         "pso": [("6x2", {"particles": 6, "iterations": 2})],
         "mpso": [("6x2", {"particles": 6, "iterations": 2})],
-        "mpso-nlp": [("3x1+10", {"particles": 3, "iterations": 1, "max_iter": 10, "max_guide_targets": 200})],
+        "mpso-nlp": [("3x1+10", {"particles": 3, "iterations": 1, "max_iter": 10, "max_guide_targets": 200,
+                                "polish_evaluations": 32, "polish_targets": 500})],
         "nlp-refine": [("20", {"max_iter": 20, "max_guide_targets": 200})],
     })
 
