@@ -22,7 +22,9 @@ Configurations (``CONFIGS``):
   seed's three 500-target sets).
 
 Outputs in ``--out DIR``: ``rows/<key>.json`` as each finishes (a rerun skips
-them), ``results.json``, ``table.txt``.
+them), ``results.json``, ``table.txt`` (with ``final<best``: the refinement
+rounds whose last iterate was not the best one the evaluator confirmed, of
+all rounds).
 """
 
 from __future__ import annotations
@@ -106,7 +108,7 @@ def run_row(scenario: str, label: str, seed: int, *, max_iter: int = 100, n_fres
 
 def _table(rows: list[dict]) -> str:
     out = [f"{'scenario':8} {'config':14} {'n':>2} {'fresh start':>12} {'fresh':>12} {'gain (pts or x)':>16} "
-           f"{'min':>7} {'wall s':>7}", "-" * 86]
+           f"{'min':>7} {'wall s':>7} {'final<best':>10}", "-" * 97]
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["scenario"], r["config"]), []).append(r)
@@ -119,8 +121,10 @@ def _table(rows: list[dict]) -> str:
         else:
             g = [r["fresh_ratio"] for r in rs]
             gs, mn = f"x{np.mean(g):.3f}", f"x{min(g):.3f}"
+        nb = sum(r["extra"].get("final_not_best", 0) for r in rs)
+        nr = sum(r["extra"].get("refine_rounds", 0) for r in rs)
         out.append(f"{s:8} {c:14} {len(rs):>2} {f0:>12.5g} {f1:>12.5g} {gs:>16} {mn:>7} "
-                   f"{np.mean([r['wall_time'] for r in rs]):>7.1f}")
+                   f"{np.mean([r['wall_time'] for r in rs]):>7.1f} {f'{nb}/{nr}':>10}")
     return "\n".join(out)
 
 
