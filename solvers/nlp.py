@@ -183,20 +183,37 @@ def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
     return tuple(int(s) for s in steps)
 
 
-def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str = "ipopt",
-                     options: Mapping[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str | None = None,
+                     options: Mapping[str, Any] | None = None, method: str = "uav", threads: int = 1
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """The flyable team paths nearest (least squares) to time-stamped waypoints.
 
     waypoints : (B, U, J, 2) m, ``waypoints[b, u, j]`` is where UAV ``u`` of
     candidate ``b`` should be at step ``wp_steps[j]``; wp_steps : (J,)
     strictly increasing step indices in 1..K-1 of ``scenario``'s grid.
     Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
-    candidate is flyable (check_plan at 1e-6) from the vehicles' start states
-    and clear of threats. Each candidate is one NLP solve started from the
-    pursuit path of :func:`trajopt_sat.vehicles.steer_to_waypoints`; if a
-    solve fails, or its path is farther from the waypoints than that pursuit
-    path, the pursuit path is returned for that candidate.
+    candidate is flyable (check_plan at 1e-6) from the vehicles' start states.
+    Every candidate's NLP is started from the pursuit path of
+    :func:`trajopt_sat.vehicles.steer_to_waypoints`; if a solve fails, or its
+    path is farther from the waypoints than that pursuit path (and the pursuit
+    path is clear of threats), the pursuit path is returned for that candidate.
+
+    method : ``"uav"`` (default) solves the repair NLP one UAV at a time in
+    stage-wise form (:mod:`solvers.nlp_repair`; the NLP is separable over
+    the UAVs, so the optimum is the same), ``"team"`` solves the lifted team
+    NLP of :class:`~solvers.nlp_model.TeamNLP` once per candidate.
+    solver : CasADi NLP plugin; default ``"fatrop"`` for ``"uav"`` (it
+    exploits the stage structure) and ``"ipopt"`` for ``"team"``.
+    options : the solver's options (added to the defaults).
+    threads : solve this many UAV NLPs at once in threads (``"uav"`` only;
+    results do not depend on it).
     """
+    from .nlp_repair import DEFAULTS, UavRepairNLP, check_method, check_threads, solve_batch
+
+    check_method(method)
+    check_threads(threads)
+    if method == "team" and threads != 1:
+        raise ValueError(f"threads={threads!r} needs method='uav' (the team NLP is solved one candidate at a time)")
     wps = np.asarray(waypoints, dtype=float)
     U = len(scenario.vehicles)
     if wps.ndim != 4 or wps.shape[1] != U or wps.shape[3] != 2:
@@ -208,9 +225,6 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         raise ValueError(f"{wps.shape[2]} waypoints per UAV but {len(steps)} wp_steps")
     check_start_feasible(scenario)
     B, K = wps.shape[0], scenario.n_steps
-    opts = dict(REPAIR_DEFAULTS)
-    opts.update(options or {})
-    nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
     st = starts_of(scenario)
     speed = np.array([v.speed for v in scenario.vehicles])
     wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
@@ -219,33 +233,51 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
                               dt=scenario.dt, bounds=scenario.bounds)
     H = H.reshape(B, U, K)
     P = P.reshape(B, U, K, 2)
+    if method == "uav":
+        solver = solver or "fatrop"
+        opts = dict(DEFAULTS.get(solver, {"expand": True}))
+        opts.update(options or {})
+        per = _MODELS.setdefault(scenario, {})
+        key = ("uav", steps, solver, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+        if key not in per:
+            per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts)
+        heads, usable = solve_batch(per[key], scenario, st, wps, H, P, threads=threads)
+    else:
+        solver = solver or "ipopt"
+        opts = dict(REPAIR_DEFAULTS)
+        opts.update(options or {})
+        nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
+        heads, usable = np.empty_like(H), np.zeros(B, dtype=bool)
+        for b in range(B):
+            sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
+            heads[b] = sol.headings
+            usable[b] = sol.status.ok or sol.max_violation <= 1e-3
     out_p, out_h = P.copy(), H.copy()
     idx = np.asarray(steps)
     safe = _clear_of_threats(scenario, P) if scenario.threats else True
     for b in range(B):
-        sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
-        if not sol.status.ok and sol.max_violation > 1e-3:
+        if not usable[b]:
             continue
-        pos, hd, ok = make_flyable(scenario, sol.headings, st)
+        pos, hd, ok = make_flyable(scenario, heads[b], st)
         if not ok:
             continue
         r_new = float(((pos[:, idx] - wps[b]) ** 2).sum())
         r_old = float(((P[b][:, idx] - wps[b]) ** 2).sum())
-        pursuit_ok = safe and _clear_of_threats(scenario, P[b:b + 1])
+        pursuit_ok = safe or _clear_of_threats(scenario, P[b:b + 1])
         if r_new <= r_old * (1 + 1e-9) or not pursuit_ok:
             out_p[b], out_h[b] = pos, hd
     return out_p, out_h
 
 
-def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str = "ipopt",
-                options: Mapping[str, Any] | None = None) -> Plan:
+def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str | None = None,
+                options: Mapping[str, Any] | None = None, method: str = "uav") -> Plan:
     """The flyable plan nearest (least squares) to ``waypoints``.
 
     waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
     position per step of the scenario's grid (e.g. a rough or hand-drawn
     path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
     ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
-    check_plan at 1e-6.
+    check_plan at 1e-6. solver, options, method : as :func:`repair_positions`.
     """
     w = np.asarray(waypoints, dtype=float)
     K = scenario.n_steps
@@ -253,7 +285,7 @@ def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, sol
         if w.ndim != 3 or w.shape[1] != K:
             raise ValueError(f"without wp_steps, waypoints must have shape (U, {K}, 2), got {w.shape}")
         w, wp_steps = w[:, 1:], np.arange(1, K)
-    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options)
+    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options, method=method)
     return _plan(scenario, pos[0], hd[0])
 
 

@@ -1,0 +1,346 @@
+r"""The repair NLP solved one UAV at a time in stage-wise (optimal-control) form.
+
+The repair NLP of :class:`solvers.nlp_model.TeamNLP` (``kind="repair"``) is
+*separable* over the UAVs of a team: its objective is a sum of per-UAV terms
+(least squares to that UAV's waypoints plus its turn regulariser) and every
+constraint (start state, arc dynamics, turn bound, region, threat keep-out)
+involves one UAV only. The team's optimum is therefore the set of the UAVs'
+own optima, and this module solves one small NLP per UAV and candidate:
+
+* stage ``k`` (``k = 0..K-1``) has the state :math:`X_k = (x_k, y_k, \psi_k)`
+  (km, km, rad) and, for ``k < K-1``, the control :math:`\delta_k` (rad), the
+  heading change over the step;
+* the exact arc step :math:`X_{k+1} = (x_k + s\,\mathrm{sinc}(\delta_k/2)
+  \cos(\psi_k + \delta_k/2),\ y_k + s\,\mathrm{sinc}(\delta_k/2)
+  \sin(\psi_k + \delta_k/2),\ \psi_k + \delta_k)` with :math:`s = v\,\Delta t`
+  (km), the same guarded sinc as the team model;
+* the turn bound :math:`|\delta_k| \le \omega_{max}\Delta t` and the region
+  (``margin`` m inside the edge) as variable bounds;
+* threat keep-out :math:`|p_k - c_m|^2 \ge (r_m + \text{margin})^2` at every
+  step the threat is active, and the start state :math:`X_0 = s_u`, as
+  constraints of their stage;
+* the objective :math:`\sum_j |p_{k_j} - w_j|^2 + \text{smoothing}
+  \sum_k (\delta_k / (\omega_{max}\Delta t))^2` (km\ :sup:`2`), i.e. the
+  team objective restricted to one UAV.
+
+This is the team NLP with the heading differences named as variables, so the
+optimum is the same. Variables and constraints are ordered stage by stage, so
+the structure-exploiting interior point solver FATROP (a Riccati recursion per
+iteration, linear in the horizon) solves it; IPOPT and the other CasADi
+plugins accept the same model. Start state, step length, turn limit and
+waypoints are parameters, so one model serves every UAV and candidate of a
+scenario.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import casadi as ca
+import numpy as np
+
+from trajopt_sat.scenario import Scenario
+
+from .base import Status, UnknownOptionError
+from .nlp_model import _GENERIC, SCALE, canonical_status, check_solver, sinc_half, solver_options
+
+#: default options per back end (FATROP's own options are routed into its ``fatrop`` dict)
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "fatrop": {"expand": True, "max_iter": 300, "tol": 1e-4},
+    "ipopt": {"expand": True, "mu_strategy": "adaptive", "max_iter": 300},
+}
+
+_FATROP_CHECKED: dict[tuple, None] = {}
+
+
+def _probe_fatrop(opts: Mapping[str, Any]) -> str | None:
+    """None when FATROP accepts every option in ``opts`` (a three-variable test solve), else the error."""
+    x = ca.SX.sym("x", 3)
+    o = {"structure_detection": "none", "print_time": False, "fatrop": dict(opts, print_level=0)}
+    try:
+        s = ca.nlpsol("probe", "fatrop", {"x": x, "f": ca.sumsqr(x - 1), "g": x[0] + x[1]}, o)
+        s(x0=0, lbg=0, ubg=1)
+    except RuntimeError as exc:
+        return str(exc).splitlines()[-1] if str(exc) else repr(exc)
+    return None
+
+
+def fatrop_options(options: Mapping[str, Any] | None) -> dict:
+    """CasADi options for FATROP: generic/plugin keys at the top, FATROP's own (``max_iter``, ``tol``,
+    ``mu_init``...) in its ``fatrop`` dict (with or without a ``fatrop.`` prefix).
+
+    An option FATROP does not know raises :class:`~solvers.base.UnknownOptionError` naming it.
+    """
+    plugin = set(ca.nlpsol_options("fatrop"))
+    top: dict[str, Any] = {"print_time": False}
+    nested: dict[str, Any] = {"print_level": 0}
+    for k, v in dict(options or {}).items():
+        if k.startswith("fatrop."):
+            nested[k[len("fatrop."):]] = v
+        elif k == "fatrop" and isinstance(v, Mapping):
+            nested.update(v)
+        elif k in _GENERIC or k in plugin:
+            top[k] = v
+        else:
+            nested[k] = v
+    user = {k: v for k, v in nested.items() if k != "print_level"}
+    key = tuple(sorted((k, repr(v)) for k, v in user.items()))
+    if key not in _FATROP_CHECKED:
+        if _probe_fatrop(user) is not None:
+            bad = [k for k, v in user.items() if _probe_fatrop({k: v}) is not None]
+            raise UnknownOptionError(
+                f"NLP solver 'fatrop': unknown option(s) or invalid value(s) {bad or sorted(user)}")
+        _FATROP_CHECKED[key] = None
+    top["fatrop"] = nested
+    return top
+
+
+class UavRepairNLP:
+    """The repair NLP of one UAV of ``scenario`` in stage-wise form, built once and solved many times.
+
+    wp_steps : (J,) strictly increasing step indices in 1..K-1; solver :
+    CasADi NLP plugin (``"fatrop"`` uses the stage structure; others see a
+    plain sparse NLP); options : its options, used as given (see
+    :func:`fatrop_options`, or :func:`solvers.nlp_model.solver_options` for
+    the other plugins; :data:`DEFAULTS` holds the repair's defaults);
+    margin : m kept inside the region and outside threats; smoothing : weight
+    of the turn regulariser sum((delta/(omega dt))^2) (km^2 per unit).
+
+    Decision vector per stage ``k``: ``[x_k (km), y_k (km), psi_k (rad)]``
+    then, for ``k < K-1``, ``delta_k`` (rad). Parameters:
+    ``[x0 (km), y0 (km), psi0 (rad), v dt (km), omega_max dt (rad), waypoints (2J, km, x/y interleaved)]``.
+    """
+
+    def __init__(self, scenario: Scenario, wp_steps, *, solver: str = "fatrop",
+                 options: Mapping[str, Any] | None = None, margin: float = 5.0, smoothing: float = 1e-4) -> None:
+        self.scenario = scenario
+        self.wp_steps = tuple(int(s) for s in wp_steps)
+        self.solver = check_solver(solver)
+        self.margin = float(margin)
+        self.smoothing = float(smoothing)
+        K = scenario.n_steps
+        if not self.wp_steps or any(b <= a for a, b in zip(self.wp_steps, self.wp_steps[1:])) \
+                or self.wp_steps[0] < 1 or self.wp_steps[-1] > K - 1:
+            raise ValueError(f"waypoint steps must increase within 1..{K - 1}, got {list(self.wp_steps)}")
+        if solver == "fatrop":
+            self._opts = fatrop_options(options)
+        else:
+            self._opts = solver_options(solver, options, hessian="exact")
+        self._build()
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> None:
+        sc = self.scenario
+        K, J = sc.n_steps, len(self.wp_steps)
+        m_km = self.margin / SCALE
+        p = ca.SX.sym("p", 5 + 2 * J)
+        s0, step, lim, wp = p[0:3], p[3], p[4], p[5:]
+        wp_of = {k: j for j, k in enumerate(self.wp_steps)}
+        threats = [(th.position[0] / SCALE, th.position[1] / SCALE, (th.radius / SCALE + m_km) ** 2,
+                    sc.times >= th.appears_at - 1e-9) for th in sc.threats]
+        xmin, xmax, ymin, ymax = sc.bounds
+        lo_state = [(xmin + self.margin) / SCALE, (ymin + self.margin) / SCALE, -np.inf]
+        hi_state = [(xmax - self.margin) / SCALE, (ymax - self.margin) / SCALE, np.inf]
+        w, g, lbg, ubg, lbw, ubw = [], [], [], [], [], []
+        nx, nu, ng = [], [], []
+        f = 0
+        X = ca.SX.sym("X0", 3)
+        for k in range(K):
+            w.append(X)
+            lbw += lo_state
+            ubw += hi_state
+            nx.append(3)
+            path, plo, phi = [], [], []
+            if k == 0:
+                path.append(X - s0)
+                plo += [0.0] * 3
+                phi += [0.0] * 3
+            for cx, cy, r2, act in threats:
+                if act[k]:
+                    path.append((X[0] - cx) ** 2 + (X[1] - cy) ** 2)
+                    plo.append(r2)
+                    phi.append(np.inf)
+            ng.append(len(plo))
+            if k in wp_of:
+                j = wp_of[k]
+                f = f + (X[0] - wp[2 * j]) ** 2 + (X[1] - wp[2 * j + 1]) ** 2
+            if k < K - 1:
+                d = ca.SX.sym(f"d{k}")
+                w.append(d)
+                lbw.append(-np.inf)  # the turn limit is a parameter: set per solve in bounds()
+                ubw.append(np.inf)
+                nu.append(1)
+                arc = step * sinc_half(d)
+                mid = X[2] + 0.5 * d
+                Xn = ca.SX.sym(f"X{k + 1}", 3)
+                g.append(Xn - ca.vertcat(X[0] + arc * ca.cos(mid), X[1] + arc * ca.sin(mid), X[2] + d))
+                lbg += [0.0] * 3
+                ubg += [0.0] * 3
+                f = f + self.smoothing * (d / lim) ** 2
+                X = Xn
+            else:
+                nu.append(0)
+            g += path
+            lbg += plo
+            ubg += phi
+        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
+        self._lbg, self._ubg = np.array(lbg), np.array(ubg)
+        self.n_params = 5 + 2 * J
+        W, G = ca.vertcat(*w), ca.vertcat(*g)
+        opts = dict(self._opts)
+        if self.solver == "fatrop":
+            opts.update(structure_detection="manual", N=K - 1, nx=nx, nu=nu, ng=ng)
+        try:
+            self._solver = ca.nlpsol("uav_repair", self.solver, {"x": W, "p": p, "f": f, "g": G}, opts)
+        except RuntimeError as exc:
+            msg = str(exc)
+            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: "
+                                     f"{msg.splitlines()[-1] if msg else msg}") from None
+        self._g_fun = ca.Function("g", [W, p], [G])
+
+    # ------------------------------------------------------------------ data
+    def pack(self, headings: np.ndarray, positions_m: np.ndarray) -> np.ndarray:
+        """Decision vector from one UAV's headings (K,) rad and positions (K, 2) m."""
+        h = np.asarray(headings, float)
+        p = np.asarray(positions_m, float) / SCALE
+        K = h.size
+        out = np.empty(4 * K - 1)
+        out[0::4], out[1::4], out[2::4] = p[:, 0], p[:, 1], h
+        out[3::4] = np.diff(h)
+        return out
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(headings (K,) rad, positions (K, 2) m) from a decision vector."""
+        a = np.asarray(w, float).ravel()
+        return a[2::4].copy(), np.stack([a[0::4], a[1::4]], axis=-1) * SCALE
+
+    def params(self, start: np.ndarray, speed: float, max_turn_rate: float, waypoints: np.ndarray) -> np.ndarray:
+        """Parameters from a start (x m, y m, heading rad), speed m/s, turn rate rad/s and waypoints (J, 2) m."""
+        st = np.asarray(start, float)
+        wp = np.asarray(waypoints, float).reshape(len(self.wp_steps), 2) / SCALE
+        return np.concatenate([[st[0] / SCALE, st[1] / SCALE, st[2], speed * self.scenario.dt / SCALE,
+                                max_turn_rate * self.scenario.dt], wp.ravel()])
+
+    def bounds(self, max_turn_rate: float) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds (lbx, ubx) for a UAV turning at most ``max_turn_rate`` rad/s."""
+        lim = max_turn_rate * self.scenario.dt
+        lbx, ubx = self._lbw.copy(), self._ubw.copy()
+        lbx[3::4], ubx[3::4] = -lim, lim
+        return lbx, ubx
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, w0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray
+              ) -> tuple[np.ndarray, Status, float]:
+        """Solve from ``w0``: (decision vector, canonical status, max constraint violation in model units).
+
+        A plugin that raises or returns non-finite values gives SOLVER_ERROR and ``w0``.
+        """
+        try:
+            r = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+            status = canonical_status(self._solver.stats())
+            wopt = np.asarray(r["x"]).ravel()
+        except RuntimeError:
+            status, wopt = Status.SOLVER_ERROR, np.asarray(w0, float)
+        if not np.all(np.isfinite(wopt)):
+            status, wopt = Status.SOLVER_ERROR, np.asarray(w0, float)
+        gv = np.asarray(self._g_fun(wopt, p)).ravel()
+        viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg, lbx - wopt, wopt - ubx])))
+        return wopt, status, viol
+
+    def solve_many(self, W0: np.ndarray, P: np.ndarray, LB: np.ndarray, UB: np.ndarray, *, threads: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Solve ``len(W0)`` NLPs at once in ``threads`` threads: (decision vectors (n, nw), usable (n,) bool).
+
+        Rows of W0, P, LB, UB are the problems' warm starts, parameters and
+        variable bounds. A solve is usable when its constraint violation is at
+        most 1e-3 model units (the threaded map reports no per-solve status).
+        """
+        n = W0.shape[0]
+        key = (n, threads)
+        maps = self.__dict__.setdefault("_maps", {})
+        if key not in maps:
+            maps[key] = self._solver.map(n, "thread", threads)
+        lbg = np.tile(self._lbg[:, None], (1, n))
+        ubg = np.tile(self._ubg[:, None], (1, n))
+        try:
+            r = maps[key](x0=W0.T, p=P.T, lbx=LB.T, ubx=UB.T, lbg=lbg, ubg=ubg)
+            W = np.asarray(r["x"]).T.copy()
+        except RuntimeError:
+            W = np.asarray(W0, float).copy()
+        ok = np.ones(n, dtype=bool)
+        for j in range(n):
+            if not np.all(np.isfinite(W[j])):
+                W[j], ok[j] = W0[j], False
+                continue
+            gv = np.asarray(self._g_fun(W[j], P[j])).ravel()
+            viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg, LB[j] - W[j], W[j] - UB[j]])))
+            ok[j] = viol <= 1e-3
+        return W, ok
+
+    @property
+    def iterations(self) -> int:
+        """Iterations of the last solve."""
+        return int(self._solver.stats().get("iter_count", 0) or 0)
+
+
+def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, waypoints: np.ndarray,
+                headings0: np.ndarray, positions0: np.ndarray, *, threads: int = 1
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Solve every UAV of every candidate; returns headings (B, U, K) rad and usable (B,) bool.
+
+    starts : (U, 3) x m, y m, heading rad; waypoints : (B, U, J, 2) m;
+    headings0 (B, U, K) rad, positions0 (B, U, K, 2) m : the warm starts.
+    A candidate is usable when each of its UAVs' solves ended with a
+    constraint violation of at most 1e-3 model units (km or rad), whatever
+    the solver's status (the exact re-integration and check follow).
+    threads > 1 solves that many UAV NLPs at once (CasADi's threaded map; each
+    solve has its own memory, so the results are those of ``threads=1``).
+    """
+    B, U, K = np.asarray(headings0).shape
+    n = B * U
+    W0 = np.empty((n, 4 * K - 1))
+    Pm = np.empty((n, model.n_params))
+    LB = np.empty_like(W0)
+    UB = np.empty_like(W0)
+    for b in range(B):
+        for u, v in enumerate(scenario.vehicles):
+            i = b * U + u
+            LB[i], UB[i] = model.bounds(v.max_turn_rate)
+            W0[i] = np.clip(model.pack(headings0[b, u], positions0[b, u]), LB[i], UB[i])
+            Pm[i] = model.params(starts[u], v.speed, v.max_turn_rate, waypoints[b, u])
+    heads = np.empty((B, U, K))
+    usable = np.ones(B, dtype=bool)
+    if threads == 1:
+        for i in range(n):
+            w, _, viol = model.solve(W0[i], Pm[i], LB[i], UB[i])
+            heads[i // U, i % U] = model.unpack(w)[0]
+            if viol > 1e-3:
+                usable[i // U] = False
+        return heads, usable
+    for lo in range(0, n, threads):
+        hi = min(n, lo + threads)
+        W, ok = model.solve_many(W0[lo:hi], Pm[lo:hi], LB[lo:hi], UB[lo:hi], threads=threads)
+        for j, i in enumerate(range(lo, hi)):
+            heads[i // U, i % U] = model.unpack(W[j])[0]
+            if not ok[j]:
+                usable[i // U] = False
+    return heads, usable
+
+
+def check_threads(threads) -> int:
+    """``threads`` if it is a positive integer, else ValueError naming it."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got threads={threads!r}")
+    return int(threads)
+
+
+def check_method(method: str) -> str:
+    """``method`` if it is a repair method (``"uav"`` or ``"team"``), else ValueError naming it."""
+    if method not in ("uav", "team"):
+        raise ValueError(f"repair method must be 'uav' (one stage-wise NLP per UAV) or 'team' "
+                         f"(one team NLP per candidate), got method={method!r}")
+    return method
+
+
+__all__ = ["UavRepairNLP", "solve_batch", "fatrop_options", "check_method", "check_threads",
+           "DEFAULTS"]
