@@ -184,8 +184,8 @@ def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
 
 
 def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str | None = None,
-                     options: Mapping[str, Any] | None = None, method: str = "uav", threads: int = 1
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     options: Mapping[str, Any] | None = None, method: str = "uav", threads: int = 1,
+                     jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The flyable team paths nearest (least squares) to time-stamped waypoints.
 
     waypoints : (B, U, J, 2) m, ``waypoints[b, u, j]`` is where UAV ``u`` of
@@ -207,11 +207,14 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     options : the solver's options (added to the defaults).
     threads : solve this many UAV NLPs at once in threads (``"uav"`` only;
     results do not depend on it).
+    jit : compile the ``"uav"`` model to C (None: when a C compiler is on
+    the PATH); see :class:`solvers.nlp_repair.UavRepairNLP`.
     """
-    from .nlp_repair import DEFAULTS, UavRepairNLP, check_method, check_threads, solve_batch
+    from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, check_threads, solve_batch
 
     check_method(method)
     check_threads(threads)
+    jit = check_jit(jit)
     if method == "team" and threads != 1:
         raise ValueError(f"threads={threads!r} needs method='uav' (the team NLP is solved one candidate at a time)")
     wps = np.asarray(waypoints, dtype=float)
@@ -238,9 +241,9 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         opts = dict(DEFAULTS.get(solver, {"expand": True}))
         opts.update(options or {})
         per = _MODELS.setdefault(scenario, {})
-        key = ("uav", steps, solver, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+        key = ("uav", steps, solver, jit, tuple(sorted((k, repr(v)) for k, v in opts.items())))
         if key not in per:
-            per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts)
+            per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit)
         heads, usable = solve_batch(per[key], scenario, st, wps, H, P, threads=threads)
     else:
         solver = solver or "ipopt"

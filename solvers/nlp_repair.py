@@ -34,6 +34,7 @@ scenario.
 
 from __future__ import annotations
 
+import shutil
 from typing import Any, Mapping
 
 import casadi as ca
@@ -104,7 +105,10 @@ class UavRepairNLP:
     :func:`fatrop_options`, or :func:`solvers.nlp_model.solver_options` for
     the other plugins; :data:`DEFAULTS` holds the repair's defaults);
     margin : m kept inside the region and outside threats; smoothing : weight
-    of the turn regulariser sum((delta/(omega dt))^2) (km^2 per unit).
+    of the turn regulariser sum((delta/(omega dt))^2) (km^2 per unit);
+    jit : compile the model's functions to C (CasADi's JIT, about 1 s once;
+    the solves then take about a third less time); None compiles when a C
+    compiler is on the PATH. Without it the model is expanded to SX.
 
     Decision vector per stage ``k``: ``[x_k (km), y_k (km), psi_k (rad)]``
     then, for ``k < K-1``, ``delta_k`` (rad). Parameters:
@@ -112,8 +116,10 @@ class UavRepairNLP:
     """
 
     def __init__(self, scenario: Scenario, wp_steps, *, solver: str = "fatrop",
-                 options: Mapping[str, Any] | None = None, margin: float = 5.0, smoothing: float = 1e-4) -> None:
+                 options: Mapping[str, Any] | None = None, margin: float = 5.0, smoothing: float = 1e-4,
+                 jit: bool | None = None) -> None:
         self.scenario = scenario
+        self.jit = check_jit(jit)
         self.wp_steps = tuple(int(s) for s in wp_steps)
         self.solver = check_solver(solver)
         self.margin = float(margin)
@@ -133,70 +139,66 @@ class UavRepairNLP:
         sc = self.scenario
         K, J = sc.n_steps, len(self.wp_steps)
         m_km = self.margin / SCALE
-        p = ca.SX.sym("p", 5 + 2 * J)
-        s0, step, lim, wp = p[0:3], p[3], p[4], p[5:]
-        wp_of = {k: j for j, k in enumerate(self.wp_steps)}
-        threats = [(th.position[0] / SCALE, th.position[1] / SCALE, (th.radius / SCALE + m_km) ** 2,
-                    sc.times >= th.appears_at - 1e-9) for th in sc.threats]
+        # one stage in SX: the arc step and the turn regulariser
+        Xs, ds, prs = ca.SX.sym("X", 3), ca.SX.sym("d"), ca.SX.sym("pr", 2)  # pr: step length km, turn limit rad
+        arc = prs[0] * sinc_half(ds)
+        mid = Xs[2] + 0.5 * ds
+        stage = ca.Function("arc_step", [Xs, ds, prs],
+                            [ca.vertcat(Xs[0] + arc * ca.cos(mid), Xs[1] + arc * ca.sin(mid), Xs[2] + ds),
+                             self.smoothing * (ds / prs[1]) ** 2])
+        thr = [(th.position[0] / SCALE, th.position[1] / SCALE, (th.radius / SCALE + m_km) ** 2,
+                sc.times >= th.appears_at - 1e-9) for th in sc.threats]
+        thr = [t for t in thr if t[3].any()]
+        nT = len(thr)
+        # the whole horizon in MX: the stage functions mapped over the K-1 steps
+        p = ca.MX.sym("p", 5 + 2 * J)
+        W = ca.MX.sym("w", 4 * K - 1)
+        Wm = ca.reshape(ca.vertcat(W, ca.MX(1, 1)), 4, K)  # column k: x_k, y_k, psi_k, delta_k
+        X, D = Wm[0:3, :], Wm[3, 0:K - 1]
+        nxt, reg = stage.map(K - 1)(X[:, 0:K - 1], D, ca.repmat(p[3:5], 1, K - 1))
+        gap = X[:, 1:] - nxt  # (3, K-1)
+        f = ca.sumsqr(X[0:2, list(self.wp_steps)] - ca.reshape(p[5:], 2, J)) + ca.sum2(reg)
+        init = X[:, 0] - p[0:3]
+        lo_thr = np.full((nT, K), -np.inf)
+        if nT:
+            Xt = ca.SX.sym("Xt", 3)
+            dist = ca.Function("threat_d2", [Xt], [ca.vertcat(*[(Xt[0] - cx) ** 2 + (Xt[1] - cy) ** 2
+                                                               for cx, cy, _, _ in thr])])
+            T = dist.map(K)(X)  # (nT, K)
+            for i, (_, _, r2, act) in enumerate(thr):
+                lo_thr[i, act] = r2  # inactive steps: the row is unbounded
+            path = ca.vertcat(gap, T[:, 0:K - 1])
+            G = ca.vertcat(gap[:, 0], init, T[:, 0], ca.reshape(path[:, 1:], -1, 1), T[:, K - 1])
+        else:
+            G = ca.vertcat(gap[:, 0], init, ca.reshape(gap[:, 1:], -1, 1))
+        # bounds in the same order: stage k = [gap_k (3), path rows of stage k]
+        lbg = [np.zeros(3), np.zeros(3), lo_thr[:, 0]]
+        for k in range(1, K - 1):
+            lbg += [np.zeros(3), lo_thr[:, k]]
+        lbg.append(lo_thr[:, K - 1])
+        self._lbg = np.concatenate(lbg)
+        self._ubg = np.where(self._lbg == 0.0, 0.0, np.inf)  # equalities; keep-out rows (and unbounded ones)
         xmin, xmax, ymin, ymax = sc.bounds
-        lo_state = [(xmin + self.margin) / SCALE, (ymin + self.margin) / SCALE, -np.inf]
-        hi_state = [(xmax - self.margin) / SCALE, (ymax - self.margin) / SCALE, np.inf]
-        w, g, lbg, ubg, lbw, ubw = [], [], [], [], [], []
-        nx, nu, ng = [], [], []
-        f = 0
-        X = ca.SX.sym("X0", 3)
-        for k in range(K):
-            w.append(X)
-            lbw += lo_state
-            ubw += hi_state
-            nx.append(3)
-            path, plo, phi = [], [], []
-            if k == 0:
-                path.append(X - s0)
-                plo += [0.0] * 3
-                phi += [0.0] * 3
-            for cx, cy, r2, act in threats:
-                if act[k]:
-                    path.append((X[0] - cx) ** 2 + (X[1] - cy) ** 2)
-                    plo.append(r2)
-                    phi.append(np.inf)
-            ng.append(len(plo))
-            if k in wp_of:
-                j = wp_of[k]
-                f = f + (X[0] - wp[2 * j]) ** 2 + (X[1] - wp[2 * j + 1]) ** 2
-            if k < K - 1:
-                d = ca.SX.sym(f"d{k}")
-                w.append(d)
-                lbw.append(-np.inf)  # the turn limit is a parameter: set per solve in bounds()
-                ubw.append(np.inf)
-                nu.append(1)
-                arc = step * sinc_half(d)
-                mid = X[2] + 0.5 * d
-                Xn = ca.SX.sym(f"X{k + 1}", 3)
-                g.append(Xn - ca.vertcat(X[0] + arc * ca.cos(mid), X[1] + arc * ca.sin(mid), X[2] + d))
-                lbg += [0.0] * 3
-                ubg += [0.0] * 3
-                f = f + self.smoothing * (d / lim) ** 2
-                X = Xn
-            else:
-                nu.append(0)
-            g += path
-            lbg += plo
-            ubg += phi
-        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
-        self._lbg, self._ubg = np.array(lbg), np.array(ubg)
+        lbw = np.full(4 * K - 1, -np.inf)
+        ubw = np.full(4 * K - 1, np.inf)
+        lbw[0::4], ubw[0::4] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
+        lbw[1::4], ubw[1::4] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
+        self._lbw, self._ubw = lbw, ubw
         self.n_params = 5 + 2 * J
-        W, G = ca.vertcat(*w), ca.vertcat(*g)
         opts = dict(self._opts)
+        if self.jit:
+            opts.pop("expand", None)
+            opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
         if self.solver == "fatrop":
-            opts.update(structure_detection="manual", N=K - 1, nx=nx, nu=nu, ng=ng)
+            opts.update(structure_detection="manual", N=K - 1, nx=[3] * K, nu=[1] * (K - 1) + [0],
+                        ng=[3 + nT] + [nT] * (K - 1))
         try:
             self._solver = ca.nlpsol("uav_repair", self.solver, {"x": W, "p": p, "f": f, "g": G}, opts)
         except RuntimeError as exc:
             msg = str(exc)
             raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: "
                                      f"{msg.splitlines()[-1] if msg else msg}") from None
-        self._g_fun = ca.Function("g", [W, p], [G])
+        self._g_fun = ca.Function("g", [W, p], [G]).expand()
 
     # ------------------------------------------------------------------ data
     def pack(self, headings: np.ndarray, positions_m: np.ndarray) -> np.ndarray:
@@ -327,6 +329,22 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
     return heads, usable
 
 
+def compiler_available() -> bool:
+    """True when a C compiler (``cc`` or ``gcc``) is on the PATH, so CasADi can compile the model."""
+    return shutil.which("cc") is not None or shutil.which("gcc") is not None
+
+
+def check_jit(jit) -> bool:
+    """``jit`` as a bool (None: compile when a C compiler is available); ValueError naming a bad value."""
+    if jit is None:
+        return compiler_available()
+    if not isinstance(jit, (bool, np.bool_)):
+        raise ValueError(f"jit must be True, False or None (compile when a C compiler is available), got jit={jit!r}")
+    if jit and not compiler_available():
+        raise ValueError("jit=True needs a C compiler (cc or gcc) on the PATH; use jit=False")
+    return bool(jit)
+
+
 def check_threads(threads) -> int:
     """``threads`` if it is a positive integer, else ValueError naming it."""
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
@@ -343,4 +361,4 @@ def check_method(method: str) -> str:
 
 
 __all__ = ["UavRepairNLP", "solve_batch", "fatrop_options", "check_method", "check_threads",
-           "DEFAULTS"]
+           "check_jit", "compiler_available", "DEFAULTS"]
