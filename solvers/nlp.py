@@ -193,10 +193,16 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     strictly increasing step indices in 1..K-1 of ``scenario``'s grid.
     Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
     candidate is flyable (check_plan at 1e-6) from the vehicles' start states.
-    Every candidate's NLP is started from the pursuit path of
-    :func:`trajopt_sat.vehicles.steer_to_waypoints`; if a solve fails, or its
-    path is farther from the waypoints than that pursuit path (and the pursuit
-    path is clear of threats), the pursuit path is returned for that candidate.
+    Every NLP is started from the pursuit path of
+    :func:`trajopt_sat.vehicles.steer_to_waypoints`. The NLP is separable
+    over the UAVs, so the choice is made per UAV: if its solve fails (a
+    failed ``"uav"`` solve is retried once with a larger initial barrier
+    parameter), its re-integrated path is not flyable or meets a threat, or it
+    is farther from that UAV's waypoints than its pursuit path (while the
+    pursuit path is clear of threats), that UAV keeps its pursuit path. So no
+    candidate is farther from its waypoints than its pursuit path unless that
+    pursuit path meets a threat; a candidate is clear of threats unless a
+    UAV's pursuit path meets one and its NLP solve failed twice.
 
     method : ``"uav"`` (default) solves the repair NLP one UAV at a time in
     stage-wise form (:mod:`solvers.nlp_repair`; the NLP is separable over
@@ -244,31 +250,45 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         key = ("uav", steps, solver, jit, tuple(sorted((k, repr(v)) for k, v in opts.items())))
         if key not in per:
             per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit)
-        heads, usable = solve_batch(per[key], scenario, st, wps, H, P, threads=threads)
+        ropts = dict(opts, mu_init=10.0 * float(opts.get("mu_init", 0.1)))  # a more cautious barrier path
+        rkey = key[:4] + (tuple(sorted((k, repr(v)) for k, v in ropts.items())),)
+
+        def retry() -> UavRepairNLP:
+            if rkey not in per:
+                per[rkey] = UavRepairNLP(scenario, steps, solver=solver, options=ropts, jit=jit)
+            return per[rkey]
+
+        heads, usable = solve_batch(per[key], scenario, st, wps, H, P, threads=threads,
+                                    retry=retry if solver in ("fatrop", "ipopt") else None)
     else:
         solver = solver or "ipopt"
         opts = dict(REPAIR_DEFAULTS)
         opts.update(options or {})
         nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
-        heads, usable = np.empty_like(H), np.zeros(B, dtype=bool)
+        heads, usable = np.empty_like(H), np.zeros((B, U), dtype=bool)
         for b in range(B):
             sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
             heads[b] = sol.headings
             usable[b] = sol.status.ok or sol.max_violation <= 1e-3
+    # per UAV (the problem is separable): the NLP path when it is flyable, clear of threats and
+    # not farther from that UAV's waypoints than its pursuit path (or that pursuit path meets a threat)
     out_p, out_h = P.copy(), H.copy()
     idx = np.asarray(steps)
-    safe = _clear_of_threats(scenario, P) if scenario.threats else True
+    t = scenario.times
     for b in range(B):
-        if not usable[b]:
+        if not usable[b].any():
             continue
-        pos, hd, ok = make_flyable(scenario, heads[b], st)
-        if not ok:
-            continue
-        r_new = float(((pos[:, idx] - wps[b]) ** 2).sum())
-        r_old = float(((P[b][:, idx] - wps[b]) ** 2).sum())
-        pursuit_ok = safe or _clear_of_threats(scenario, P[b:b + 1])
-        if r_new <= r_old * (1 + 1e-9) or not pursuit_ok:
-            out_p[b], out_h[b] = pos, hd
+        pos, hd, _ = make_flyable(scenario, heads[b], st)
+        for u, v in enumerate(scenario.vehicles):
+            if not usable[b, u]:
+                continue
+            one = Plan((Path(t, pos[u], hd[u]),), (v.name,))
+            if not (check_plan(one, [v], scenario.bounds, tol=1e-6).ok and _clear_of_threats(scenario, pos[u])):
+                continue
+            r_new = float(((pos[u, idx] - wps[b, u]) ** 2).sum())
+            r_old = float(((P[b, u, idx] - wps[b, u]) ** 2).sum())
+            if r_new <= r_old * (1 + 1e-9) or not _clear_of_threats(scenario, P[b, u]):
+                out_p[b, u], out_h[b, u] = pos[u], hd[u]
     return out_p, out_h
 
 

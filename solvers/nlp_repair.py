@@ -35,7 +35,7 @@ scenario.
 from __future__ import annotations
 
 import shutil
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import casadi as ca
 import numpy as np
@@ -286,17 +286,18 @@ class UavRepairNLP:
 
 
 def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, waypoints: np.ndarray,
-                headings0: np.ndarray, positions0: np.ndarray, *, threads: int = 1
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Solve every UAV of every candidate; returns headings (B, U, K) rad and usable (B,) bool.
+                headings0: np.ndarray, positions0: np.ndarray, *, threads: int = 1,
+                retry: Callable[[], UavRepairNLP] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Solve every UAV of every candidate; returns headings (B, U, K) rad and usable (B, U) bool.
 
     starts : (U, 3) x m, y m, heading rad; waypoints : (B, U, J, 2) m;
     headings0 (B, U, K) rad, positions0 (B, U, K, 2) m : the warm starts.
-    A candidate is usable when each of its UAVs' solves ended with a
-    constraint violation of at most 1e-3 model units (km or rad), whatever
-    the solver's status (the exact re-integration and check follow).
-    threads > 1 solves that many UAV NLPs at once (CasADi's threaded map; each
-    solve has its own memory, so the results are those of ``threads=1``).
+    A solve is usable when it ended with a constraint violation of at most
+    1e-3 model units (km or rad), whatever the solver's status (the exact
+    re-integration and check follow). threads > 1 solves that many UAV NLPs
+    at once (CasADi's threaded map; each solve has its own memory, so the
+    results are those of ``threads=1``). retry : builds the model that
+    re-solves, from the same warm start, the UAVs whose solve was not usable.
     """
     B, U, K = np.asarray(headings0).shape
     n = B * U
@@ -310,23 +311,24 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
             LB[i], UB[i] = model.bounds(v.max_turn_rate)
             W0[i] = np.clip(model.pack(headings0[b, u], positions0[b, u]), LB[i], UB[i])
             Pm[i] = model.params(starts[u], v.speed, v.max_turn_rate, waypoints[b, u])
-    heads = np.empty((B, U, K))
-    usable = np.ones(B, dtype=bool)
+    W = np.empty_like(W0)
+    ok = np.empty(n, dtype=bool)
     if threads == 1:
         for i in range(n):
-            w, _, viol = model.solve(W0[i], Pm[i], LB[i], UB[i])
-            heads[i // U, i % U] = model.unpack(w)[0]
-            if viol > 1e-3:
-                usable[i // U] = False
-        return heads, usable
-    for lo in range(0, n, threads):
-        hi = min(n, lo + threads)
-        W, ok = model.solve_many(W0[lo:hi], Pm[lo:hi], LB[lo:hi], UB[lo:hi], threads=threads)
-        for j, i in enumerate(range(lo, hi)):
-            heads[i // U, i % U] = model.unpack(W[j])[0]
-            if not ok[j]:
-                usable[i // U] = False
-    return heads, usable
+            W[i], _, viol = model.solve(W0[i], Pm[i], LB[i], UB[i])
+            ok[i] = viol <= 1e-3
+    else:
+        for lo in range(0, n, threads):
+            hi = min(n, lo + threads)
+            W[lo:hi], ok[lo:hi] = model.solve_many(W0[lo:hi], Pm[lo:hi], LB[lo:hi], UB[lo:hi], threads=threads)
+    if retry is not None and not ok.all():
+        second = retry()
+        for i in np.flatnonzero(~ok):
+            w, _, viol = second.solve(W0[i], Pm[i], LB[i], UB[i])
+            if viol <= 1e-3:
+                W[i], ok[i] = w, True
+    heads = np.stack([model.unpack(w)[0] for w in W]).reshape(B, U, K)
+    return heads, ok.reshape(B, U)
 
 
 def compiler_available() -> bool:
