@@ -24,6 +24,7 @@ from solvers.patterns import ladder_plan
 from solvers.pso import initial_swarm, waypoint_steps
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario
+from trajopt_sat.vehicles import Plan, check_plan
 
 pytestmark = pytest.mark.benchmark
 
@@ -60,12 +61,21 @@ def test_solve(benchmark, name, objective, kind):
           f"{1000 * out.solve_time / max(out.iterations, 1):.0f} ms/iteration")
 
 
-def test_repair_per_candidate(benchmark):
-    sc = builtin_scenario("park").with_rate(120)
+@pytest.mark.parametrize("name", ["park", "ch3-threats"])
+def test_repair_per_candidate(benchmark, name):
+    # 128 particles perturbed like a PSO swarm; the model is built (and compiled) before timing
+    sc = builtin_scenario(name).with_rate(120)
     steps = waypoint_steps(sc.n_steps, 6)
-    swarm = initial_swarm(sc, 8, 0) + np.random.default_rng(1).normal(0, 1500, (8, 2, steps.size, 2))
-    repair_positions(sc, swarm[:1], steps)  # build once
+    B = 128
+    swarm = initial_swarm(sc, B, 0) + np.random.default_rng(1).normal(0, 1500, (B, len(sc.vehicles), steps.size, 2))
     t0 = time.perf_counter()
-    benchmark.pedantic(lambda: repair_positions(sc, swarm, steps), rounds=1, iterations=1)
-    print(f"\nrepair: {(time.perf_counter() - t0) / 8:.3f} s per candidate (2 UAVs x {sc.n_steps} steps, "
-          f"{steps.size} waypoints)")
+    repair_positions(sc, swarm[:1], steps)
+    build = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    pos, head = benchmark.pedantic(lambda: repair_positions(sc, swarm, steps), rounds=1, iterations=1)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ok = sum(check_plan(Plan.from_headings(sc.vehicles, head[b], sc.dt), sc.vehicles, sc.bounds, tol=1e-6).ok
+             for b in range(B))
+    print(f"\n{name} repair: {B} particles in {wall:.2f} s ({1000 * wall / B:.1f} ms per particle, CPU {cpu:.2f} s; "
+          f"build {build:.2f} s once), {ok}/{B} flyable (2 UAVs x {sc.n_steps} steps, {steps.size} waypoints)")
+    assert ok == B
