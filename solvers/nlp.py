@@ -213,14 +213,14 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     options : the solver's options (added to the defaults).
     threads : solve this many UAV NLPs at once in threads (``"uav"`` only;
     results do not depend on it).
-    jit : compile the ``"uav"`` model to C (None: when a C compiler is on
-    the PATH); see :class:`solvers.nlp_repair.UavRepairNLP`.
+    jit : compile the ``"uav"`` model to C (None: when gcc is on the PATH);
+    see :class:`solvers.nlp_repair.UavRepairNLP`.
     """
     from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, check_threads, solve_batch
 
     check_method(method)
     check_threads(threads)
-    jit = check_jit(jit)
+    jit_on = check_jit(jit)
     if method == "team" and threads != 1:
         raise ValueError(f"threads={threads!r} needs method='uav' (the team NLP is solved one candidate at a time)")
     wps = np.asarray(waypoints, dtype=float)
@@ -247,7 +247,7 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         opts = dict(DEFAULTS.get(solver, {"expand": True}))
         opts.update(options or {})
         per = _MODELS.setdefault(scenario, {})
-        key = ("uav", steps, solver, jit, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+        key = ("uav", steps, solver, jit_on, tuple(sorted((k, repr(v)) for k, v in opts.items())))
         if key not in per:
             per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit)
         ropts = dict(opts, mu_init=10.0 * float(opts.get("mu_init", 0.1)))  # a more cautious barrier path

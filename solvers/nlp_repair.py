@@ -96,6 +96,10 @@ def fatrop_options(options: Mapping[str, Any] | None) -> dict:
     return top
 
 
+class _CompileError(RuntimeError):
+    """The C compiler failed on the model (jit)."""
+
+
 class UavRepairNLP:
     """The repair NLP of one UAV of ``scenario`` in stage-wise form, built once and solved many times.
 
@@ -104,11 +108,13 @@ class UavRepairNLP:
     plain sparse NLP); options : its options, used as given (see
     :func:`fatrop_options`, or :func:`solvers.nlp_model.solver_options` for
     the other plugins; :data:`DEFAULTS` holds the repair's defaults);
-    margin : m kept inside the region and outside threats; smoothing : weight
-    of the turn regulariser sum((delta/(omega dt))^2) (km^2 per unit);
-    jit : compile the model's functions to C (CasADi's JIT, about 1 s once;
-    the solves then take about a third less time); None compiles when a C
-    compiler is on the PATH. Without it the model is expanded to SX.
+    margin : metres kept inside the region and outside threats; smoothing :
+    weight (km^2) of the turn regulariser sum((delta/(omega dt))^2);
+    jit : compile the model's functions to C with gcc (CasADi's JIT, about
+    1 s once; the solves then take about a third less time); None compiles
+    when gcc is on the PATH and falls back to the interpreted model if the
+    compilation fails. Without it the model is expanded to SX (option
+    ``expand``, on by default).
 
     Decision vector per stage ``k``: ``[x_k (km), y_k (km), psi_k (rad)]``
     then, for ``k < K-1``, ``delta_k`` (rad). Parameters:
@@ -120,6 +126,7 @@ class UavRepairNLP:
                  jit: bool | None = None) -> None:
         self.scenario = scenario
         self.jit = check_jit(jit)
+        auto_jit = jit is None
         self.wp_steps = tuple(int(s) for s in wp_steps)
         self.solver = check_solver(solver)
         self.margin = float(margin)
@@ -132,7 +139,13 @@ class UavRepairNLP:
             self._opts = fatrop_options(options)
         else:
             self._opts = solver_options(solver, options, hessian="exact")
-        self._build()
+        try:
+            self._build()
+        except _CompileError:
+            if not auto_jit:
+                raise
+            self.jit = False  # no working compiler after all: the interpreted model
+            self._build()
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
@@ -196,8 +209,10 @@ class UavRepairNLP:
             self._solver = ca.nlpsol("uav_repair", self.solver, {"x": W, "p": p, "f": f, "g": G}, opts)
         except RuntimeError as exc:
             msg = str(exc)
-            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: "
-                                     f"{msg.splitlines()[-1] if msg else msg}") from None
+            last = msg.splitlines()[-1] if msg else msg
+            if self.jit and ("compil" in msg.lower() or "jit" in msg.lower()):
+                raise _CompileError(f"compiling the repair model failed: {last}") from None
+            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: {last}") from None
         self._g_fun = ca.Function("g", [W, p], [G]).expand()
 
     # ------------------------------------------------------------------ data
@@ -332,8 +347,8 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
 
 
 def compiler_available() -> bool:
-    """True when a C compiler (``cc`` or ``gcc``) is on the PATH, so CasADi can compile the model."""
-    return shutil.which("cc") is not None or shutil.which("gcc") is not None
+    """True when ``gcc`` (the compiler CasADi's JIT calls) is on the PATH."""
+    return shutil.which("gcc") is not None
 
 
 def check_jit(jit) -> bool:
@@ -343,7 +358,7 @@ def check_jit(jit) -> bool:
     if not isinstance(jit, (bool, np.bool_)):
         raise ValueError(f"jit must be True, False or None (compile when a C compiler is available), got jit={jit!r}")
     if jit and not compiler_available():
-        raise ValueError("jit=True needs a C compiler (cc or gcc) on the PATH; use jit=False")
+        raise ValueError("jit=True needs the C compiler gcc on the PATH; use jit=False")
     return bool(jit)
 
 
