@@ -2,7 +2,9 @@
 
 * :func:`repair_positions` / :func:`repair_plan` -- the flyable team path
   nearest (least squares) to time-stamped waypoints: constant speed, bounded
-  turn rate, inside the region, outside threats, from the start state.
+  turn rate, inside the region, outside threats, from the start state. The
+  NLP is separable over the UAVs and is solved one UAV at a time in
+  stage-wise form (:mod:`solvers.nlp_repair`, FATROP), or as one team NLP.
 * :func:`refine` -- a local ascent, from a flyable warm start, of a smooth
   surrogate of the problem's objective (CDP, or G with constant or decaying
   importance) over the problem's *guide* targets. The result is scored by
