@@ -186,7 +186,7 @@ def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
 
 
 def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str | None = None,
-                     options: Mapping[str, Any] | None = None, method: str = "uav", threads: int = 1,
+                     options: Mapping[str, Any] | None = None, method: str = "uav",
                      jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The flyable team paths nearest (least squares) to time-stamped waypoints.
 
@@ -213,18 +213,13 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     solver : CasADi NLP plugin; default ``"fatrop"`` for ``"uav"`` (it
     exploits the stage structure) and ``"ipopt"`` for ``"team"``.
     options : the solver's options (added to the defaults).
-    threads : solve this many UAV NLPs at once in threads (``"uav"`` only;
-    results do not depend on it).
     jit : compile the ``"uav"`` model to C (None: when gcc is on the PATH);
     see :class:`solvers.nlp_repair.UavRepairNLP`.
     """
-    from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, check_threads, solve_batch
+    from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, solve_batch
 
     check_method(method)
-    check_threads(threads)
     jit_on = check_jit(jit)
-    if method == "team" and threads != 1:
-        raise ValueError(f"threads={threads!r} needs method='uav' (the team NLP is solved one candidate at a time)")
     wps = np.asarray(waypoints, dtype=float)
     U = len(scenario.vehicles)
     if wps.ndim != 4 or wps.shape[1] != U or wps.shape[3] != 2:
@@ -260,7 +255,7 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
                 per[rkey] = UavRepairNLP(scenario, steps, solver=solver, options=ropts, jit=jit)
             return per[rkey]
 
-        heads, usable = solve_batch(per[key], scenario, st, wps, H, P, threads=threads,
+        heads, usable = solve_batch(per[key], scenario, st, wps, H, P,
                                     retry=retry if solver in ("fatrop", "ipopt") else None)
     else:
         solver = solver or "ipopt"

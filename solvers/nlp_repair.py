@@ -264,36 +264,6 @@ class UavRepairNLP:
         viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg, lbx - wopt, wopt - ubx])))
         return wopt, status, viol
 
-    def solve_many(self, W0: np.ndarray, P: np.ndarray, LB: np.ndarray, UB: np.ndarray, *, threads: int
-                   ) -> tuple[np.ndarray, np.ndarray]:
-        """Solve ``len(W0)`` NLPs at once in ``threads`` threads: (decision vectors (n, nw), usable (n,) bool).
-
-        Rows of W0, P, LB, UB are the problems' warm starts, parameters and
-        variable bounds. A solve is usable when its constraint violation is at
-        most 1e-3 model units (the threaded map reports no per-solve status).
-        """
-        n = W0.shape[0]
-        key = (n, threads)
-        maps = self.__dict__.setdefault("_maps", {})
-        if key not in maps:
-            maps[key] = self._solver.map(n, "thread", threads)
-        lbg = np.tile(self._lbg[:, None], (1, n))
-        ubg = np.tile(self._ubg[:, None], (1, n))
-        try:
-            r = maps[key](x0=W0.T, p=P.T, lbx=LB.T, ubx=UB.T, lbg=lbg, ubg=ubg)
-            W = np.asarray(r["x"]).T.copy()
-        except RuntimeError:
-            W = np.asarray(W0, float).copy()
-        ok = np.ones(n, dtype=bool)
-        for j in range(n):
-            if not np.all(np.isfinite(W[j])):
-                W[j], ok[j] = W0[j], False
-                continue
-            gv = np.asarray(self._g_fun(W[j], P[j])).ravel()
-            viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg, LB[j] - W[j], W[j] - UB[j]])))
-            ok[j] = viol <= 1e-3
-        return W, ok
-
     @property
     def iterations(self) -> int:
         """Iterations of the last solve."""
@@ -301,7 +271,7 @@ class UavRepairNLP:
 
 
 def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, waypoints: np.ndarray,
-                headings0: np.ndarray, positions0: np.ndarray, *, threads: int = 1,
+                headings0: np.ndarray, positions0: np.ndarray, *,
                 retry: Callable[[], UavRepairNLP] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Solve every UAV of every candidate; returns headings (B, U, K) rad and usable (B, U) bool.
 
@@ -309,10 +279,9 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
     headings0 (B, U, K) rad, positions0 (B, U, K, 2) m : the warm starts.
     A solve is usable when it ended with a constraint violation of at most
     1e-3 model units (km or rad), whatever the solver's status (the exact
-    re-integration and check follow). threads > 1 solves that many UAV NLPs
-    at once (CasADi's threaded map; each solve has its own memory, so the
-    results are those of ``threads=1``). retry : builds the model that
-    re-solves, from the same warm start, the UAVs whose solve was not usable.
+    re-integration and check follow). Each solve depends on its own
+    candidate only. retry : builds the model that re-solves, from the same
+    warm start, the UAVs whose solve was not usable.
     """
     B, U, K = np.asarray(headings0).shape
     n = B * U
@@ -328,14 +297,9 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
             Pm[i] = model.params(starts[u], v.speed, v.max_turn_rate, waypoints[b, u])
     W = np.empty_like(W0)
     ok = np.empty(n, dtype=bool)
-    if threads == 1:
-        for i in range(n):
-            W[i], _, viol = model.solve(W0[i], Pm[i], LB[i], UB[i])
-            ok[i] = viol <= 1e-3
-    else:
-        for lo in range(0, n, threads):
-            hi = min(n, lo + threads)
-            W[lo:hi], ok[lo:hi] = model.solve_many(W0[lo:hi], Pm[lo:hi], LB[lo:hi], UB[lo:hi], threads=threads)
+    for i in range(n):
+        W[i], _, viol = model.solve(W0[i], Pm[i], LB[i], UB[i])
+        ok[i] = viol <= 1e-3
     if retry is not None and not ok.all():
         second = retry()
         for i in np.flatnonzero(~ok):
@@ -362,13 +326,6 @@ def check_jit(jit) -> bool:
     return bool(jit)
 
 
-def check_threads(threads) -> int:
-    """``threads`` if it is a positive integer, else ValueError naming it."""
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValueError(f"threads must be a positive integer, got threads={threads!r}")
-    return int(threads)
-
-
 def check_method(method: str) -> str:
     """``method`` if it is a repair method (``"uav"`` or ``"team"``), else ValueError naming it."""
     if method not in ("uav", "team"):
@@ -377,5 +334,5 @@ def check_method(method: str) -> str:
     return method
 
 
-__all__ = ["UavRepairNLP", "solve_batch", "fatrop_options", "check_method", "check_threads",
+__all__ = ["UavRepairNLP", "solve_batch", "fatrop_options", "check_method",
            "check_jit", "compiler_available", "DEFAULTS"]

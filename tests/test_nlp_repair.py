@@ -83,17 +83,18 @@ def test_ch3_threats_flyable_and_clear():
     _check(sc, wps, steps, pos, head)
 
 
-def test_deterministic_and_independent_of_threads(park, park_threat):
+def test_deterministic_and_independent_of_the_batch(park, park_threat):
     sc = park_threat
     wps, steps = _swarm(park, 4, 2, spread=2500.0)
     a = repair_positions(sc, wps, steps)
     b = repair_positions(sc, wps, steps)
-    c = repair_positions(sc, wps, steps, threads=2)
-    for x, y in ((a, b), (a, c)):
-        assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
-    # a candidate's result does not depend on the others in the batch
-    d = repair_positions(sc, wps[1:2], steps)
-    assert np.array_equal(a[0][1:2], d[0]) and np.array_equal(a[1][1:2], d[1])
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    # a candidate's result (and whether it is flyable) does not depend on the batch it is repaired in
+    for part in (wps[1:2], wps[2:4], wps[::-1]):
+        c = repair_positions(sc, part, steps)
+        for i in range(part.shape[0]):
+            j = next(k for k in range(4) if np.array_equal(wps[k], part[i]))
+            assert np.array_equal(a[0][j], c[0][i]) and np.array_equal(a[1][j], c[1][i])
 
 
 @pytest.mark.skipif(not compiler_available(), reason="needs a C compiler")
@@ -115,13 +116,9 @@ def test_bad_options_are_named(park):
     wps, steps = _swarm(park, 1, 0)
     with pytest.raises(ValueError, match="method='blocky'"):
         repair_positions(park, wps, steps, method="blocky")
-    for bad in (0, -1, 1.5, True, "2"):
-        with pytest.raises(ValueError, match="threads"):
-            repair_positions(park, wps, steps, threads=bad)
-    with pytest.raises(ValueError, match="threads"):
-        repair_positions(park, wps, steps, method="team", threads=2)
-    with pytest.raises(ValueError, match="jit"):
-        repair_positions(park, wps, steps, jit="yes")
+    for bad in ("yes", 1, 0.5):
+        with pytest.raises(ValueError, match="jit"):
+            repair_positions(park, wps, steps, jit=bad)
     with pytest.raises(UnknownOptionError, match="no_such_option"):
         repair_positions(park, wps, steps, options={"no_such_option": 1})
     with pytest.raises(ValueError, match="no_such_solver"):
