@@ -2,7 +2,9 @@
 
 * :func:`repair_positions` / :func:`repair_plan` -- the flyable team path
   nearest (least squares) to time-stamped waypoints: constant speed, bounded
-  turn rate, inside the region, outside threats, from the start state.
+  turn rate, inside the region, outside threats, from the start state. The
+  NLP is separable over the UAVs and is solved one UAV at a time in
+  stage-wise form (:mod:`solvers.nlp_repair`, FATROP), or as one team NLP.
 * :func:`refine` -- a local ascent, from a flyable warm start, of a smooth
   surrogate of the problem's objective (CDP, or G with constant or decaying
   importance) over the problem's *guide* targets. The result is scored by
@@ -215,20 +217,41 @@ def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
     return tuple(int(s) for s in steps)
 
 
-def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str = "ipopt",
-                     options: Mapping[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str | None = None,
+                     options: Mapping[str, Any] | None = None, method: str = "uav",
+                     jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The flyable team paths nearest (least squares) to time-stamped waypoints.
 
     waypoints : (B, U, J, 2) m, ``waypoints[b, u, j]`` is where UAV ``u`` of
     candidate ``b`` should be at step ``wp_steps[j]``; wp_steps : (J,)
     strictly increasing step indices in 1..K-1 of ``scenario``'s grid.
     Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
-    candidate is flyable (check_plan at 1e-6) from the vehicles' start states
-    and clear of threats. Each candidate is one NLP solve started from the
-    pursuit path of :func:`trajopt_sat.vehicles.steer_to_waypoints`; if a
-    solve fails, or its path is farther from the waypoints than that pursuit
-    path, the pursuit path is returned for that candidate.
+    candidate is flyable (check_plan at 1e-6) from the vehicles' start states.
+    Every NLP is started from the pursuit path of
+    :func:`trajopt_sat.vehicles.steer_to_waypoints`. The NLP is separable
+    over the UAVs, so the choice is made per UAV: if its solve fails (a
+    failed ``"uav"`` solve is retried once with a larger initial barrier
+    parameter), its re-integrated path is not flyable or meets a threat, or it
+    is farther from that UAV's waypoints than its pursuit path (while the
+    pursuit path is clear of threats), that UAV keeps its pursuit path. So no
+    candidate is farther from its waypoints than its pursuit path unless that
+    pursuit path meets a threat; a candidate is clear of threats unless a
+    UAV's pursuit path meets one and its NLP solve failed twice.
+
+    method : ``"uav"`` (default) solves the repair NLP one UAV at a time in
+    stage-wise form (:mod:`solvers.nlp_repair`; the NLP is separable over
+    the UAVs, so the optimum is the same), ``"team"`` solves the lifted team
+    NLP of :class:`~solvers.nlp_model.TeamNLP` once per candidate.
+    solver : CasADi NLP plugin; default ``"fatrop"`` for ``"uav"`` (it
+    exploits the stage structure) and ``"ipopt"`` for ``"team"``.
+    options : the solver's options (added to the defaults).
+    jit : compile the ``"uav"`` model to C (None: when gcc is on the PATH);
+    see :class:`solvers.nlp_repair.UavRepairNLP`.
     """
+    from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, solve_batch
+
+    check_method(method)
+    jit_on = check_jit(jit)
     wps = np.asarray(waypoints, dtype=float)
     U = len(scenario.vehicles)
     if wps.ndim != 4 or wps.shape[1] != U or wps.shape[3] != 2:
@@ -240,9 +263,6 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         raise ValueError(f"{wps.shape[2]} waypoints per UAV but {len(steps)} wp_steps")
     check_start_feasible(scenario)
     B, K = wps.shape[0], scenario.n_steps
-    opts = dict(REPAIR_DEFAULTS)
-    opts.update(options or {})
-    nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
     st = starts_of(scenario)
     speed = np.array([v.speed for v in scenario.vehicles])
     wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
@@ -251,33 +271,65 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
                               dt=scenario.dt, bounds=scenario.bounds)
     H = H.reshape(B, U, K)
     P = P.reshape(B, U, K, 2)
+    if method == "uav":
+        solver = solver or "fatrop"
+        opts = dict(DEFAULTS.get(solver, {"expand": True}))
+        opts.update(options or {})
+        per = _MODELS.setdefault(scenario, {})
+        key = ("uav", steps, solver, jit_on, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+        if key not in per:
+            per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit)
+        ropts = dict(opts, mu_init=10.0 * float(opts.get("mu_init", 0.1)))  # a more cautious barrier path
+        rkey = key[:4] + (tuple(sorted((k, repr(v)) for k, v in ropts.items())),)
+
+        def retry() -> UavRepairNLP:
+            if rkey not in per:
+                per[rkey] = UavRepairNLP(scenario, steps, solver=solver, options=ropts, jit=jit)
+            return per[rkey]
+
+        heads, usable = solve_batch(per[key], scenario, st, wps, H, P,
+                                    retry=retry if solver in ("fatrop", "ipopt") else None)
+    else:
+        solver = solver or "ipopt"
+        opts = dict(REPAIR_DEFAULTS)
+        opts.update(options or {})
+        nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
+        heads, usable = np.empty_like(H), np.zeros((B, U), dtype=bool)
+        for b in range(B):
+            sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
+            heads[b] = sol.headings
+            usable[b] = sol.status.ok or sol.max_violation <= 1e-3
+    # per UAV (the problem is separable): the NLP path when it is flyable, clear of threats and
+    # not farther from that UAV's waypoints than its pursuit path (or that pursuit path meets a threat)
     out_p, out_h = P.copy(), H.copy()
     idx = np.asarray(steps)
-    safe = _clear_of_threats(scenario, P) if scenario.threats else True
+    t = scenario.times
     for b in range(B):
-        sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
-        if not sol.status.ok and sol.max_violation > 1e-3:
+        if not usable[b].any():
             continue
-        pos, hd, ok = make_flyable(scenario, sol.headings, st)
-        if not ok:
-            continue
-        r_new = float(((pos[:, idx] - wps[b]) ** 2).sum())
-        r_old = float(((P[b][:, idx] - wps[b]) ** 2).sum())
-        pursuit_ok = safe and _clear_of_threats(scenario, P[b:b + 1])
-        if r_new <= r_old * (1 + 1e-9) or not pursuit_ok:
-            out_p[b], out_h[b] = pos, hd
+        pos, hd, _ = make_flyable(scenario, heads[b], st)
+        for u, v in enumerate(scenario.vehicles):
+            if not usable[b, u]:
+                continue
+            one = Plan((Path(t, pos[u], hd[u]),), (v.name,))
+            if not (check_plan(one, [v], scenario.bounds, tol=1e-6).ok and _clear_of_threats(scenario, pos[u])):
+                continue
+            r_new = float(((pos[u, idx] - wps[b, u]) ** 2).sum())
+            r_old = float(((P[b, u, idx] - wps[b, u]) ** 2).sum())
+            if r_new <= r_old * (1 + 1e-9) or not _clear_of_threats(scenario, P[b, u]):
+                out_p[b, u], out_h[b, u] = pos[u], hd[u]
     return out_p, out_h
 
 
-def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str = "ipopt",
-                options: Mapping[str, Any] | None = None) -> Plan:
+def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str | None = None,
+                options: Mapping[str, Any] | None = None, method: str = "uav") -> Plan:
     """The flyable plan nearest (least squares) to ``waypoints``.
 
     waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
     position per step of the scenario's grid (e.g. a rough or hand-drawn
     path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
     ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
-    check_plan at 1e-6.
+    check_plan at 1e-6. solver, options, method : as :func:`repair_positions`.
     """
     w = np.asarray(waypoints, dtype=float)
     K = scenario.n_steps
@@ -285,7 +337,7 @@ def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, sol
         if w.ndim != 3 or w.shape[1] != K:
             raise ValueError(f"without wp_steps, waypoints must have shape (U, {K}, 2), got {w.shape}")
         w, wp_steps = w[:, 1:], np.arange(1, K)
-    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options)
+    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options, method=method)
     return _plan(scenario, pos[0], hd[0])
 
 
