@@ -823,7 +823,11 @@ class MPSONLPPlanner(Planner):
     larger and independent one, so the final plan may score a little lower
     than the refined one on the score sets.
 
-    The swarm uses the waypoint form of the attraction
+    The swarm (128 particles, 3 iterations by default) repairs its 16 best
+    particles of each step by the NLP and the others geometrically
+    (``nlp_elites=16``; the NLP repair of a particle costs ~40-70 ms, so a
+    128-particle swarm runs in the wall time a 16-particle swarm with every
+    particle NLP-repaired took). It uses the waypoint form of the attraction
     (:data:`SWARM_DEFAULTS`: ``attraction="uncovered"``, ``max_velocity=2``,
     the attraction clipped with the PSO terms, not fading) unless ``pso_options`` says
     otherwise: with the path form (``mpso``'s default) the small NLP-repaired
@@ -835,12 +839,12 @@ class MPSONLPPlanner(Planner):
     name = "mpso-nlp"
     #: options of the internal ``mpso`` swarm that differ from ``mpso``'s defaults
     SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True,
-                                       "attraction_decay": 1.0})
+                                       "attraction_decay": 1.0, "nlp_elites": 16})
 
     @dataclass(frozen=True)
     class Options(RefineSettings):
-        particles: int = 32
-        iterations: int = 5
+        particles: int = 128
+        iterations: int = 3
         waypoint_every: int = 6
         pso_options: Mapping[str, Any] | None = None
         patterns: tuple = ("ladder", "trail")

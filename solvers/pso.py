@@ -507,6 +507,10 @@ class PSOOptions:
     max_velocity : a waypoint moves at most this many waypoint spacings per
         iteration;
     repair : ``"geometric"`` (steer_to_waypoints) or ``"nlp"``;
+    nlp_elites : with ``repair="nlp"``, only the best this many particles of
+        each step (scored, after the geometric repair, on the set the step is
+        judged on) are repaired by the NLP, the others keep the geometric
+        repair (None: every particle);
     init_seed : draw the initial swarm from this seed (None: from ``rng``);
     gbest_candidates : personal bests re-scored on all score sets per
         iteration as global-best candidates;
@@ -535,6 +539,7 @@ class PSOOptions:
     softening: float | None = None
     max_velocity: float = 2.0
     repair: str = "geometric"
+    nlp_elites: int | None = None
     init_seed: int | None = None
     gbest_candidates: int = 4
     time_limit: float | None = None
@@ -605,6 +610,10 @@ class PSOPlanner(Planner):
             raise ValueError(f"option clip_attraction must be True or False, got {o.clip_attraction!r}")
         if not isinstance(o.guide, (bool, np.bool_)):
             raise ValueError(f"option guide must be True or False, got {o.guide!r}")
+        if o.nlp_elites is not None:
+            positive_int("nlp_elites", o.nlp_elites)
+            if o.repair != "nlp":
+                raise ValueError(f"option nlp_elites needs repair='nlp', got repair={o.repair!r}")
 
     def repair_function(self) -> RepairFn:
         """The repair used by this planner (``repair_geometric`` or the NLP one)."""
@@ -659,8 +668,16 @@ class PSOPlanner(Planner):
             evaluations += pos.shape[0] * (S if s is None else 1)
             return problem.score_positions(pos, s)
 
+        def repair_step(wps: np.ndarray, s: int | None) -> tuple[np.ndarray, np.ndarray]:
+            if o.nlp_elites is None or o.nlp_elites >= wps.shape[0]:
+                return repair(sc, wps, steps)
+            gpos, ghead = repair_geometric(sc, wps, steps)
+            top = np.argsort(-score(gpos, s), kind="stable")[:o.nlp_elites]
+            gpos[top], ghead[top] = repair(sc, wps[top], steps)
+            return gpos, ghead
+
         # --- iteration 0: the initial swarm on every score set
-        pos, head = repair(sc, swarm, steps)
+        pos, head = repair_step(swarm, None)
         p = pos[:, :, steps]
         P = p.shape[0]
         v = np.zeros_like(p)
@@ -709,7 +726,7 @@ class PSOPlanner(Planner):
                 # the attraction (already capped) is added after the clip, so a
                 # strong pull toward the global best does not dilute it
                 v_new = v_new + rng.random(p.shape[:-1] + (1,)) * att
-            pos, head = repair(sc, p + v_new, steps)
+            pos, head = repair_step(p + v_new, s)
             p_new = pos[:, :, steps]
             v = p_new - p
             p = p_new

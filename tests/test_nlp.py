@@ -310,7 +310,7 @@ def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
     from solvers.base import get_planner
 
     sw = get_planner("mpso-nlp")._swarm().options
-    assert (sw.attraction, sw.max_velocity, sw.clip_attraction, sw.repair) == ("uncovered", 2.0, True, "nlp")
+    assert (sw.attraction, sw.max_velocity, sw.clip_attraction, sw.repair, sw.nlp_elites) == ("uncovered", 2.0, True, "nlp", 16)
     sw = get_planner("mpso-nlp", pso_options={"attraction": "path", "max_velocity": 1.0})._swarm().options
     assert (sw.attraction, sw.max_velocity, sw.clip_attraction) == ("path", 1.0, True)
     with pytest.raises(ValueError, match="particles"):

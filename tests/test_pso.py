@@ -362,3 +362,28 @@ def test_path_stride_option_checked() -> None:
         get_planner("mpso", path_stride=0)
     with pytest.raises(ValueError, match="path_stride"):
         get_planner("mpso", path_stride=1.5)
+
+
+def test_nlp_elites_repair_only_the_best_particles_by_the_nlp():
+    """nlp_elites: the top particles (by the evaluator, after the geometric repair) get the NLP repair; every
+    path stays flyable; bad values are refused."""
+    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.evaluation import CDP_OBJECTIVE
+    from trajopt_sat.scenario import builtin_scenario
+    from trajopt_sat.vehicles import check_plan
+
+    sc = builtin_scenario("park").with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=1)
+    a = get_planner("mpso", repair="nlp", nlp_elites=2, particles=6, iterations=1).plan(pr, rng=0)
+    b = get_planner("mpso", repair="nlp", nlp_elites=2, particles=6, iterations=1).plan(pr, rng=0)
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    np.testing.assert_array_equal(a.plan.positions, b.plan.positions)
+    # with as many elites as particles it is the full NLP repair
+    full = get_planner("mpso", repair="nlp", particles=6, iterations=1).plan(pr, rng=0)
+    same = get_planner("mpso", repair="nlp", nlp_elites=6, particles=6, iterations=1).plan(pr, rng=0)
+    np.testing.assert_array_equal(full.plan.positions, same.plan.positions)
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match="nlp_elites"):
+            get_planner("mpso", repair="nlp", nlp_elites=bad)
+    with pytest.raises(ValueError, match="nlp_elites"):
+        get_planner("mpso", nlp_elites=4)  # geometric repair
