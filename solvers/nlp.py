@@ -808,9 +808,15 @@ class MPSONLPPlanner(Planner):
     max_iter, rounds, objective, max_guide_targets, footprint_order, margin,
     smoothing, seed), and ``patterns``: pattern planners (e.g. ``"ladder"``,
     ``"trail"``) whose plans compete with the swarm's best particle for the
-    refinement -- the evaluator scores all of them on the score sets and the
-    best is refined, so the result is never worse (on the score sets) than
-    the best pattern or the swarm. A pattern planner that cannot plan the
+    refinement: the evaluator ranks them, the best ``refine_starts`` (2) are
+    refined and the best refined plan is kept. Ranking and the refinement's
+    confirmed iterates use ``confirm_targets`` (5,000) fresh targets drawn
+    from the scenario, not the score sets: the swarm's best was selected on
+    the score sets, which therefore over-rate it (on Chapter 3 a
+    128-particle swarm's best scored above the informed ladder refined by
+    the NLP on the score sets and 18 % below it on fresh targets).
+    ``confirm_targets=0`` ranks and confirms on the score sets; the result is
+    then never worse (on the score sets) than the best pattern or the swarm. A pattern planner that cannot plan the
     scenario (e.g. ``trail`` on a map without trails) is skipped and named
     in the result's ``stats.extra["patterns_skipped"]``. The history is the
     swarm's best score per iteration followed by the refined score.
@@ -850,6 +856,8 @@ class MPSONLPPlanner(Planner):
         patterns: tuple = ("ladder", "trail")
         polish_evaluations: int = 1000
         polish_targets: int = 10_000
+        refine_starts: int = 2
+        confirm_targets: int = 5000
 
     @property
     def pattern_names(self) -> tuple[str, ...]:
@@ -860,6 +868,10 @@ class MPSONLPPlanner(Planner):
     def _validate(self, o) -> None:
         _validate_refine_options(o)
         _validate_polish_options(o)
+        positive_int("refine_starts", o.refine_starts)
+        if isinstance(o.confirm_targets, bool) or not isinstance(o.confirm_targets, (int, np.integer)) \
+                or o.confirm_targets < 0:
+            raise ValueError(f"option confirm_targets must be an integer >= 0, got {o.confirm_targets!r}")
         from .base import available_planners
 
         for name in self.pattern_names:
@@ -886,31 +898,47 @@ class MPSONLPPlanner(Planner):
 
         t0 = time.perf_counter()
         swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress)
+        o = self.options
         # the swarm's best competes with the pattern plans for the refinement
-        start, start_score, start_name = swarm.plan, swarm.score, "swarm"
+        starts: list[tuple[str, Plan]] = [("swarm", swarm.plan)]
         skipped: dict[str, str] = {}
         for name in self.pattern_names:
             try:
-                pat = get_planner(name).plan(problem, rng=rng)
+                starts.append((name, get_planner(name).plan(problem, rng=rng).plan))
             except ValueError as exc:  # the pattern does not apply to this scenario
                 skipped[name] = str(exc)
-                continue
-            if pat.score > start_score:
-                start, start_score, start_name = pat.plan, pat.score, name
-        res = refine(problem, start, _refine_settings(self.options))
-        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng)
+        # starts are ranked, and refinements confirmed, on a fresh sample: the swarm's best was selected on the
+        # score sets, so those sets over-rate it against any other plan
+        if o.confirm_targets > 0:
+            from .polish import polish_sample
+
+            crng = np.random.default_rng([0 if not isinstance(rng, (int, np.integer)) else int(rng), 0xC0F])
+            confirm = polish_sample(problem, o.confirm_targets, crng)
+            judge = PlanningProblem(problem.scenario, problem.guide_sets, (confirm,), problem.objective, problem.seed)
+        else:
+            judge = problem
+        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))
+        results = []
+        for name, start in ranked[:o.refine_starts]:
+            results.append((name, judge.score_plan(start), refine(judge, start, _refine_settings(o))))
+        start_name, start_score, res = max(results, key=lambda t: t[2].score)
+        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng)
+        refined_score = problem.score_plan(res.plan)
         if progress is not None:
-            progress(len(swarm.history), res.score)
+            progress(len(swarm.history), refined_score)
         status = res.status if res.status is not Status.NOT_IMPROVED else swarm.status
         if res.status is Status.NOT_IMPROVED and not swarm.status.ok:
             status = swarm.status
-        return self._finish(self.name, problem, plan, status, list(swarm.history) + [res.score], t0,
-                            swarm.stats.evaluations + 2, swarm.stats.iterations + res.iterations, res.message,
-                            swarm_score=swarm.score, swarm_status=swarm.status.value, refine_status=res.status.value,
-                            refined_from=start_name, refined_from_score=start_score, patterns_skipped=skipped,
-                            return_status=res.return_status, refine_time=res.solve_time, build_time=res.build_time,
+        return self._finish(self.name, problem, plan, status, list(swarm.history) + [refined_score], t0,
+                            swarm.stats.evaluations + 2, swarm.stats.iterations + sum(r.iterations for *_, r in results),
+                            res.message, swarm_score=swarm.score, swarm_status=swarm.status.value,
+                            refine_status=res.status.value, refined_from=start_name, refined_from_score=start_score,
+                            refined_starts=",".join(n for n, *_ in results), patterns_skipped=skipped,
+                            confirm_targets=o.confirm_targets,
+                            return_status=res.return_status, refine_time=sum(r.solve_time for *_, r in results),
+                            build_time=sum(r.build_time for *_, r in results),
                             surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
-                           **_refine_stats(res), **pol)
+                            **_refine_stats(res), **pol)
 
 
 __all__ += ["MPSONLPPlanner"]

@@ -270,7 +270,8 @@ def test_planners_under_the_contract(park):
     assert r.score == pytest.approx(pr.score_plan(r.plan))
     assert r.score >= pr.score_plan(ladder_plan(park))
     assert r.stats.planner == "nlp-refine" and isinstance(r.status, Status)
-    r2 = get_planner("mpso-nlp", particles=4, iterations=1, max_iter=10, polish_evaluations=0).plan(pr, rng=1)
+    r2 = get_planner("mpso-nlp", particles=4, iterations=1, max_iter=10, polish_evaluations=0,
+                     confirm_targets=0).plan(pr, rng=1)
     assert check_plan(r2.plan, park.vehicles, park.bounds, tol=1e-6).ok
     assert r2.score >= r2.stats.extra["swarm_score"]
     assert r2.history[-1] == pytest.approx(r2.score)
@@ -297,7 +298,7 @@ def test_mpso_nlp_never_below_its_best_pattern():
     trail = get_planner("trail").plan(prob, rng=0)
     ladder = get_planner("ladder").plan(prob, rng=0)
     res = get_planner("mpso-nlp", particles=3, iterations=1, max_iter=10, max_guide_targets=150,
-                      polish_evaluations=0).plan(prob, rng=0)
+                      polish_evaluations=0, confirm_targets=0).plan(prob, rng=0)
     assert res.score >= max(trail.score, ladder.score) - 1e-12
     assert res.stats.extra["refined_from"] in ("swarm", "ladder", "trail")
     import pytest as _pytest
@@ -393,3 +394,8 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
         get_planner("mpso-nlp", polish_evaluations=-1)
     with pytest.raises(ValueError, match="polish_targets"):
         get_planner("nlp-refine", polish_targets=0)
+    assert set(ex["refined_starts"].split(",")) <= {"swarm", "ladder", "trail"} and ex["confirm_targets"] == 5000
+    with pytest.raises(ValueError, match="refine_starts"):
+        get_planner("mpso-nlp", refine_starts=0)
+    with pytest.raises(ValueError, match="confirm_targets"):
+        get_planner("mpso-nlp", confirm_targets=-5)
