@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 import weakref
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
 from typing import Any, Mapping
 
@@ -808,8 +808,12 @@ class MPSONLPPlanner(Planner):
     max_iter, rounds, objective, max_guide_targets, footprint_order, margin,
     smoothing, seed), and ``patterns``: pattern planners (e.g. ``"ladder"``,
     ``"trail"``) whose plans compete with the swarm's best particle for the
-    refinement: the evaluator ranks them, the best ``refine_starts`` (2) are
-    refined and the best refined plan is kept. Ranking and the refinement's
+    refinement: the evaluator ranks them and the best ``refine_starts`` (3)
+    are each refined for ``screen_iter`` (25) iterations; the best of those
+    is refined with the full budget (successive halving: the plan that scores
+    best is not always the best start -- on Chapter 3 the refined informed
+    ladder beats the refined swarm's best by 10 % on fresh targets). With
+    ``screen_iter=0`` every start gets the full budget. Ranking and the refinement's
     confirmed iterates use ``confirm_targets`` (5,000) fresh targets drawn
     from the scenario, not the score sets: the swarm's best was selected on
     the score sets, which therefore over-rate it (on Chapter 3 a
@@ -856,7 +860,8 @@ class MPSONLPPlanner(Planner):
         patterns: tuple = ("ladder", "trail")
         polish_evaluations: int = 1000
         polish_targets: int = 10_000
-        refine_starts: int = 2
+        refine_starts: int = 3
+        screen_iter: int = 25
         confirm_targets: int = 5000
 
     @property
@@ -869,6 +874,8 @@ class MPSONLPPlanner(Planner):
         _validate_refine_options(o)
         _validate_polish_options(o)
         positive_int("refine_starts", o.refine_starts)
+        if isinstance(o.screen_iter, bool) or not isinstance(o.screen_iter, (int, np.integer)) or o.screen_iter < 0:
+            raise ValueError(f"option screen_iter must be an integer >= 0, got {o.screen_iter!r}")
         if isinstance(o.confirm_targets, bool) or not isinstance(o.confirm_targets, (int, np.integer)) \
                 or o.confirm_targets < 0:
             raise ValueError(f"option confirm_targets must be an integer >= 0, got {o.confirm_targets!r}")
@@ -917,10 +924,18 @@ class MPSONLPPlanner(Planner):
             judge = PlanningProblem(problem.scenario, problem.guide_sets, (confirm,), problem.objective, problem.seed)
         else:
             judge = problem
-        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))
+        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))[:o.refine_starts]
         results = []
-        for name, start in ranked[:o.refine_starts]:
-            results.append((name, judge.score_plan(start), refine(judge, start, _refine_settings(o))))
+        if len(ranked) > 1 and o.screen_iter > 0:
+            # successive halving: a short refinement of every start, then the best one goes on with the full budget
+            short = replace(_refine_settings(o), max_iter=o.screen_iter, rounds=1)
+            screened = [(name, judge.score_plan(start), refine(judge, start, short)) for name, start in ranked]
+            results += screened
+            name, s0, first = max(screened, key=lambda t: t[2].score)
+            results.append((name, s0, refine(judge, first.plan, _refine_settings(o))))
+        else:
+            for name, start in ranked:
+                results.append((name, judge.score_plan(start), refine(judge, start, _refine_settings(o))))
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng)
         refined_score = problem.score_plan(res.plan)

@@ -395,6 +395,8 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
     with pytest.raises(ValueError, match="polish_targets"):
         get_planner("nlp-refine", polish_targets=0)
     assert set(ex["refined_starts"].split(",")) <= {"swarm", "ladder", "trail"} and ex["confirm_targets"] == 5000
+    with pytest.raises(ValueError, match="screen_iter"):
+        get_planner("mpso-nlp", screen_iter=-1)
     with pytest.raises(ValueError, match="refine_starts"):
         get_planner("mpso-nlp", refine_starts=0)
     with pytest.raises(ValueError, match="confirm_targets"):
