@@ -66,8 +66,8 @@ class Config:
         "trail": [("-", {})],
         "pso": [("32x5", {"particles": 32, "iterations": 5}), ("128x20", {"particles": 128, "iterations": 20})],
         "mpso": [("32x5", {"particles": 32, "iterations": 5}), ("128x20", {"particles": 128, "iterations": 20})],
-        "mpso-nlp": [("16x3+100", {"particles": 16, "iterations": 3, "max_iter": 100}),
-                     ("32x5+200", {"particles": 32, "iterations": 5, "max_iter": 200})],
+        "mpso-nlp": [("128x3+100", {"particles": 128, "iterations": 3, "max_iter": 100}),
+                     ("128x5+200", {"particles": 128, "iterations": 5, "max_iter": 200})],
         "nlp-refine": [("100", {"max_iter": 100}), ("300", {"max_iter": 300})],
     })
 
