@@ -11,6 +11,8 @@ informed ladder.
 
 Configurations (``CONFIGS``):
 
+* ``nlp-refine`` -- the planner with its defaults on the seed's scheme (its
+  guide targets: the three 500-target guide sets);
 * ``refine-gN`` -- ``nlp-refine`` from the starting plan with one guide set
   of N targets (sampled separately from the score sets), all of them used
   (``max_guide_targets=N``): the guide-set size against fresh-target gain;
@@ -38,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 CONFIGS: dict[str, dict] = {
+    "nlp-refine": {"kind": "refine", "guide": "problem"},
     "refine-g500": {"kind": "refine", "guide": 500},
     "refine-g1500": {"kind": "refine", "guide": 1500},
     "refine-g3000": {"kind": "refine", "guide": 3000},
@@ -79,7 +82,9 @@ def run_row(scenario: str, label: str, seed: int, *, max_iter: int = 100, n_fres
         extra = {k: v for k, v in res.stats.extra.items() if isinstance(v, (int, float, str, bool))}
     else:
         g = cfg["guide"]
-        if g == "prior":
+        if g == "problem":
+            pr, opts = base, {}
+        elif g == "prior":
             pr, opts = base, {"guide": "prior"}
         else:
             n = min(int(g), 200) if quick else int(g)
