@@ -34,7 +34,10 @@ scenario.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
+import tempfile
 from typing import Any, Callable, Mapping
 
 import casadi as ca
@@ -201,12 +204,14 @@ class UavRepairNLP:
         opts = dict(self._opts)
         if self.jit:
             opts.pop("expand", None)
-            opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False})
+            opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"], "verbose": False},
+                        jit_name="trajopt_sat_repair")
         if self.solver == "fatrop":
             opts.update(structure_detection="manual", N=K - 1, nx=[3] * K, nu=[1] * (K - 1) + [0],
                         ng=[3 + nT] + [nT] * (K - 1))
         try:
-            self._solver = ca.nlpsol("uav_repair", self.solver, {"x": W, "p": p, "f": f, "g": G}, opts)
+            with _jit_workdir(self.jit):
+                self._solver = ca.nlpsol("uav_repair", self.solver, {"x": W, "p": p, "f": f, "g": G}, opts)
         except RuntimeError as exc:
             msg = str(exc)
             last = msg.splitlines()[-1] if msg else msg
@@ -313,6 +318,41 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
 def compiler_available() -> bool:
     """True when ``gcc`` (the compiler CasADi's JIT calls) is on the PATH."""
     return shutil.which("gcc") is not None
+
+
+_JIT_DIR: list[str] = []
+
+
+def _jit_dir() -> str:
+    """This process's private folder for CasADi's compiled code (under the system's temporary folder)."""
+    if not _JIT_DIR:
+        _JIT_DIR.append(tempfile.mkdtemp(prefix="trajopt_sat-casadi-"))
+    return _JIT_DIR[0]
+
+
+@contextlib.contextmanager
+def _jit_workdir(active: bool):
+    """While compiling, CasADi works in a private folder under the system's temporary folder.
+
+    CasADi writes the generated C file and the compiled library to its
+    temporary work directory (the current directory by default) and removes
+    them only when the compiled function is destroyed, which an interpreter
+    exit or a killed process may skip: a user's working directory would
+    collect ``jit_tmp*.c`` and ``tmp_casadi_compiler_shell*.so`` files. What
+    CasADi does not remove stays in the system's temporary folder; the
+    previous setting is restored.
+    """
+    if not active:
+        yield
+        return
+    before_tmp, before_cwd = ca.GlobalOptions.getTempWorkDir(), os.getcwd()
+    os.chdir(_jit_dir())  # the generated C file is written to the current directory
+    ca.GlobalOptions.setTempWorkDir(_jit_dir() + os.sep)
+    try:
+        yield
+    finally:
+        ca.GlobalOptions.setTempWorkDir(before_tmp)
+        os.chdir(before_cwd)
 
 
 def check_jit(jit) -> bool:

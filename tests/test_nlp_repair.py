@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -125,3 +127,14 @@ def test_bad_options_are_named(park):
         repair_positions(park, wps, steps, solver="no_such_solver")
     with pytest.raises(ValueError, match="waypoint steps"):
         UavRepairNLP(park, [5, 5], jit=False)
+
+
+def test_compiled_repair_writes_nothing_to_the_working_directory(tmp_path, monkeypatch):
+    """The JIT's generated C file and library go to a private temporary folder, never the user's directory."""
+    if not compiler_available():
+        pytest.skip("no C compiler: the interpreted model is used and nothing is compiled")
+    sc = builtin_scenario("park").with_rate(60)
+    monkeypatch.chdir(tmp_path)
+    UavRepairNLP(sc, tuple(range(6, sc.n_steps, 6)), jit=True)
+    assert list(tmp_path.iterdir()) == []
+    assert Path.cwd() == tmp_path
