@@ -258,7 +258,8 @@ class UavRepairNLP:
         A plugin that raises or returns non-finite values gives SOLVER_ERROR and ``w0``.
         """
         try:
-            r = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+            with _jit_workdir(self.jit):  # some derivative functions are compiled at their first call
+                r = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
             status = canonical_status(self._solver.stats())
             wopt = np.asarray(r["x"]).ravel()
         except RuntimeError:

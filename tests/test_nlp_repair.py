@@ -136,5 +136,7 @@ def test_compiled_repair_writes_nothing_to_the_working_directory(tmp_path, monke
     sc = builtin_scenario("park").with_rate(60)
     monkeypatch.chdir(tmp_path)
     UavRepairNLP(sc, tuple(range(6, sc.n_steps, 6)), jit=True)
+    wps, steps = _swarm(sc, 3, 2)
+    repair_positions(sc, wps, steps, jit=True)  # solves too: derivative functions compile at their first call
     assert list(tmp_path.iterdir()) == []
     assert Path.cwd() == tmp_path
