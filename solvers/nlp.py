@@ -578,7 +578,7 @@ def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int) ->
     if n == n_model:
         return cols, weights
     pad = np.zeros((cols.shape[0], n_model - n))
-    pad[:2 * K] = 1e5  # km: ten thousand kilometres away
+    pad[:2 * K] = 1e5  # km: a hundred thousand kilometres away
     pad[2 * K:] = cols[2 * K:, :1] if n else 1.0  # valid 1/r^2; weights 0 below
     pad[cols.shape[0] - (cols.shape[0] - 2 * K) // 2:] = 0.0  # look weights 0
     return np.concatenate([cols, pad], axis=1), np.concatenate([weights, np.zeros(n_model - n)])
@@ -592,8 +592,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     within ``trust_radius`` of the centre plan, records an iterate every
     ``confirm_every`` iterations, makes each one flyable (exact
     re-integration) and scores them all with the evaluator on the score
-    sets. The best confirmed iterate becomes the next centre and the region
-    grows; a round in which no iterate beats the centre halves the region.
+    sets. The best confirmed iterate becomes the next centre; a round whose
+    best confirmed iterate is not its last one, or in which no iterate beats
+    the centre, bounds the next round to half the largest move of its last
+    iterate (so a finite region never grows).
     The result never scores below ``warm_start`` on the score sets (then it
     *is* the warm start, status NOT_IMPROVED). Raises ValueError for a warm
     start that is not flyable or a start state from which no flyable path
@@ -636,6 +638,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         if act.size == 0:
             msg = "no guide target is visible from the trust region"
             radius *= 2.0
+            hist.append(best_score)
             continue
         n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
         n_before = len(_MODELS.get(sc, {}))
@@ -671,8 +674,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
                     final_idx = len(cands) - 1
             elif wv is None:
                 try:
-                    cands.append(repair_plan(sc, sol.positions))
-                    final_idx = len(cands) - 1
+                    rep = repair_plan(sc, sol.positions)
+                    if _clear_of_threats(sc, rep.positions[None]):
+                        cands.append(rep)
+                        final_idx = len(cands) - 1
                 except ValueError as exc:
                     msg = f"iterate could not be made flyable: {exc}"
         step = float(np.abs(sol.positions - centre.positions).max())  # largest move of the last iterate, m
@@ -714,6 +719,10 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     targets (0 evaluations: the plan as it is). Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
         return plan, {}
+    if not _clear_of_threats(problem.scenario, plan.positions[None]):
+        # e.g. a pattern warm start that crosses a kill radius and that no refinement beat: the polish needs a
+        # threat-clear plan to move from
+        return plan, {"polish_status": "skipped", "polish_message": "the plan to polish is not clear of threats"}
     from .polish import PolishSettings, polish
 
     if rng is None or isinstance(rng, (int, np.integer)):

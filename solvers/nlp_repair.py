@@ -129,6 +129,7 @@ class UavRepairNLP:
                  jit: bool | None = None) -> None:
         self.scenario = scenario
         self.jit = check_jit(jit)
+        self._called = False  # the first solve compiles derivative functions (see _jit_workdir)
         auto_jit = jit is None
         self.wp_steps = tuple(int(s) for s in wp_steps)
         self.solver = check_solver(solver)
@@ -258,8 +259,9 @@ class UavRepairNLP:
         A plugin that raises or returns non-finite values gives SOLVER_ERROR and ``w0``.
         """
         try:
-            with _jit_workdir(self.jit):  # some derivative functions are compiled at their first call
+            with _jit_workdir(self.jit and not self._called):  # derivative functions compile at the first call
                 r = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+            self._called = True
             status = canonical_status(self._solver.stats())
             wopt = np.asarray(r["x"]).ravel()
         except RuntimeError:
@@ -325,9 +327,12 @@ _JIT_DIR: list[str] = []
 
 
 def _jit_dir() -> str:
-    """This process's private folder for CasADi's compiled code (under the system's temporary folder)."""
-    if not _JIT_DIR:
-        _JIT_DIR.append(tempfile.mkdtemp(prefix="trajopt_sat-casadi-"))
+    """This process's private folder for CasADi's compiled code (under the system's temporary folder).
+
+    Made again if it has gone (a temporary-folder cleaner, or a forked
+    worker whose parent's folder was removed)."""
+    if not _JIT_DIR or not os.path.isdir(_JIT_DIR[0]):
+        _JIT_DIR[:] = [tempfile.mkdtemp(prefix="trajopt_sat-casadi-")]
     return _JIT_DIR[0]
 
 
@@ -341,7 +346,9 @@ def _jit_workdir(active: bool):
     exit or a killed process may skip: a user's working directory would
     collect ``jit_tmp*.c`` and ``tmp_casadi_compiler_shell*.so`` files. What
     CasADi does not remove stays in the system's temporary folder; the
-    previous setting is restored.
+    previous setting is restored. It changes the process's current
+    directory while it is active (the model's build and its first solve), so
+    it is not safe while other threads use relative paths.
     """
     if not active:
         yield

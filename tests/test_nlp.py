@@ -401,3 +401,13 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
         get_planner("mpso-nlp", refine_starts=0)
     with pytest.raises(ValueError, match="confirm_targets"):
         get_planner("mpso-nlp", confirm_targets=-5)
+
+
+def test_polish_step_skips_a_plan_that_crosses_a_threat():
+    from solvers.nlp import _polish_step
+
+    sc = builtin_scenario("ch3-threats").with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=60, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=0)
+    lad = ladder_plan(sc, use_prior=True)  # the ladder crosses kill radii on this map
+    plan, info = _polish_step(pr, lad, 16, 100, 0)
+    assert plan is lad and info["polish_status"] == "skipped"
