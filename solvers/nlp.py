@@ -450,8 +450,8 @@ class RefineSettings:
     ``"prior"`` (stationary targets only: the prior's cell masses,
     :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
     cutoff : drop, per round, the guide targets no UAV can
-    see from anywhere in the trust region (exact: they add a constant to the
-    surrogate), so larger guide sets cost less; footprint_order (None: by
+    see from anywhere in the trust region (they add a nearly constant term
+    to the surrogate), so larger guide sets cost less; footprint_order (None: by
     the sensor, :func:`solvers.nlp_model.default_footprint_order`), margin,
     smoothing : model settings; seed : draws the guide subsample.
     """
@@ -553,7 +553,8 @@ def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, 
     to a centre position is below the sensor's largest footprint radius plus
     ``radius * sqrt(2)`` (the box's half-diagonal) plus 1 m. The others are
     seen by no path of the trust region, so their surrogate terms are
-    constant there.
+    nearly constant there (the smooth footprint is 1/2 at the radius: its
+    tail still reaches them a little).
     """
     c = np.asarray(centre, float)
     reach = float(scenario.max_detection_range()) + math.sqrt(2.0) * float(radius) + 1.0
