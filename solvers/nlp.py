@@ -829,8 +829,9 @@ class MPSONLPPlanner(Planner):
     the score sets, which therefore over-rate it (on Chapter 3 a
     128-particle swarm's best scored above the informed ladder refined by
     the NLP on the score sets and 18 % below it on fresh targets).
-    ``confirm_targets=0`` ranks and confirms on the score sets; the result is
-    then never worse (on the score sets) than the best pattern or the swarm. A pattern planner that cannot plan the
+    ``confirm_targets=0`` ranks and confirms on the score sets; with
+    ``polish_evaluations=0`` too, the result is then never worse (on the
+    score sets) than the best pattern or the swarm. A pattern planner that cannot plan the
     scenario (e.g. ``trail`` on a map without trails) is skipped and named
     in the result's ``stats.extra["patterns_skipped"]``. The history is the
     swarm's best score per iteration followed by the refined score.
