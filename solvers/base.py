@@ -182,6 +182,12 @@ def positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
+def nonnegative_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"option {name} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
 def nonnegative(name: str, value: Any) -> float:
     v = float(value)
     if not math.isfinite(v) or v < 0:

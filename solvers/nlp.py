@@ -36,12 +36,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from trajopt_sat.evaluation import Objective
+from trajopt_sat.evaluation import Objective, kill_steps
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
 
-from .base import Planner, PlanningProblem, PlanResult, Status, positive_int, register
+from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative_int, positive_int, register
 from .nlp_model import OBJECTIVES, TeamNLP, default_footprint_order, check_solver, starts_of, target_columns
 
 # ---------------------------------------------------------------------------
@@ -188,12 +188,14 @@ def perturbed_flyable_positions(scenario: Scenario, plan: Plan, n: int, scale: f
 
 
 def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
-    for th in scenario.threats:
-        act = scenario.times >= th.appears_at - 1e-9
-        d2 = ((positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2)[..., act]
-        if np.any(d2 < th.radius ** 2):
-            return False
-    return True
+    """Whether paths (..., K, 2) m on the scenario's grid stay outside every kill radius while it is active.
+
+    The evaluator's own test (:func:`trajopt_sat.evaluation.kill_steps`).
+    """
+    p = np.asarray(positions, float)
+    K = p.shape[-2]
+    ks, _ = kill_steps(p.reshape(-1, 1, K, 2), scenario, scenario.times)
+    return bool(np.all(ks == K))
 
 
 def _plan(scenario: Scenario, positions: np.ndarray, headings: np.ndarray) -> Plan:
@@ -745,9 +747,7 @@ def _refine_settings(o: RefineSettings) -> RefineSettings:
 
 
 def _validate_polish_options(o) -> None:
-    if isinstance(o.polish_evaluations, bool) or not isinstance(o.polish_evaluations, (int, np.integer)) \
-            or o.polish_evaluations < 0:
-        raise ValueError(f"option polish_evaluations must be an integer >= 0, got {o.polish_evaluations!r}")
+    nonnegative_int("polish_evaluations", o.polish_evaluations)
     positive_int("polish_targets", o.polish_targets)
 
 
@@ -885,11 +885,8 @@ class MPSONLPPlanner(Planner):
         _validate_refine_options(o)
         _validate_polish_options(o)
         positive_int("refine_starts", o.refine_starts)
-        if isinstance(o.screen_iter, bool) or not isinstance(o.screen_iter, (int, np.integer)) or o.screen_iter < 0:
-            raise ValueError(f"option screen_iter must be an integer >= 0, got {o.screen_iter!r}")
-        if isinstance(o.confirm_targets, bool) or not isinstance(o.confirm_targets, (int, np.integer)) \
-                or o.confirm_targets < 0:
-            raise ValueError(f"option confirm_targets must be an integer >= 0, got {o.confirm_targets!r}")
+        nonnegative_int("screen_iter", o.screen_iter)
+        nonnegative_int("confirm_targets", o.confirm_targets)
         from .base import available_planners
 
         for name in self.pattern_names:

@@ -42,12 +42,13 @@ from typing import Sequence
 
 import numpy as np
 
-from trajopt_sat.evaluation import score_batch
+from trajopt_sat.evaluation import kill_steps, score_batch
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
 
 from .base import Planner, PlanningProblem, PlanResult, Status, get_planner, register
+from .nlp_model import starts_of
 
 MOVES = ("shift", "swing", "turn")
 
@@ -209,10 +210,6 @@ def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Gener
     return problem.scenario.sample_targets(int(n_targets), rng, id_offset=offset)
 
 
-def _starts(scenario: Scenario) -> np.ndarray:
-    return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
-
-
 def _turn_limits(scenario: Scenario) -> np.ndarray:
     """(U,) largest heading change per step, rad (a hair inside the limit)."""
     return np.array([v.max_turn_rate * scenario.dt * (1 - 1e-9) for v in scenario.vehicles])
@@ -234,11 +231,8 @@ def _valid(scenario: Scenario, pos: np.ndarray) -> np.ndarray:
     xmin, xmax, ymin, ymax = scenario.bounds
     x, y = pos[..., 0], pos[..., 1]
     ok = ((x >= xmin) & (x <= xmax) & (y >= ymin) & (y <= ymax)).all(axis=(1, 2))
-    times = scenario.times
-    for th in scenario.threats:
-        act = times >= th.appears_at - 1e-9
-        d2 = (x - th.position[0]) ** 2 + (y - th.position[1]) ** 2
-        ok &= ~((d2 < th.radius ** 2) & act).any(axis=(1, 2))
+    if scenario.threats:
+        ok &= (kill_steps(pos, scenario, scenario.times)[0] == scenario.n_steps).all(axis=1)
     return ok
 
 
@@ -340,7 +334,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                                information=need_info).score(problem.objective)
         return tot / len(sets)
 
-    starts = _starts(sc)
+    starts = starts_of(sc)
     lim = _turn_limits(sc)
     speeds = np.array([v.speed for v in sc.vehicles])
     inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)

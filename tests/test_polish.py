@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from solvers.base import PlanningProblem, Status
+from solvers.nlp import _clear_of_threats
 from solvers.polish import PolishPlanner, PolishSettings, polish, polish_sample
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, score_batch
@@ -45,15 +46,6 @@ def beside_track(sc, plan: Plan, uav: int, step: int, offset: float) -> np.ndarr
     p = plan.positions[uav, step]
     h = plan.headings[uav, step]
     return p + offset * np.array([-math.sin(h), math.cos(h)])
-
-
-def clear_of_threats(sc, positions) -> bool:
-    for th in sc.threats:
-        act = sc.times >= th.appears_at - 1e-9
-        d2 = ((positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2)[..., act]
-        if np.any(d2 < th.radius ** 2):
-            return False
-    return True
 
 
 def cdp_problem(sc, seed: int = 0) -> PlanningProblem:
@@ -128,18 +120,18 @@ def test_threats_are_never_entered(tiny_park):
     assert res.rejected > 0
     assert res.score >= res.initial_score
     assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
-    assert clear_of_threats(sc, res.plan.positions)
+    assert _clear_of_threats(sc, res.plan.positions)
 
 
 def test_ch3_threats_g1():
     sc = builtin_scenario("ch3-threats", samples_per_hour=120).replace(duration=20 * units.MIN)
     pb = PlanningProblem.sample(sc, n_targets=200, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=1)
     plan = straight_plan(sc)
-    assert clear_of_threats(sc, plan.positions)
+    assert _clear_of_threats(sc, plan.positions)
     res = polish(pb, plan, n_targets=1000, max_evaluations=120, rng=0)
     assert res.score >= res.initial_score
     assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
-    assert clear_of_threats(sc, res.plan.positions)
+    assert _clear_of_threats(sc, res.plan.positions)
 
 
 def test_polish_sample_ids_are_apart(tiny_park):
