@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trajopt_sat import mission
+from trajopt_sat import cli, mission
 from trajopt_sat.horizon import detection_event_rate, optimal_horizon_factor
-from trajopt_sat.mission_belief import Belief
-from trajopt_sat.mission_setup import mission_scenario
+from trajopt_sat.mission.belief import Belief
+from trajopt_sat.mission.setup import mission_scenario
 from trajopt_sat.vehicles import check_plan, read_plan
 
 SHORT_CH3 = """\
@@ -161,7 +161,7 @@ def test_cli_run_writes_outputs(tmp_path, capsys):
                                                                             'policy = "greedy"\nsteps = 2')
     f = _write(tmp_path, text)
     out = tmp_path / "out"
-    assert mission.cli_run(str(f), str(out)) == 0
+    assert cli.main(["mission", "run", str(f), "--out", str(out)]) == 0
     cap = capsys.readouterr()
     assert "real-time factor" in cap.out and "replan #0" in cap.err
     for name in ("events.jsonl", "flown_plan.json", "metrics.json", "map.png", "phi.png", "mission.gif"):
@@ -193,18 +193,18 @@ BAD = [
 def test_bad_file_names_line_and_field_and_writes_nothing(tmp_path, capsys, old, new, fieldname, line):
     assert old in SHORT_CH3
     f = _write(tmp_path, SHORT_CH3.replace(old, new, 1))
-    assert mission.cli_check(str(f)) == 2
+    assert cli.main(["mission", "check", str(f)]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"trajopt-sat: error: {f}:{line}: {fieldname}: "), err
     out = tmp_path / "out"
-    assert mission.cli_run(str(f), str(out)) == 2
+    assert cli.main(["mission", "run", str(f), "--out", str(out)]) == 2
     assert not out.exists()
     assert f"{f}:{line}: {fieldname}:" in capsys.readouterr().err
 
 
 def test_good_file_checks(tmp_path, capsys):
     f = _write(tmp_path, SHORT_CH3)
-    assert mission.cli_check(str(f)) == 0
+    assert cli.main(["mission", "check", str(f)]) == 0
     assert "ok" in capsys.readouterr().out
 
 

@@ -229,14 +229,59 @@ def cmd_run(args) -> int:
     return 0
 
 
-def cmd_mission(args) -> int:
+def _mission_error(exc: Exception) -> int:
+    print(f"trajopt-sat: error: {exc}", file=sys.stderr)
+    return 2
+
+
+def _mission_check(file: str) -> int:
+    """``trajopt-sat mission check FILE``: 0 when valid, 2 (and ``FILE:LINE: field: message``) otherwise."""
+    from .mission import MissionFileError, load_mission
+
     try:
-        from . import mission
-    except ModuleNotFoundError:
-        raise CliError("missions are not available in this build") from None
+        spec = load_mission(file)
+    except MissionFileError as exc:
+        return _mission_error(exc)
+    n = f"{spec.target_count} targets" if spec.target_count is not None else f"Poisson(mean {spec.target_mean:g}) targets"
+    print(f"{file}: ok: mission {spec.name!r}, scenario {spec.scenario}, {spec.duration / 60:g} min at dt = "
+          f"{spec.dt:g} s, planner {spec.planner}, horizon {spec.policy}, {n}, {len(spec.threats)} threats "
+          f"({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {spec.seed}")
+    return 0
+
+
+def _mission_run(file: str, out: str, seed: int | None = None) -> int:
+    """``trajopt-sat mission run FILE --out DIR [--seed S]``: run, write the outputs, print a summary."""
+    from .mission import MissionFileError, load_mission, run_mission
+    from .mission.output import write_outputs
+
+    try:
+        spec = load_mission(file, seed=seed)
+    except MissionFileError as exc:
+        return _mission_error(exc)
+
+    def progress(frac: float, msg: str) -> None:
+        print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
+
+    result = run_mission(spec, progress=progress)
+    paths = write_outputs(result, Path(out))
+    m = result.metrics
+    ev = m["evaluator"] or {}
+    print(f"mission {spec.name!r} ({spec.policy}, {spec.planner}, seed {spec.seed}): G = {m['G']:.6g}, "
+          f"G_s = {m['G_s']:.6g}, {m['detections']} of {m['true_targets']} targets detected, "
+          f"{m['observations']} observations, {m['uavs_lost']} UAVs lost, {m['replans']} replans")
+    if ev:
+        print(f"evaluator on the flown paths vs the true targets: G = {ev['G']:.6g}, G_s = {ev['G_s']:.6g}, "
+              f"detections = {ev['detections']:.0f}")
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    print(f"simulated {spec.duration / 60:g} min in {m['wall_time']:.1f} s "
+          f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
+    return 0
+
+
+def cmd_mission(args) -> int:
     if args.mission_cmd == "check":
-        return mission.cli_check(args.file)
-    return mission.cli_run(args.file, args.out, seed=args.seed)
+        return _mission_check(args.file)
+    return _mission_run(args.file, args.out, seed=args.seed)
 
 
 def build_parser() -> argparse.ArgumentParser:

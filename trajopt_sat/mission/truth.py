@@ -39,10 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .evaluation import look_uniforms
-from .scenario import Scenario
-from .targets import TargetSet
-from .tracking import cv_matrices
+from ..evaluation import look_uniforms
+from ..scenario import Scenario
+from ..targets import TargetSet
+from ..tracking import cv_matrices
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,8 @@
 
 One run (:func:`run_mission`):
 
-1. The truth (:class:`~trajopt_sat.mission_truth.Truth`), the tracks, and the
-   belief (:class:`~trajopt_sat.mission_belief.Belief`) start from the
+1. The truth (:class:`~trajopt_sat.mission.truth.Truth`), the tracks, and the
+   belief (:class:`~trajopt_sat.mission.belief.Belief`) start from the
    mission seed; sample 0 is looked at from the start states.
 2. **Replan** at the current sample ``k``: the window is chosen by the
    horizon policy (below) and clamped to ``[min_steps planning steps, the
@@ -59,16 +59,16 @@ from typing import Callable
 
 import numpy as np
 
-from . import units
-from .evaluation import Evaluation, evaluate
-from .horizon import combined_rate
-from .mission_belief import Belief, moving_targets
-from .mission_file import MissionSpec
-from .mission_setup import mission_objective, mission_scenario
-from .mission_truth import Tracks, Truth
-from .scenario import Scenario, Threat
-from .targets import TargetSet, sample_targets
-from .vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
+from .. import units
+from ..evaluation import Evaluation, evaluate
+from ..horizon import combined_rate
+from .belief import Belief, moving_targets
+from .spec import MissionSpec
+from .setup import mission_objective, mission_scenario
+from .truth import Tracks, Truth
+from ..scenario import Scenario, Threat
+from ..targets import TargetSet, sample_targets
+from ..vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)

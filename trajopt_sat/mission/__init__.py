@@ -2,9 +2,9 @@
 
 A mission file describes a search-and-track mission; :func:`run_mission`
 simulates it end to end (the loop is described in
-:mod:`trajopt_sat.mission_runner`, the truth and tracks in
-:mod:`trajopt_sat.mission_truth`, the belief in :mod:`trajopt_sat.mission_belief`,
-the outputs in :mod:`trajopt_sat.mission_output`)::
+:mod:`trajopt_sat.mission.loop`, the truth and tracks in
+:mod:`trajopt_sat.mission.truth`, the belief in :mod:`trajopt_sat.mission.belief`,
+the outputs in :mod:`trajopt_sat.mission.output`)::
 
     trajopt-sat mission check FILE
     trajopt-sat mission run FILE --out DIR [--seed S]
@@ -48,7 +48,7 @@ and turn rates in degrees (and degrees/s), positions and radii in
     ``samples_per_hour`` of the planning grid (default: the mission grid; the
     planning step must be a whole number of ``dt``), ``targets`` per planning
     set (default 300), ``guide_sets`` (default 1), ``score_sets`` (default
-    2), ``track_weight`` (default 1; see :mod:`trajopt_sat.mission_runner`).
+    2), ``track_weight`` (default 1; see :mod:`trajopt_sat.mission.loop`).
 ``[horizon]`` (required)
     ``policy``: ``poisson`` (τ = ρ/λ̂; ``rho`` defaults to
     :func:`trajopt_sat.horizon.optimal_horizon_factor`), ``fixed`` (``tau``
@@ -69,7 +69,7 @@ and turn rates in degrees (and degrees/s), positions and radii in
 
 Errors name the file, the line and the field:
 ``FILE:LINE: field: message`` (lines of values are found by scanning the
-text, see :mod:`trajopt_sat.mission_file`). Nothing is written to the output
+text, see :mod:`trajopt_sat.mission.spec`). Nothing is written to the output
 folder unless the whole file is valid.
 
 Examples: ``studies/horizon_policies/missions/ch3_popup.toml`` and ``park.toml``.
@@ -77,11 +77,10 @@ Examples: ``studies/horizon_policies/missions/ch3_popup.toml`` and ``park.toml``
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from .mission_file import MissionFileError, MissionSpec, parse_mission, read_mission
-from .mission_runner import MissionResult, run_mission
+from .spec import MissionFileError, MissionSpec, parse_mission, read_mission
+from .loop import MissionResult, run_mission
 
 
 def load_mission(path: str | Path, *, seed: int | None = None) -> MissionSpec:
@@ -100,8 +99,8 @@ def load_mission(path: str | Path, *, seed: int | None = None) -> MissionSpec:
 
 def check_spec(spec: MissionSpec) -> None:
     """Build the mission scenario once (vehicle starts inside the region, prior present on the map...)."""
-    from .mission_file import _Lines
-    from .mission_setup import mission_scenario
+    from .spec import _Lines
+    from .setup import mission_scenario
 
     try:
         mission_scenario(spec)
@@ -121,50 +120,5 @@ def check_spec(spec: MissionSpec) -> None:
         raise MissionFileError(spec.path, line, fieldname, msg) from None
 
 
-def _error(exc: Exception) -> int:
-    print(f"trajopt-sat: error: {exc}", file=sys.stderr)
-    return 2
-
-
-def cli_check(file: str) -> int:
-    """``trajopt-sat mission check FILE``: 0 when valid, 2 (and ``FILE:LINE: field: message``) otherwise."""
-    try:
-        spec = load_mission(file)
-    except MissionFileError as exc:
-        return _error(exc)
-    n = f"{spec.target_count} targets" if spec.target_count is not None else f"Poisson(mean {spec.target_mean:g}) targets"
-    print(f"{file}: ok: mission {spec.name!r}, scenario {spec.scenario}, {spec.duration / 60:g} min at dt = "
-          f"{spec.dt:g} s, planner {spec.planner}, horizon {spec.policy}, {n}, {len(spec.threats)} threats "
-          f"({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {spec.seed}")
-    return 0
-
-
-def cli_run(file: str, out: str, seed: int | None = None) -> int:
-    """``trajopt-sat mission run FILE --out DIR [--seed S]``: run, write the outputs, print a summary."""
-    try:
-        spec = load_mission(file, seed=seed)
-    except MissionFileError as exc:
-        return _error(exc)
-    from .mission_output import write_outputs
-
-    def progress(frac: float, msg: str) -> None:
-        print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
-
-    result = run_mission(spec, progress=progress)
-    paths = write_outputs(result, Path(out))
-    m = result.metrics
-    ev = m["evaluator"] or {}
-    print(f"mission {spec.name!r} ({spec.policy}, {spec.planner}, seed {spec.seed}): G = {m['G']:.6g}, "
-          f"G_s = {m['G_s']:.6g}, {m['detections']} of {m['true_targets']} targets detected, "
-          f"{m['observations']} observations, {m['uavs_lost']} UAVs lost, {m['replans']} replans")
-    if ev:
-        print(f"evaluator on the flown paths vs the true targets: G = {ev['G']:.6g}, G_s = {ev['G_s']:.6g}, "
-              f"detections = {ev['detections']:.0f}")
-    print(f"wrote {', '.join(str(p) for p in paths.values())}")
-    print(f"simulated {spec.duration / 60:g} min in {m['wall_time']:.1f} s "
-          f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
-    return 0
-
-
 __all__ = ["MissionFileError", "MissionSpec", "MissionResult", "load_mission", "parse_mission", "read_mission",
-           "run_mission", "cli_check", "cli_run", "check_spec"]
+           "run_mission", "check_spec"]

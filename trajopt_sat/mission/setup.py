@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from . import units
-from .evaluation import Objective
-from .mission_file import MissionSpec
-from .scenario import Scenario, Threat, builtin_scenario
-from .sensors import CameraSensor
-from .vehicles import Vehicle
-from .world import World
+from .. import units
+from ..evaluation import Objective
+from .spec import MissionSpec
+from ..scenario import Scenario, Threat, builtin_scenario
+from ..sensors import CameraSensor
+from ..vehicles import Vehicle
+from ..world import World
 
 
 def mission_scenario(spec: MissionSpec) -> Scenario:

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .mission_runner import MissionResult
-from .plotting import _pyplot, plot_world, save_figure
-from .units import length_factor
+from .loop import MissionResult
+from ..plotting import _pyplot, plot_world, save_figure
+from ..units import length_factor
 
 _COLOURS = ("#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf", "#e377c2")
 

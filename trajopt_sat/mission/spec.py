@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import units
+from .. import units
 
 # --------------------------------------------------------------------------- errors
 
@@ -295,7 +295,7 @@ def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tupl
 
 
 def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
-    from .scenario import BUILTIN
+    from ..scenario import BUILTIN
 
     m = data["mission"]
     sc = data["scenario"]
@@ -308,7 +308,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             mp = base_dir / mp
         if not mp.exists():
             raise r.fail("scenario", "map", f"map file {str(mp)!r} does not exist")
-        from .world import World
+        from ..world import World
 
         try:
             World.load(mp)
@@ -418,7 +418,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     policy = hz["policy"]
     if policy not in POLICIES:
         raise r.fail("horizon", "policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
-    from .horizon import optimal_horizon_factor
+    from ..horizon import optimal_horizon_factor
 
     rho = _positive(r, "horizon", "rho", hz.get("rho", optimal_horizon_factor()))
     tau = None

@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from .horizon import detection_event_rate
-from .scenario import Scenario
-from .targets import ROAD, TargetSet
-from .vehicles import Vehicle
+from ..horizon import detection_event_rate
+from ..scenario import Scenario
+from ..targets import ROAD, TargetSet
+from ..vehicles import Vehicle
 
 
 @dataclass
