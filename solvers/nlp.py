@@ -41,7 +41,8 @@ from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
 
-from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative_int, positive_int, register
+from trajopt_sat.planning import (Planner, PlanningProblem, PlanResult, Status, Termination, available_planners,
+                                  get_planner, nonnegative_int, planner_class, positive_int)
 from .nlp_model import OBJECTIVES, TeamNLP, default_footprint_order, check_solver, starts_of, target_columns
 
 # ---------------------------------------------------------------------------
@@ -165,7 +166,7 @@ def perturbed_flyable_positions(scenario: Scenario, plan: Plan, n: int, scale: f
     RMS displacement of ``scale`` metres per UAV) and flown from the start
     state by :func:`trajopt_sat.vehicles.steer_to_waypoints`.
     """
-    from .pso import repair_geometric, waypoint_steps
+    from .waypoints import repair_geometric, waypoint_steps
 
     B = positive_int("n", n)
     if not (math.isfinite(scale) and scale > 0):
@@ -587,7 +588,8 @@ def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int) ->
     return np.concatenate([cols, pad], axis=1), np.concatenate([weights, np.zeros(n_model - n)])
 
 
-def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None) -> RefineResult:
+def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None, *,
+           termination: Termination | None = None) -> RefineResult:
     """Local ascent of the smooth surrogate from a flyable ``warm_start``, with confirmed iterates.
 
     Trust-region rounds: each round solves the NLP (the surrogate over the
@@ -599,6 +601,11 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     best confirmed iterate is not its last one, or in which no iterate beats
     the centre, bounds the next round to half the largest move of its last
     iterate (so a finite region never grows).
+    ``termination`` (a running :class:`trajopt_sat.planning.Termination`):
+    a solve stops at the budget's seconds (at its next iteration), no round
+    starts once its seconds or evaluations are spent, and every confirmed
+    iterate counts one evaluation per score set; the status is then the
+    budget's (TIME_LIMIT, EVALUATION_LIMIT) unless nothing improved.
     The result never scores below ``warm_start`` on the score sets (then it
     *is* the warm start, status NOT_IMPROVED). Raises ValueError for a warm
     start that is not flyable or a start state from which no flyable path
@@ -622,6 +629,13 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     K = sc.n_steps
     opts = _solver_opts(s)
     warm_score = problem.score_plan(warm_start)
+    S = len(problem.score_sets)
+    if termination is not None:
+        termination.spend(S)
+    deadline = None
+    if termination is not None and termination.budget.seconds is not None:
+        deadline = termination.t0 + float(termination.budget.seconds)
+    stopped_by = None
     per_round = int(math.ceil(s.max_iter / s.rounds))
     radius = float(s.trust_radius) if s.trust_radius > 0 else math.inf
     best_plan, best_score = warm_start, warm_score
@@ -630,6 +644,9 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     sur0 = sur1 = float("nan")
     rounds_run = 0
     while rounds_run < s.rounds and iters < s.max_iter and radius >= s.min_trust_radius:
+        if termination is not None and termination.exhausted:
+            stopped_by = termination.reason()
+            break
         rounds_run += 1
         centre = best_plan
         bounded = math.isfinite(radius)
@@ -662,7 +679,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             w0[nlp.layout.n_path:] = nlp.hazards(w0, p)
         lbx, ubx = nlp.position_bounds(centre.positions, radius) if bounded else (None, None)
         sol = nlp.solve(w0, p, lbx=lbx, ubx=ubx, record_every=s.confirm_every,
-                        max_iter=min(per_round, s.max_iter - iters))
+                        max_iter=min(per_round, s.max_iter - iters), deadline=deadline)
         iters += sol.iterations
         t_solve += sol.solve_time
         rs = sol.return_status
@@ -690,6 +707,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             continue
         scores = problem.score_positions(np.stack([c.positions for c in cands]))
         n_conf += len(cands)
+        if termination is not None:
+            termination.spend(len(cands) * S)
         i_best = int(np.argmax(scores))
         if final_idx >= 0 and scores[final_idx] < scores[i_best]:
             not_best += 1
@@ -704,6 +723,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         hist.append(best_score)
         if not sol.status.ok:
             msg = msg or f"solver reported {rs}"
+    if stopped_by is not None and best_plan is not warm_start:
+        status = stopped_by
     if best_plan is warm_start:
         status = Status.NOT_IMPROVED
         msg = msg or f"no confirmed iterate ({rs}) beat the warm start by the evaluator; warm start returned"
@@ -717,7 +738,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 # planners
 
 
-def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng) -> tuple[Plan, dict]:
+def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
+                 termination: Termination | None = None) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is). Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
@@ -730,7 +752,8 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
 
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
-    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations), rng=rng)
+    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations), rng=rng,
+               termination=termination)
     return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
                     "polish_accepted": r.accepted, "polish_time": r.wall_time}
 
@@ -761,7 +784,6 @@ def _validate_refine_options(o: RefineSettings) -> None:
     _so(o.solver, _solver_opts(_refine_settings(o)), hessian="limited-memory")
 
 
-@register
 class NLPRefinePlanner(Planner):
     """Refine a warm start (given, or a ladder) by the CasADi NLP; see :func:`refine`.
 
@@ -773,6 +795,10 @@ class NLPRefinePlanner(Planner):
     """
 
     name = "nlp-refine"
+    uses_guide_sets = True
+    takes_warm_start = True
+    anytime = True
+    iteration_unit = "NLP iteration"
 
     @dataclass(frozen=True)
     class Options(RefineSettings):
@@ -786,14 +812,18 @@ class NLPRefinePlanner(Planner):
         _validate_refine_options(o)
         _validate_polish_options(o)
 
-    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination: Termination,
+              progress) -> PlanResult:
         from .patterns import ladder_plan
 
         t0 = time.perf_counter()
         warm = warm_start if warm_start is not None else ladder_plan(problem.scenario,
                                                                      use_prior=self.options.warm == "ladder")
-        res = refine(problem, warm, _refine_settings(self.options))
-        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng)
+        settings = _refine_settings(self.options)
+        settings = replace(settings, max_iter=termination.iterations(settings.max_iter))
+        res = refine(problem, warm, settings, termination=termination)
+        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng,
+                                 termination)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -808,7 +838,6 @@ __all__ = ["prior_guide_targets", "visible_targets", "random_flyable_positions",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 
-@register
 class MPSONLPPlanner(Planner):
     """The modified PSO with NLP repair (``mpso``, ``repair="nlp"``), then :func:`refine` of its best particle.
 
@@ -858,6 +887,10 @@ class MPSONLPPlanner(Planner):
     """
 
     name = "mpso-nlp"
+    uses_guide_sets = True
+    takes_warm_start = True
+    anytime = True
+    iteration_unit = "swarm iteration"
     #: options of the internal ``mpso`` swarm that differ from ``mpso``'s defaults
     SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True,
                                        "attraction_decay": 1.0, "nlp_elites": 16})
@@ -887,18 +920,15 @@ class MPSONLPPlanner(Planner):
         positive_int("refine_starts", o.refine_starts)
         nonnegative_int("screen_iter", o.screen_iter)
         nonnegative_int("confirm_targets", o.confirm_targets)
-        from .base import available_planners
-
         for name in self.pattern_names:
-            if name not in available_planners() or name in ("mpso-nlp", "nlp-refine", "pso", "mpso"):
-                raise ValueError(f"option patterns: {name!r} is not a pattern planner")
+            if name not in available_planners() or not planner_class(name).is_pattern:
+                raise ValueError(f"option patterns: {name!r} is not a pattern planner (pattern planners: "
+                                 f"{[n for n in available_planners() if planner_class(n).is_pattern]})")
         if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
             raise ValueError(f"option pso_options must be a mapping, got {type(o.pso_options).__name__}")
         self._swarm()  # validates the swarm options (unknown ones raise naming them)
 
     def _swarm(self) -> Planner:
-        from .base import get_planner
-
         o = self.options
         given = dict(o.pso_options or {})
         for k in ("repair", "particles", "iterations", "waypoint_every"):
@@ -908,11 +938,10 @@ class MPSONLPPlanner(Planner):
         return get_planner("mpso", repair="nlp", particles=o.particles, iterations=o.iterations,
                            waypoint_every=o.waypoint_every, **extra)
 
-    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
-        from .base import get_planner
-
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination: Termination,
+              progress) -> PlanResult:
         t0 = time.perf_counter()
-        swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress)
+        swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress, termination=termination)
         o = self.options
         # the swarm's best competes with the pattern plans for the refinement
         starts: list[tuple[str, Plan]] = [("swarm", swarm.plan)]
@@ -937,15 +966,17 @@ class MPSONLPPlanner(Planner):
         if len(ranked) > 1 and o.screen_iter > 0:
             # successive halving: a short refinement of every start, then the best one goes on with the full budget
             short = replace(_refine_settings(o), max_iter=o.screen_iter, rounds=1)
-            screened = [(name, judge.score_plan(start), refine(judge, start, short)) for name, start in ranked]
+            screened = [(name, judge.score_plan(start), refine(judge, start, short, termination=termination))
+                        for name, start in ranked]
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
-            results.append((name, s0, refine(judge, first.plan, _refine_settings(o))))
+            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=termination)))
         else:
             for name, start in ranked:
-                results.append((name, judge.score_plan(start), refine(judge, start, _refine_settings(o))))
+                results.append((name, judge.score_plan(start),
+                                refine(judge, start, _refine_settings(o), termination=termination)))
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
-        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng)
+        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

@@ -84,7 +84,7 @@ import numpy as np
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 
-from .base import Status, UnknownOptionError
+from trajopt_sat.planning import Status, UnknownOptionError
 
 SCALE = 1000.0  #: metres per NLP length unit
 #: order m of the smooth footprint exp(-ln2 (d/r)^(2m)) for a definite-range sensor (P_D = 1 everywhere)
@@ -162,7 +162,7 @@ _UNIFIED = {
 
 
 def canonical_status(stats: Mapping[str, Any]) -> Status:
-    """Map a CasADi solver's ``stats()`` (``return_status`` etc.) to :class:`~solvers.base.Status`.
+    """Map a CasADi solver's ``stats()`` (``return_status`` etc.) to :class:`~trajopt_sat.planning.Status`.
 
     Unknown codes become ``SOLVER_ERROR`` unless the plugin reports success.
     """
@@ -210,7 +210,7 @@ def solver_options(solver: str, options: Mapping[str, Any] | None, *, hessian: s
     ``options`` keys are CasADi's generic or plugin options (``max_iter`` for
     sqpmethod, ``print_time``...) or, for IPOPT, IPOPT's own options with or
     without the ``ipopt.`` prefix (``max_iter``, ``tol``, ``linear_solver``).
-    An option no layer knows raises :class:`~solvers.base.UnknownOptionError`
+    An option no layer knows raises :class:`~trajopt_sat.planning.UnknownOptionError`
     naming it. ``hessian``: ``"exact"`` or ``"limited-memory"``.
     """
     check_solver(solver)
@@ -403,11 +403,12 @@ class _IterateRecorder(ca.Callback):
         self.reset(0, None)
         self.construct("iterate_recorder", {})
 
-    def reset(self, every: int, limit: int | None) -> None:
-        self.every, self.limit = int(every), limit
+    def reset(self, every: int, limit: int | None, deadline: float | None = None) -> None:
+        self.every, self.limit, self.deadline = int(every), limit, deadline
         self.calls = 0
         self.iterates: list[tuple[int, np.ndarray]] = []
         self.stopped = False
+        self.timed_out = False
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -440,6 +441,9 @@ class _IterateRecorder(ca.Callback):
             self.iterates.append((it, np.asarray(arg[0], dtype=float).ravel().copy()))
         if self.limit is not None and it >= self.limit:
             self.stopped = True
+            return [1]
+        if self.deadline is not None and time.perf_counter() >= self.deadline:
+            self.stopped = self.timed_out = True
             return [1]
         return [0]
 
@@ -734,7 +738,7 @@ class TeamNLP:
         return lbx, ubx
 
     def solve(self, w0: np.ndarray, p: np.ndarray, *, lbx: np.ndarray | None = None, ubx: np.ndarray | None = None,
-              record_every: int = 0, max_iter: int | None = None) -> Solution:
+              record_every: int = 0, max_iter: int | None = None, deadline: float | None = None) -> Solution:
         """Solve from the initial decision vector ``w0`` with parameters ``p``.
 
         lbx, ubx : variable bounds (default: the model's; see
@@ -742,20 +746,23 @@ class TeamNLP:
         such iterate in :attr:`Solution.iterates` (surrogate models only).
         max_iter : stop after this many iterations (surrogate models; below
         the back end's own limit); the status is then MAX_ITERATIONS.
+        deadline : a ``time.perf_counter()`` instant after which the solve
+            stops at its next iteration (surrogate models); the status is then
+            TIME_LIMIT.
         """
         t0 = time.perf_counter()
         rec = self._recorder
         if rec is not None:
-            rec.reset(record_every, max_iter)
-        elif record_every or max_iter is not None:
-            raise ValueError("record_every and max_iter need a surrogate model with the iterate recorder")
+            rec.reset(record_every, max_iter, deadline)
+        elif record_every or max_iter is not None or deadline is not None:
+            raise ValueError("record_every, max_iter and deadline need a surrogate model with the iterate recorder")
         try:
             r = self._solver(x0=w0, p=p, lbx=self._lbx if lbx is None else lbx,
                              ubx=self._ubx if ubx is None else ubx, lbg=self._lbg, ubg=self._ubg)
             stats = self._solver.stats()
             status = canonical_status(stats)
             if rec is not None and rec.stopped and stats.get("return_status") == "User_Requested_Stop":
-                status = Status.MAX_ITERATIONS
+                status = Status.TIME_LIMIT if rec.timed_out else Status.MAX_ITERATIONS
             wopt = np.asarray(r["x"]).ravel()
             fval = float(r["f"])
         except RuntimeError as exc:  # a plugin that raises instead of reporting

@@ -45,7 +45,7 @@ import numpy as np
 
 from trajopt_sat.scenario import Scenario
 
-from .base import Status, UnknownOptionError
+from trajopt_sat.planning import Status, UnknownOptionError
 from .nlp_model import _GENERIC, SCALE, canonical_status, check_solver, sinc_half, solver_options
 
 #: default options per back end (FATROP's own options are routed into its ``fatrop`` dict)
@@ -73,7 +73,7 @@ def fatrop_options(options: Mapping[str, Any] | None) -> dict:
     """CasADi options for FATROP: generic/plugin keys at the top, FATROP's own (``max_iter``, ``tol``,
     ``mu_init``...) in its ``fatrop`` dict (with or without a ``fatrop.`` prefix).
 
-    An option FATROP does not know raises :class:`~solvers.base.UnknownOptionError` naming it.
+    An option FATROP does not know raises :class:`~trajopt_sat.planning.UnknownOptionError` naming it.
     """
     plugin = set(ca.nlpsol_options("fatrop"))
     top: dict[str, Any] = {"print_time": False}

@@ -25,7 +25,7 @@ import numpy as np
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.vehicles import Plan, follow_route
 
-from .base import Planner, PlanningProblem, PlanResult, Status, register
+from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status
 
 
 def prior_box(scenario: Scenario, lo: float = 0.05, hi: float = 0.95) -> tuple[float, float, float, float]:
@@ -105,11 +105,11 @@ def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | 
     return Plan(paths, tuple(v.name for v in scenario.vehicles))
 
 
-@register
 class LadderPlanner(Planner):
     """Ladder pattern with the prior (``use_prior=True``) or over the whole region."""
 
     name = "ladder"
+    is_pattern = True
 
     @dataclass(frozen=True)
     class Options:
@@ -120,14 +120,13 @@ class LadderPlanner(Planner):
         if o.spacing is not None and not (o.spacing > 0 and math.isfinite(o.spacing)):
             raise ValueError(f"option spacing must be positive (m), got {o.spacing!r}")
 
-    def plan(self, problem: PlanningProblem, *, rng=None, warm_start=None, progress=None) -> PlanResult:
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start, initial, termination, progress) -> PlanResult:
         t0 = time.perf_counter()
         plan = ladder_plan(problem.scenario, use_prior=self.options.use_prior, spacing=self.options.spacing)
         res = self._finish(self.name, problem, plan, Status.SUCCESS, [], t0, 0, 0)
         return PlanResult(res.plan, res.status, res.score, (res.score,), res.stats)
 
 
-@register
 class LadderNoPriorPlanner(LadderPlanner):
     """Ladder over the whole region (the seed's 'ladder without prior')."""
 

@@ -47,7 +47,7 @@ from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
 
-from .base import Planner, PlanningProblem, PlanResult, Status, get_planner, register
+from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, Termination, get_planner
 from .nlp_model import starts_of
 
 MOVES = ("shift", "swing", "turn")
@@ -275,7 +275,8 @@ def _bump_increments(kind: str, amp: float, width: int, speed: float, dt: float)
 
 def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None = None, *,
            targets: TargetSet | Sequence[TargetSet] | None = None,
-           rng: np.random.Generator | int | None = 0, **overrides) -> PolishResult:
+           rng: np.random.Generator | int | None = 0, termination: Termination | None = None,
+           **overrides) -> PolishResult:
     """Improve a flyable, threat-clear ``plan`` by a derivative-free evaluator search.
 
     problem : the scenario (its grid), the objective and the CRN seed; its
@@ -289,6 +290,9 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         mean); None draws ``settings.n_targets`` fresh targets with ``rng``.
     rng : seed or Generator; the polish sample and the moves come from two
         independent streams spawned from it, so a run is reproducible.
+    termination : a running budget (:class:`trajopt_sat.planning.Termination`)
+        shared with the caller: its seconds and evaluations are checked
+        between rounds, and every scored candidate is counted in it.
 
     Returns a :class:`PolishResult`; its plan passes check_plan at 1e-6 and is
     threat-clear, and its score on the polish sample is never below the input's.
@@ -328,6 +332,8 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
     need_info = problem.objective.metric != "CDP"
 
     def score(pos: np.ndarray) -> np.ndarray:
+        if termination is not None:
+            termination.spend(pos.shape[0] * len(sets))
         tot = np.zeros(pos.shape[0])
         for ts in sets:
             tot += score_batch(pos, sc, ts, objective=problem.objective, seed=problem.seed,
@@ -366,6 +372,9 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
             break
         if s.max_seconds is not None and time.perf_counter() - t0 >= s.max_seconds:
             stop = Status.TIME_LIMIT
+            break
+        if termination is not None and termination.exhausted:
+            stop = termination.reason()
             break
         lam = min(s.batch_size, s.max_evaluations - evaluations)
         base = inc if best_inc is None else best_inc
@@ -442,7 +451,6 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 # planner
 
 
-@register
 class PolishPlanner(Planner):
     """Polish a warm start (given, or the plan of the ``warm`` planner) with :func:`polish`.
 
@@ -453,6 +461,8 @@ class PolishPlanner(Planner):
     """
 
     name = "polish"
+    takes_warm_start = True
+    anytime = True
 
     @dataclass(frozen=True)
     class Options(PolishSettings):
@@ -462,16 +472,16 @@ class PolishPlanner(Planner):
         if not isinstance(o.warm, str) or o.warm == self.name:
             raise ValueError(f"option warm must name another planner, got {o.warm!r}")
 
-    def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None
-             ) -> PlanResult:
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination, progress
+              ) -> PlanResult:
         t0 = time.perf_counter()
         gen = np.random.default_rng(rng)
         evals = 0
         if warm_start is None:
-            res = get_planner(self.options.warm).plan(problem, rng=gen)
+            res = get_planner(self.options.warm).plan(problem, rng=gen, termination=termination)
             warm_start, evals = res.plan, res.stats.evaluations
         settings = PolishSettings(**{f.name: getattr(self.options, f.name) for f in fields(PolishSettings)})
-        pr = polish(problem, warm_start, settings, rng=gen)
+        pr = polish(problem, warm_start, settings, rng=gen, termination=termination)
         if progress is not None:
             for i, h in enumerate(pr.history):
                 progress(i, float(h))

@@ -102,9 +102,12 @@ from typing import Callable
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.vehicles import Path, Plan, steer_to_waypoints
+from trajopt_sat.vehicles import Path, Plan
 
-from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative, positive_int, register
+from trajopt_sat.planning import (Planner, PlanningProblem, PlanResult, Status, Termination, nonnegative,
+                                  positive_int)
+
+from .waypoints import repair_geometric, waypoint_steps
 
 RepairFn = Callable[[Scenario, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -115,16 +118,6 @@ CONSTRICTION_ACCEL = 1.49618
 
 # ---------------------------------------------------------------------------
 # small functions (the pieces of the loop)
-
-
-def waypoint_steps(n_steps: int, every: int) -> np.ndarray:
-    """(J,) steps at which the waypoints are due: ``min(every*(j+1), n_steps-1)``, no duplicates."""
-    every = positive_int("waypoint_every", every)
-    if n_steps < 2:
-        raise ValueError(f"the scenario grid needs at least 2 steps, got {n_steps}")
-    s = np.arange(every, n_steps - 1 + every, every)
-    s = np.minimum(s, n_steps - 1)
-    return np.unique(s).astype(np.int64)
 
 
 def waypoint_spacing(scenario: Scenario, every: int) -> np.ndarray:
@@ -155,26 +148,6 @@ def covered_radius(scenario: Scenario, every: int) -> float:
     ell = float(waypoint_spacing(scenario, every).max())
     r = typical_footprint(scenario)
     return math.hypot(r, 0.5 * ell)
-
-
-def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fly waypoints (B, U, J, 2) m with :func:`steer_to_waypoints`.
-
-    Returns positions (B, U, K, 2) m and headings (B, U, K) rad of flyable
-    paths from each vehicle's start state.
-    """
-    wps = np.asarray(waypoints, dtype=float)
-    B, U, J, _ = wps.shape
-    veh = scenario.vehicles
-    if U != len(veh):
-        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(veh)}")
-    start = np.tile(np.array([v.start for v in veh], dtype=float), (B, 1))
-    head = np.tile(np.array([v.heading for v in veh], dtype=float), B)
-    speed = np.tile(np.array([v.speed for v in veh], dtype=float), B)
-    rate = np.tile(np.array([v.max_turn_rate for v in veh], dtype=float), B)
-    H, P = steer_to_waypoints(start, head, wps.reshape(B * U, J, 2), wp_steps, scenario.n_steps,
-                              speed=speed, max_turn_rate=rate, dt=scenario.dt, bounds=scenario.bounds)
-    return P.reshape(B, U, scenario.n_steps, 2), H.reshape(B, U, scenario.n_steps)
 
 
 def nlp_repair() -> RepairFn:
@@ -576,12 +549,15 @@ class MPSOOptions(PSOOptions):
     attraction_decay: float = 0.9
 
 
-@register
 class PSOPlanner(Planner):
     """Particle swarm optimisation of the team's waypoints (eq. 5.1-5.4); ``guide=True`` adds eq. 5.5."""
 
     name = "pso"
     Options = PSOOptions
+    takes_warm_start = True
+    takes_initial_swarm = True
+    anytime = True
+    iteration_unit = "swarm iteration"
 
     def _validate(self, o: PSOOptions) -> None:
         positive_int("particles", o.particles)
@@ -619,14 +595,16 @@ class PSOPlanner(Planner):
         """The repair used by this planner (``repair_geometric`` or the NLP one)."""
         return repair_geometric if self.options.repair == "geometric" else nlp_repair()
 
-    def plan(self, problem: PlanningProblem, *, rng: np.random.Generator | int | None = None,
-             warm_start: Plan | None = None, progress: Callable[[int, float], None] | None = None,
-             initial: np.ndarray | None = None) -> PlanResult:
+    def _plan(self, problem: PlanningProblem, *, rng: np.random.Generator | int | None,
+              warm_start: Plan | None, initial: np.ndarray | None, termination: Termination,
+              progress: Callable[[int, float], None] | None) -> PlanResult:
         """Run the swarm; ``initial`` (P, U, J, 2) m replaces the random initial swarm.
 
         rng : Generator or seed of every random draw (same seed, same plan).
         warm_start : a plan on the problem's grid; its positions at the
             waypoint steps become particle 0.
+        termination : the budget; its iterations cap ``iterations``, its
+            seconds and evaluations are checked before every iteration.
         progress : called as ``progress(iteration, best_score)`` after the
             initial swarm (iteration 0) and after every iteration.
         """
@@ -665,7 +643,9 @@ class PSOPlanner(Planner):
 
         def score(pos: np.ndarray, s: int | None) -> np.ndarray:
             nonlocal evaluations
-            evaluations += pos.shape[0] * (S if s is None else 1)
+            n = pos.shape[0] * (S if s is None else 1)
+            evaluations += n
+            termination.spend(n)
             return problem.score_positions(pos, s)
 
         def repair_step(wps: np.ndarray, s: int | None) -> tuple[np.ndarray, np.ndarray]:
@@ -702,9 +682,13 @@ class PSOPlanner(Planner):
         vmax = o.max_velocity * spacing
         status = Status.SUCCESS
         done = 0
-        for it in range(1, o.iterations + 1):
+        for it in range(1, termination.iterations(o.iterations) + 1):
             if o.time_limit is not None and time.perf_counter() - t0 > o.time_limit:
                 status = Status.TIME_LIMIT
+                break
+            stop = termination.reason()
+            if stop is not None:
+                status = stop
                 break
             att = None
             fade = float(o.attraction_decay) ** (it - 1)  # the attraction's weight and cap at this iteration
@@ -760,12 +744,12 @@ class PSOPlanner(Planner):
                             particles=P, waypoints=J, guide=bool(o.guide))
 
 
-@register
 class MPSOPlanner(PSOPlanner):
     """The modified PSO (eq. 5.5): PSO plus the 1/d^2 attraction toward guide targets."""
 
     name = "mpso"
     Options = MPSOOptions
+    uses_guide_sets = True
 
 
 __all__ = [

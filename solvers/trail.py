@@ -43,7 +43,7 @@ from trajopt_sat.targets import ROAD
 from trajopt_sat.vehicles import Plan, follow_route
 from trajopt_sat.world import World
 
-from .base import Planner, PlanningProblem, PlanResult, Status, register
+from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,7 +217,6 @@ def trail_plan(scenario: Scenario, *, sweep_fraction: float = 0.8, jump_power: f
     return Plan(paths, tuple(v.name for v in scenario.vehicles))
 
 
-@register
 class TrailPlanner(Planner):
     """Follow the trail network (Figure 5.4), spreading the team over different trails.
 
@@ -229,6 +228,7 @@ class TrailPlanner(Planner):
     """
 
     name = "trail"
+    is_pattern = True
 
     @dataclass(frozen=True)
     class Options:
@@ -253,7 +253,7 @@ class TrailPlanner(Planner):
             if val is not None and not (math.isfinite(float(val)) and float(val) > 0):
                 raise ValueError(f"option {name} must be a positive length (m), got {val!r}")
 
-    def plan(self, problem: PlanningProblem, *, rng=None, warm_start=None, progress=None) -> PlanResult:
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start, initial, termination, progress) -> PlanResult:
         t0 = time.perf_counter()
         sc = problem.scenario
         for v in sc.vehicles:
@@ -266,6 +266,7 @@ class TrailPlanner(Planner):
         cands += [(*settings[i % len(settings)], gen) for i in range(o.restarts)]
         plans = [trail_plan(sc, sweep_fraction=f, jump_power=p, graph=g, rng=r) for f, p, r in cands]
         scores = problem.score_positions(np.stack([p.positions for p in plans]))
+        termination.spend(len(plans) * len(problem.score_sets))
         best = int(np.argmax(scores))
         hist = list(np.maximum.accumulate(scores))
         if progress is not None:

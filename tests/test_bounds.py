@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solvers.base import PlanningProblem, get_planner
+from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.bounds import cdp_upper_bound, effort_model, knapsack, water_filling
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from solvers.calibration import (calibrated_hazard, half_chord, half_point, pass_detection, pass_integral,
-                                 straight_pass_profile, surrogate_pass_detection)
+                                 surrogate_pass_detection)
+from solvers.surrogate_check import straight_pass_profile
 from solvers.nlp_model import default_footprint_order, target_columns
 from trajopt_sat.scenario import builtin_scenario
 

@@ -78,6 +78,10 @@ def test_planners_lists_ladders(capsys):
     assert main(["planners"]) == 0
     names = capsys.readouterr().out.split()
     assert "ladder" in names and "ladder-noprior" in names
+    assert main(["planners", "-v"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()}
+    assert "solvers.pso.MPSOPlanner" in lines["mpso"] and "takes_initial_swarm" in lines["mpso"]
+    assert "is_pattern" in lines["ladder"] and "anytime" not in lines["ladder"]
 
 
 def test_run_no_planner_quick(tmp_path, capsys):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from solvers.base import PlanningProblem, Status, UnknownOptionError, get_planner
+from trajopt_sat.planning import PlanningProblem, Status, UnknownOptionError, get_planner
 from solvers.nlp import (RefineSettings, _model, random_flyable_positions, check_start_feasible, guide_targets, objective_kind, refine,
                          repair_plan, repair_positions)
 from solvers.nlp_model import TeamNLP, canonical_status, sinc_half, starts_of, target_columns
@@ -288,7 +288,7 @@ def test_sqpmethod_backend_selectable(park):
 
 def test_mpso_nlp_never_below_its_best_pattern():
     """mpso-nlp refines the best of the swarm and the pattern plans: never below the best pattern."""
-    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.planning import PlanningProblem, get_planner
     from trajopt_sat import units
     from trajopt_sat.evaluation import CDP_OBJECTIVE
     from trajopt_sat.scenario import builtin_scenario
@@ -308,7 +308,7 @@ def test_mpso_nlp_never_below_its_best_pattern():
 
 
 def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
-    from solvers.base import get_planner
+    from trajopt_sat.planning import get_planner
 
     sw = get_planner("mpso-nlp")._swarm().options
     assert (sw.attraction, sw.max_velocity, sw.clip_attraction, sw.repair, sw.nlp_elites) == ("uncovered", 2.0, True, "nlp", 16)

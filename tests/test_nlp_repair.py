@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solvers.base import UnknownOptionError
+from trajopt_sat.planning import UnknownOptionError
 from solvers.nlp import _clear_of_threats, repair_positions
 from solvers.nlp_repair import UavRepairNLP, compiler_available
 from solvers.pso import initial_swarm, repair_geometric, waypoint_steps

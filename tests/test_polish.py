@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from solvers.base import PlanningProblem, Status
+from trajopt_sat.planning import PlanningProblem, Status
 from solvers.nlp import _clear_of_threats
 from solvers.polish import PolishPlanner, PolishSettings, polish, polish_sample
 from trajopt_sat import units

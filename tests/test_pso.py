@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from solvers.base import PlanningProblem, UnknownOptionError, available_planners, get_planner
+from trajopt_sat.planning import PlanningProblem, UnknownOptionError, available_planners, get_planner
 from solvers.pso import (attraction_field, attraction_step, initial_swarm, repair_geometric, waypoint_steps)
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE
@@ -367,7 +367,7 @@ def test_path_stride_option_checked() -> None:
 def test_nlp_elites_repair_only_the_best_particles_by_the_nlp():
     """nlp_elites: the top particles (by the evaluator, after the geometric repair) get the NLP repair; every
     path stays flyable; bad values are refused."""
-    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.planning import PlanningProblem, get_planner
     from trajopt_sat.evaluation import CDP_OBJECTIVE
     from trajopt_sat.scenario import builtin_scenario
     from trajopt_sat.vehicles import check_plan

@@ -46,7 +46,7 @@ def test_rows_keys_and_columns(quick):
     for key in SEED_KEYS + ("mpso-threats-seedGm",):
         assert key in rows
     cfg = study.QUICK
-    from solvers.base import available_planners
+    from trajopt_sat.planning import available_planners
 
     nlp_keys = [f"{cfg.nlp_planner}-{s}" for s in ("alpha1", "decaying", "threats")]
     if cfg.nlp_planner in available_planners():

@@ -7,7 +7,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from solvers.base import PlanningProblem, get_planner
+from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.trail import trail_graph, trail_plan
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario

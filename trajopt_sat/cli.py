@@ -6,13 +6,14 @@ Commands::
     trajopt-sat evaluate PLAN_FILE [--scenario ch3] [--targets N] [--runs R] [--seed S]
     trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
                      [--seed S] [--option key=value ...]
-    trajopt-sat planners
+    trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
 
 Bad input (a bad file, an unknown planner or option, a value out of range)
 prints one line ``trajopt-sat: error: ...`` and exits with code 2.
-Planners are found by name through :mod:`solvers.base`'s registry, imported
-only when a command needs them.
+Planners are found by name through the registry of
+:mod:`trajopt_sat.planning` (the ``trajopt_sat.planners`` entry points),
+loaded only when a command needs them.
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def cmd_evaluate(args) -> int:
 
 def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int, options: dict,
                n_targets: int = 500, quiet: bool = False):
-    from solvers.base import PlanningProblem, get_planner
+    from .planning import PlanningProblem, get_planner
 
     from .evaluation import G1_OBJECTIVE
     from .vehicles import resample_plan
@@ -170,11 +171,31 @@ def cmd_plan(args) -> int:
 
 
 def cmd_planners(args) -> int:
-    from solvers.base import available_planners
+    from .planning import available_planners, planner_class
 
+    if not getattr(args, "verbose", False):
+        for n in available_planners():
+            print(n)
+        return 0
+    flags = ("uses_guide_sets", "takes_warm_start", "takes_initial_swarm", "anytime", "is_pattern")
     for n in available_planners():
-        print(n)
+        cls = planner_class(n)
+        ab = cls.abilities()
+        said = [k for k in flags if ab[k]]
+        unit = f"; Budget.iterations counts: {ab['iteration_unit']}s" if ab["iteration_unit"] else ""
+        print(f"{n:16s} {cls.__module__}.{cls.__qualname__}: {', '.join(said) or '-'}{unit}")
     return 0
+
+
+def _pattern_plan(name: str, scenario):
+    """The plan of a pattern planner (it needs no targets: the problem's one small score set only scores it)."""
+    from .planning import PlanningProblem, get_planner
+
+    planner = get_planner(name)
+    if not planner.is_pattern:
+        raise CliError(f"planner {name!r} is not a pattern planner")
+    problem = PlanningProblem.sample(scenario, n_targets=10, n_guide=0, n_score=1)
+    return planner.plan(problem).plan
 
 
 def cmd_run(args) -> int:
@@ -184,10 +205,8 @@ def cmd_run(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from solvers.base import available_planners
-    from solvers.patterns import ladder_plan
-
     from .evaluation import evaluate, metrics_table
+    from .planning import available_planners
     from .plotting import plot_world, save_figure
 
     out = Path(args.out)
@@ -200,8 +219,8 @@ def cmd_run(args) -> int:
         opts = {"iterations": 3, "particles": 32} if args.quick else {}
         res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts)
         plans.append((args.planner, plan))
-    plans.append(("ladder with prior", ladder_plan(sc, use_prior=True)))
-    plans.append(("ladder without prior", ladder_plan(sc, use_prior=False)))
+    plans.append(("ladder with prior", _pattern_plan("ladder", sc)))
+    plans.append(("ladder without prior", _pattern_plan("ladder-noprior", sc)))
     runs, n = (10, 1000) if args.quick else (100, 1000)
     t0 = time.perf_counter()
     # evaluation targets: a different seed stream from anything used in planning
@@ -318,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plan)
 
     ls = sub.add_parser("planners", help="list the planners")
+    ls.add_argument("-v", "--verbose", action="store_true", help="also each planner's class and declared abilities")
     ls.set_defaults(func=cmd_planners)
 
     m = sub.add_parser("mission", help="receding-horizon missions")
@@ -336,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "cmd", None) == "run" and args.planner is None and not args.no_planner:
-        from solvers.base import available_planners
+        from .planning import available_planners
 
         avail = available_planners()
         for pref in ("mpso-nlp", "mpso"):

@@ -217,3 +217,57 @@ def builtin_scenario(name: str, **kwargs) -> Scenario:
     except KeyError:
         raise ValueError(f"unknown scenario {name!r}; built-in scenarios: {sorted(BUILTIN)}") from None
     return make(**kwargs)
+
+
+# ---------------------------------------------------------------------------
+# named scenarios beyond the built-in ones (studies and mission files name their scenario)
+
+#: the entry-point group of scenario factories (``name = "module:factory"``)
+SCENARIO_ENTRY_POINT_GROUP = "trajopt_sat.scenarios"
+_SCENARIOS: dict = {}
+
+
+def register_scenario(name: str, factory) -> None:
+    """Add a named scenario at run time.
+
+    ``factory(samples_per_hour=..., duration_h=...)`` returns a :class:`Scenario`
+    (both keywords are passed by studies and mission files). A package adds
+    its scenarios the same way through the ``trajopt_sat.scenarios`` entry
+    points. A built-in name cannot be replaced.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"scenario name must be a non-empty string, got {name!r}")
+    if name in BUILTIN:
+        raise ValueError(f"scenario {name!r} is built in and cannot be replaced")
+    if not callable(factory):
+        raise TypeError(f"scenario factory for {name!r} must be callable, got {factory!r}")
+    _SCENARIOS[name] = factory
+
+
+def _scenario_entry_points() -> dict:
+    from importlib import metadata
+
+    eps = {}
+    for ep in metadata.entry_points(group=SCENARIO_ENTRY_POINT_GROUP):
+        eps.setdefault(ep.name, ep)
+    return eps
+
+
+def available_scenarios() -> list[str]:
+    """Every scenario name: the built-in ones, the registered ones and the entry points'."""
+    return sorted(set(BUILTIN) | set(_SCENARIOS) | set(_scenario_entry_points()))
+
+
+def get_scenario(name: str, **kwargs) -> Scenario:
+    """A scenario by name (built in, registered, or from an entry point), made with ``kwargs``."""
+    if name in BUILTIN:
+        return BUILTIN[name](**kwargs)
+    if name not in _SCENARIOS:
+        eps = _scenario_entry_points()
+        if name not in eps:
+            raise ValueError(f"unknown scenario {name!r}; available: {available_scenarios()}")
+        _SCENARIOS[name] = eps[name].load()
+    sc = _SCENARIOS[name](**kwargs)
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"scenario factory {name!r} returned {type(sc).__name__}, not a Scenario")
+    return sc

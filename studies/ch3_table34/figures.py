@@ -10,6 +10,7 @@ import numpy as np
 
 from trajopt_sat import units
 from trajopt_sat.plotting import plot_altitude, plot_density, plot_world, save_figure
+from trajopt_sat.scenario import builtin_scenario
 from trajopt_sat.vehicles import Plan
 
 
@@ -44,13 +45,11 @@ def sigma_figure(scenario, path: Path) -> Path:
 
 def write_figures(out: Path, plans: Mapping[str, Plan], sets: Mapping, cfg) -> list[Path]:
     """The map, altitude, prior and sigma_v figures and one map per path set (threats drawn on threat sets)."""
-    from .study import study_scenario
-
     _plt()  # the Agg back end unless MPLBACKEND says otherwise
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    sc = study_scenario("ch3", cfg.eval_rate, cfg.duration_h)
-    sct = study_scenario("ch3-threats", cfg.eval_rate, cfg.duration_h)
+    sc = builtin_scenario("ch3", samples_per_hour=float(cfg.eval_rate), duration_h=float(cfg.duration_h))
+    sct = builtin_scenario("ch3-threats", samples_per_hour=float(cfg.eval_rate), duration_h=float(cfg.duration_h))
     world = sc.world
     written = []
 

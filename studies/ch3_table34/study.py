@@ -16,7 +16,7 @@ Path sets (seed Section 3.6.7, Figures 3.11-3.15):
   planner ``"mpso-nlp"`` (when it is registered) for the same three settings.
 
 Protocol (the seed's): optimise at 120 samples/h on six 500-target sets
-(:meth:`solvers.base.PlanningProblem.sample` with three guide and three
+(:meth:`trajopt_sat.planning.PlanningProblem.sample` with three guide and three
 score sets), 256 particles; upsample the best plan to 360 samples/h with
 :func:`trajopt_sat.vehicles.resample_plan` (exact arcs); evaluate at 360
 samples/h with :func:`trajopt_sat.evaluation.evaluate` on 100 runs x 1,000
@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import inspect
 import json
 import math
 import sys
@@ -268,7 +267,7 @@ def plan_task(*, planner: str, options: dict, scenario: str, objective: str, thr
         plan = ladder_plan(sc, use_prior=(planner == "ladder"))
         return {"plan": plan.to_dict(), "status": "success", "planning_score": None, "history": [],
                 "iterations": 0, "evaluations": 0, "message": ""}
-    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.planning import PlanningProblem, get_planner
 
     if threat_weighting == "keepout":
         sc = weighted_threats(sc, threat_margin, threat_cost_opt)
@@ -278,7 +277,7 @@ def plan_task(*, planner: str, options: dict, scenario: str, objective: str, thr
                                      objective=_objective(objective), seed=problem_seed)
     pl = get_planner(planner, **options)
     extra = {}
-    if threat_weighting == "keepout" and "initial" in inspect.signature(pl.plan).parameters:
+    if threat_weighting == "keepout" and pl.takes_initial_swarm:
         extra["initial"] = screened_swarm(problem, pl.options, derive_seed(planner_seed, "initial-swarm"))
     res = pl.plan(problem, rng=planner_seed, **extra)
     return json_clean({
@@ -442,7 +441,7 @@ def must_show(rows: dict[str, dict], nlp: str) -> dict:
 
 def _planner_options(planner: str, cfg: StudyConfig) -> dict:
     """Options for ``planner``: ``cfg.nlp_options`` for the NLP planner, else the swarm size (if declared)."""
-    from solvers.base import get_planner
+    from trajopt_sat.planning import get_planner
 
     if planner == cfg.nlp_planner:
         return dict(cfg.nlp_options)
@@ -547,7 +546,7 @@ def format_table(rows: dict[str, dict]) -> str:
 def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, figures: bool = True,
               nlp: bool = True) -> dict:
     """Run (or resume) the study into ``out``; returns the results dict also written to ``out/results.json``."""
-    from solvers.base import available_planners
+    from trajopt_sat.planning import available_planners
 
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ detection probability (CDP).
 
 Per seed (``--seed S --seeds N`` runs seeds S .. S+N-1):
 
-* a :class:`solvers.base.PlanningProblem` on the 120 samples/h grid with the
+* a :class:`trajopt_sat.planning.PlanningProblem` on the 120 samples/h grid with the
   seed's scheme of guide and score sets (``n_sets`` of each,
   ``targets_per_set`` hikers, one of each drawn per iteration);
 * ONE initial swarm (:func:`solvers.pso.initial_swarm`) given to both
@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solvers.base import PlanningProblem, get_planner
+from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario

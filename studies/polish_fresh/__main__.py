@@ -22,7 +22,7 @@ import numpy as np
 
 
 def run(scenario: str, seeds, n_targets: int, max_evaluations: int, fresh: int) -> list[dict]:
-    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.planning import PlanningProblem, get_planner
     from solvers.polish import polish
     from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, evaluate
     from trajopt_sat.scenario import builtin_scenario

@@ -59,7 +59,7 @@ def _key(scenario: str, label: str, seed: int) -> str:
 def run_row(scenario: str, label: str, seed: int, *, max_iter: int = 100, n_fresh: int | None = None,
             quick: bool = False) -> dict:
     """One row: plan with configuration ``label`` and score it against the starting plan on fresh targets."""
-    from solvers.base import PlanningProblem, get_planner
+    from trajopt_sat.planning import PlanningProblem, get_planner
     from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, evaluate
     from trajopt_sat.scenario import builtin_scenario
     from trajopt_sat.vehicles import resample_plan

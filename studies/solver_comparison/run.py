@@ -35,20 +35,26 @@ from pathlib import Path
 
 import numpy as np
 
-from solvers.base import PlanningProblem, available_planners, get_planner
+from trajopt_sat.planning import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
-from trajopt_sat.scenario import Scenario, builtin_scenario
+from trajopt_sat.scenario import Scenario, get_scenario
 from trajopt_sat.vehicles import read_plan, resample_plan
 
 OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
+
+
+def objective_of(name: str) -> Objective:
+    """The objective a scenario's rows are planned and ranked by: CDP on the park, G1 elsewhere."""
+    return OBJECTIVES.get(name, G1_OBJECTIVE)
 
 
 @dataclass(frozen=True)
 class Config:
     """Study settings.
 
-    scenarios : built-in scenario names; seeds : planning seeds;
+    scenarios : scenario names (built in, or registered:
+        :func:`trajopt_sat.scenario.get_scenario`); seeds : planning seeds;
     n_targets : targets per guide/score set; n_eval : evaluation targets;
     budgets : planner -> list of (label, options); plan_rate, eval_rate :
     samples per hour; surrogate_paths : random paths for the rank check.
@@ -90,7 +96,7 @@ def _key(scenario: str, planner: str, budget: str, seed: int) -> str:
 
 def _problem(sc: Scenario, cfg: Config, seed: int) -> PlanningProblem:
     return PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=3, n_score=3,
-                                  objective=OBJECTIVES[sc.name], seed=seed)
+                                  objective=objective_of(sc.name), seed=seed)
 
 
 def _eval_targets(sc_eval: Scenario, cfg: Config, seed: int):
@@ -100,8 +106,8 @@ def _eval_targets(sc_eval: Scenario, cfg: Config, seed: int):
 def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Config, out: Path,
             cache: dict) -> dict:
     """Plan, save the plan, score it on the evaluation sample; return the row."""
-    sc = cache.setdefault(("sc", name), builtin_scenario(name).with_rate(cfg.plan_rate))
-    sc_eval = cache.setdefault(("sce", name), builtin_scenario(name).with_rate(cfg.eval_rate))
+    sc = cache.setdefault(("sc", name), get_scenario(name).with_rate(cfg.plan_rate))
+    sc_eval = cache.setdefault(("sce", name), get_scenario(name).with_rate(cfg.eval_rate))
     pr = cache.get(("pr", name, seed)) or cache.setdefault(("pr", name, seed), _problem(sc, cfg, seed))
     ev_t = cache.get(("ev", name, seed)) or cache.setdefault(("ev", name, seed), _eval_targets(sc_eval, cfg, seed))
     t0 = time.perf_counter()
@@ -112,7 +118,7 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     key = _key(name, planner, budget, seed)
     (out / "plans").mkdir(parents=True, exist_ok=True)
     res.plan.save(out / "plans" / f"{key}.json", sc.length_unit)
-    obj = OBJECTIVES[name]
+    obj = objective_of(name)
     ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
     bound = cache[("bound", name)]
     return {
@@ -155,7 +161,7 @@ def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
     for name, obj in cases:
         if name not in cfg.scenarios:
             continue
-        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        sc = get_scenario(name).with_rate(cfg.plan_rate)
         pr = PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=1, n_score=1, objective=obj, seed=99)
         kind = objective_kind(obj)
         ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
@@ -202,7 +208,7 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
     for name, obj in cases:
         if name not in cfg.scenarios:
             continue
-        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        sc = get_scenario(name).with_rate(cfg.plan_rate)
         pr = PlanningProblem.sample(sc, n_targets=cfg.n_targets, objective=obj, seed=0)
         if name == "park":
             plan, plan_name = get_planner("trail").plan(pr, rng=0).plan, "trail"
@@ -272,7 +278,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
             ax.scatter([max(r["wall_time"], 1e-3) for r in pr], [r["score"] for r in pr], label=p, s=18)
         ax.set_xscale("log")
         ax.set_xlabel("wall time, s")
-        ax.set_ylabel("CDP" if OBJECTIVES[name].metric == "CDP" else "G (evaluation sample)")
+        ax.set_ylabel("CDP" if objective_of(name).metric == "CDP" else "G (evaluation sample)")
         ax.set_title(f"{name}: evaluator score vs planning time")
         ax.legend(fontsize=8)
         save_figure(fig, out / f"score_vs_time_{name}.png", dpi=110)
@@ -285,7 +291,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         cols = min(3, n)
         fig, axes = plt.subplots(int(math.ceil(n / cols)), cols, figsize=(4.2 * cols, 4.2 * math.ceil(n / cols)),
                                  squeeze=False)
-        sc = builtin_scenario(name)
+        sc = get_scenario(name)
         for ax, (p, r) in zip(axes.ravel(), sorted(best.items())):
             plan = read_plan(out / r["plan_file"])
             plot_world(sc.world, ax, paths=[pp.positions for pp in plan.paths],
@@ -310,7 +316,7 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
     cache: dict = {}
     bounds = {}
     for name in cfg.scenarios:
-        sc = builtin_scenario(name).with_rate(cfg.plan_rate)
+        sc = get_scenario(name).with_rate(cfg.plan_rate)
         entry = {}
         for det in ("definite", "exponential"):
             for method, solver in (("closed_form", "CLARABEL"), ("cvxpy", "CLARABEL"), ("cvxpy", "SCS")):

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from solvers.base import PlanningProblem
+from trajopt_sat.planning import PlanningProblem
 from solvers.nlp import guide_targets, repair_positions
 from solvers.nlp_model import TeamNLP, starts_of, target_columns
 from solvers.patterns import ladder_plan

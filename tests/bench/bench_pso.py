@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solvers.base import PlanningProblem, get_planner
+from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario

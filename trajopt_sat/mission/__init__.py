@@ -43,7 +43,7 @@ and turn rates in degrees (and degrees/s), positions and radii in
     ``importance``: ``constant`` (α = 1) or ``decaying`` (α = η^d);
     ``eta`` (default 0.01^0.1); ``time_factor`` λ (a constant, default 1).
 ``[planner]`` (required)
-    ``name`` (one of :func:`solvers.base.available_planners`), ``options``
+    ``name`` (one of :func:`trajopt_sat.planning.available_planners`), ``options``
     (a table of planner options, checked by constructing the planner),
     ``samples_per_hour`` of the planning grid (default: the mission grid; the
     planning step must be a whole number of ``dt``), ``targets`` per planning
@@ -79,8 +79,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .loop import EVENT_TYPES, MissionResult, PlanningSettings, ProgressFn
+from .loop import run_mission as _run_scenario
+from .policies import POLICIES, FixedHorizon, GreedyHorizon, HorizonPolicy, NoHorizon, PoissonHorizon
+from .setup import run_spec
 from .spec import MissionFileError, MissionSpec, parse_mission, read_mission
-from .loop import MissionResult, run_mission
+
+
+def run_mission(scenario, planner=None, policy=None, *, progress: ProgressFn | None = None, **kwargs) -> MissionResult:
+    """Run a mission: from Python (``run_mission(scenario, planner, policy, targets=..., ...)``,
+    :func:`trajopt_sat.mission.loop.run_mission`) or from a mission file (``run_mission(load_mission(FILE))``)."""
+    if isinstance(scenario, MissionSpec):
+        if planner is not None or policy is not None or kwargs:
+            raise TypeError("run_mission(spec) takes everything from the spec; give a Scenario to set arguments")
+        return run_spec(scenario, progress=progress)
+    return _run_scenario(scenario, planner, policy, progress=progress, **kwargs)
 
 
 def load_mission(path: str | Path, *, seed: int | None = None) -> MissionSpec:
@@ -120,5 +133,6 @@ def check_spec(spec: MissionSpec) -> None:
         raise MissionFileError(spec.path, line, fieldname, msg) from None
 
 
-__all__ = ["MissionFileError", "MissionSpec", "MissionResult", "load_mission", "parse_mission", "read_mission",
-           "run_mission", "check_spec"]
+__all__ = ["MissionFileError", "MissionSpec", "MissionResult", "PlanningSettings", "EVENT_TYPES", "HorizonPolicy",
+           "PoissonHorizon", "FixedHorizon", "GreedyHorizon", "NoHorizon", "POLICIES", "load_mission",
+           "parse_mission", "read_mission", "run_mission", "run_spec", "check_spec"]

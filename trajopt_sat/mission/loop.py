@@ -60,25 +60,65 @@ from typing import Callable
 import numpy as np
 
 from .. import units
-from ..evaluation import Evaluation, evaluate
+from ..evaluation import Evaluation, Objective, evaluate
 from ..horizon import combined_rate
-from .belief import Belief, moving_targets
-from .spec import MissionSpec
-from .setup import mission_objective, mission_scenario
-from .truth import Tracks, Truth
+from ..planning import Planner, PlanningProblem, get_planner
 from ..scenario import Scenario, Threat
 from ..targets import TargetSet, sample_targets
 from ..vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
+from .belief import Belief, moving_targets
+from .policies import POLICIES, HorizonPolicy, clamp_window
+from .spec import MissionSpec
+from .truth import Tracks, Truth
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
+EVENT_TYPES = ("detection", "threat_appears", "uav_lost")
+
+
+@dataclass(frozen=True)
+class PlanningSettings:
+    """How each window is planned.
+
+    samples_per_hour : the planning grid (None: the mission grid); its step
+        must be a whole number of the mission's ``dt``.
+    targets : planning targets per set, drawn from the belief;
+    guide_sets, score_sets : independent sets of them (guide: the planner's
+        attraction/surrogates; score: the evaluator's ranking);
+    track_weight : how much a tracked target weighs against a belief sample
+        (module docstring).
+    """
+
+    samples_per_hour: float | None = None
+    targets: int = 300
+    guide_sets: int = 1
+    score_sets: int = 2
+    track_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("targets", "score_sets"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"planning {name} must be a positive integer, got {v!r}")
+        g = self.guide_sets
+        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or g < 0:
+            raise ValueError(f"planning guide_sets must be an integer >= 0, got {g!r}")
+        r = self.samples_per_hour
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or not (math.isfinite(r) and r > 0)):
+            raise ValueError(f"planning samples_per_hour must be a positive number or None, got {r!r}")
+        w = self.track_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ValueError(f"planning track_weight must be a number >= 0, got {w!r}")
 
 
 @dataclass
 class MissionResult:
-    """Everything a run produced (the log, the flown plan, metrics and what the figures need)."""
+    """Everything a run produced (the log, the flown plan, metrics and what the figures need).
 
-    spec: MissionSpec
+    ``spec`` is the mission file's :class:`MissionSpec` (None for a mission run from Python).
+    """
+
+    spec: MissionSpec | None
     scenario: Scenario
     flown: Plan
     log: list[dict]
@@ -89,6 +129,7 @@ class MissionResult:
     segments: list[tuple[int, tuple[int, ...], np.ndarray]] = field(default_factory=list)
     evaluation: Evaluation | None = None
     wall_time: float = 0.0
+    name: str = ""
 
 
 def _concat(sets: list[TargetSet]) -> TargetSet:
@@ -106,20 +147,21 @@ def _r(x: float) -> float:
 
 
 class _Run:
-    def __init__(self, spec: MissionSpec, progress: ProgressFn | None) -> None:
-        from solvers.base import get_planner
-
-        self.spec = spec
+    def __init__(self, scenario: Scenario, planner: Planner, policy: HorizonPolicy, *, objective: Objective,
+                 planning: PlanningSettings, target_count: int | None, target_mean: float | None,
+                 replan_on: tuple[str, ...], seed: int, name: str, progress: ProgressFn | None) -> None:
+        self.planner, self.policy, self.objective, self.planning = planner, policy, objective, planning
+        self.replan_on, self.seed, self.name = tuple(replan_on), int(seed), name
         self.progress = progress
-        self.sc = mission_scenario(spec)
-        self.objective = mission_objective(spec)
+        self.sc = scenario
+        self.dt, self.duration = float(scenario.dt), float(scenario.duration)
         self.K1 = self.sc.n_steps  # samples, K + 1
         self.times = self.sc.times
-        ss = np.random.SeedSequence(spec.seed)
+        ss = np.random.SeedSequence(self.seed)
         self._truth_ss, self._noise_ss = ss.spawn(2)
         truth_rng = np.random.default_rng(self._truth_ss)
-        fixed = spec.target_count is not None
-        n_true = int(spec.target_count) if fixed else int(truth_rng.poisson(spec.target_mean))
+        fixed = target_count is not None
+        n_true = int(target_count) if fixed else int(truth_rng.poisson(target_mean))
         targets = None
         if n_true > 0:
             targets = sample_targets(self.sc.world, n_true, self.times, truth_rng, prior=self.sc.prior,
@@ -127,11 +169,11 @@ class _Run:
         self.look_seed = int(truth_rng.integers(0, 2**31 - 1))
         self.truth = Truth(self.sc, targets, self.look_seed, np.random.default_rng(self._noise_ss))
         self.n_fixed = n_true if fixed else None
-        self.belief = Belief.from_prior(self.sc, n_true if fixed else spec.target_mean, poisson=not fixed)
-        self.tracks = Tracks(self.sc, self.K1, importance=spec.importance, eta=spec.eta,
-                             time_factor=spec.time_factor)
-        self.planner = get_planner(spec.planner, **spec.planner_options)
-        self.m = int(round(units.HOUR / spec.planning_rate / spec.dt))
+        self.belief = Belief.from_prior(self.sc, n_true if fixed else target_mean, poisson=not fixed)
+        self.tracks = Tracks(self.sc, self.K1, importance=objective.importance, eta=objective.eta,
+                             time_factor=objective.time_factor)
+        rate = planning.samples_per_hour if planning.samples_per_hour is not None else units.HOUR / self.dt
+        self.m = int(round(units.HOUR / rate / self.dt))
         U = len(self.sc.vehicles)
         self.alive = np.ones(U, dtype=bool)
         self.pos = np.zeros((U, self.K1, 2))
@@ -195,38 +237,20 @@ class _Run:
 
     # ------------------------------------------------------------------ planning
     def window(self, k: int, rate: float, dt_p: float) -> dict:
-        s = self.spec
-        remaining = (self.K1 - 1 - k) * s.dt
-        if s.policy == "poisson":
-            rule = s.rho / rate if rate > 0 else math.inf
-            lo = s.min_steps * dt_p
-        elif s.policy == "fixed":
-            rule, lo = float(s.tau), s.min_steps * dt_p
-        elif s.policy == "greedy":
-            rule, lo = s.greedy_steps * dt_p, dt_p
-        else:
-            rule, lo = remaining, dt_p
-        tau, clamped = rule, None
-        if tau < lo:
-            tau, clamped = lo, "min_steps"
-        if tau > remaining:
-            tau, clamped = remaining, "mission_end"
-        W = min(max(1, int(round(tau / dt_p))), int(math.ceil(remaining / dt_p - 1e-9)))
-        W = max(W, 2)  # a planning grid has at least 2 steps; any excess past the mission's end is not flown
-        return {"tau_rule": rule, "tau": tau, "clamped": clamped, "plan_steps": W}
+        return clamp_window(self.policy, rate, dt_p, (self.K1 - 1 - k) * self.dt)
 
     def planning_sets(self, times: np.ndarray, rng: np.random.Generator, n_sets: int) -> list[TargetSet]:
-        s = self.spec
+        s = self.planning
         sets = []
         pos, vel = self.tracks.state()
         copies = 0
         if self.tracks.count and s.track_weight > 0:
-            copies = int(np.clip(round(s.track_weight * s.planning_targets / max(self.belief.n_expected, 1.0)), 1, 50))
+            copies = int(np.clip(round(s.track_weight * s.targets / max(self.belief.n_expected, 1.0)), 1, 50))
         for i in range(n_sets):
             parts = []
-            b = self.belief.sample(s.planning_targets, times, rng, id_offset=i * ID_STRIDE)
+            b = self.belief.sample(s.targets, times, rng, id_offset=i * ID_STRIDE)
             if b is None:  # nothing left to find: fall back on the scenario's prior
-                b = sample_targets(self.sc.world, s.planning_targets, times, rng, prior=self.sc.prior,
+                b = sample_targets(self.sc.world, s.targets, times, rng, prior=self.sc.prior,
                                    motion=self.sc.motion, id_offset=i * ID_STRIDE)
             parts.append(b)
             if copies:
@@ -275,31 +299,30 @@ class _Run:
         return Plan(tuple(Path(tf, P[i], H[i]) for i in range(len(vehicles))), plan.names), True
 
     def replan(self, k: int, reason: str) -> None:
-        from solvers.base import PlanningProblem
-
-        s, sc = self.spec, self.sc
+        s, sc = self.planning, self.sc
         alive = tuple(int(u) for u in np.flatnonzero(self.alive))
         remaining = self.K1 - 1 - k
         m = self.m if remaining >= 2 * self.m else 1
-        dt_p = m * s.dt
+        dt_p = m * self.dt
         vehicles = tuple(
             Vehicle(sc.vehicles[u].name, sc.vehicles[u].speed, sc.vehicles[u].max_turn_rate, sc.vehicles[u].altitude,
                     tuple(self.pos[u, k]), float(self.head[u, k]))
             for u in alive
         )
         lam_det = self.belief.event_rate(vehicles)
-        rate = lam_det + s.extra_rate
+        extra = self.policy.extra_rate
+        rate = lam_det + extra
         if rate > 0:
-            rate = combined_rate(lam_det, s.extra_rate)
+            rate = combined_rate(lam_det, extra)
         win = self.window(k, rate, dt_p)
         W = win["plan_steps"]
         threats = tuple(Threat(th.position, th.radius, th.cost, 0.0) for i, th in enumerate(sc.threats) if self.known[i])
         wsc = sc.replace(name=f"{sc.name}@{k}", vehicles=vehicles, duration=W * dt_p, dt=dt_p, threats=threats)
-        rng = np.random.default_rng(np.random.SeedSequence(s.seed, spawn_key=(2, self.replans)))
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(2, self.replans)))
         sets = self.planning_sets(wsc.times, rng, s.guide_sets + s.score_sets)
         problem = PlanningProblem(wsc, tuple(sets[:s.guide_sets]), tuple(sets[s.guide_sets:]), self.objective,
-                                  seed=self.spec.seed * 1000 + self.replans + 1)
-        warm = self.warm_start(k, vehicles, alive, W, m, dt_p, sc.bounds)
+                                  seed=self.seed * 1000 + self.replans + 1)
+        warm = self.warm_start(k, vehicles, alive, W, m, dt_p, sc.bounds) if self.planner.takes_warm_start else None
         t0 = time.perf_counter()
         res = self.planner.plan(problem, rng=rng, warm_start=warm)
         self.plan_time += time.perf_counter() - t0
@@ -312,11 +335,12 @@ class _Run:
         self.segments.append((k, alive, seg))
         entry = {
             "t": _r(float(self.times[k])), "step": k, "type": "replan", "index": self.replans, "reason": reason,
-            "policy": s.policy, "lambda_hat": _r(rate), "lambda_detection": _r(lam_det),
-            "n_expected": _r(self.belief.n_expected), "rho": _r(s.rho) if s.policy == "poisson" else None,
+            "policy": self.policy.name, "lambda_hat": _r(rate), "lambda_detection": _r(lam_det),
+            "n_expected": _r(self.belief.n_expected),
+            **{k_: (None if v_ is None else _r(v_)) for k_, v_ in self.policy.log_fields().items()},
             "tau_rule": _r(win["tau_rule"]), "tau": _r(win["tau"]), "clamped": win["clamped"],
             "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
-            "planner": s.planner, "status": res.status.value, "score": _r(res.score),
+            "planner": self.planner.name, "status": res.status.value, "score": _r(res.score),
             "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
             "warm_start": warm is not None, "resteered": repaired,
         }
@@ -332,10 +356,9 @@ class _Run:
     def run(self) -> MissionResult:
         t_start = time.perf_counter()
         self.plan_time = 0.0
-        s = self.spec
-        self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": s.name, "seed": s.seed,
-                         "policy": s.policy, "planner": s.planner, "true_targets": self.truth.n,
-                         "duration": _r(s.duration), "dt": _r(s.dt)})
+        self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": self.name, "seed": self.seed,
+                         "policy": self.policy.name, "planner": self.planner.name, "true_targets": self.truth.n,
+                         "duration": _r(self.duration), "dt": _r(self.dt)})
         self.step(0)
         k, reason = 0, "start"
         while k < self.K1 - 1:
@@ -353,8 +376,8 @@ class _Run:
                         self.pos[u, j] = seg[i, j - k]
                         self.head[u, j] = heads[i, j - k]
                 events = self.step(j)
-                trig = [e["type"] for e in events if e["type"] in s.replan_on]
-                if trig and s.policy != "none" and j < self.K1 - 1:
+                trig = [e["type"] for e in events if e["type"] in self.replan_on]
+                if trig and self.policy.replans_on_events and j < self.K1 - 1:
                     stop, reason = j, trig[0]
                     break
             if stop is None:
@@ -366,7 +389,7 @@ class _Run:
         return self.finish(time.perf_counter() - t_start)
 
     def finish(self, wall: float) -> MissionResult:
-        sc, s = self.sc, self.spec
+        sc = self.sc
         flown = Plan(tuple(Path(self.times, self.pos[u], self.head[u]) for u in range(len(sc.vehicles))),
                      tuple(v.name for v in sc.vehicles))
         feas = check_plan(flown, sc.vehicles, sc.bounds)
@@ -378,8 +401,8 @@ class _Run:
         loss = float(sum(x["cost"] for x in self.lost))
         det = self.tracks.count
         metrics = {
-            "mission": s.name, "seed": s.seed, "policy": s.policy, "planner": s.planner,
-            "duration": s.duration, "true_targets": self.truth.n,
+            "mission": self.name, "seed": self.seed, "policy": self.policy.name, "planner": self.planner.name,
+            "duration": self.duration, "true_targets": self.truth.n,
             "G": self.tracks.g, "G_s": self.tracks.g - loss, "detections": det,
             "observations": self.tracks.observations,
             "obs_per_target": self.tracks.observations / det if det else 0.0,
@@ -396,14 +419,74 @@ class _Run:
                          "replans": self.replans})
         metrics["wall_time"] = wall
         metrics["planning_time"] = self.plan_time
-        metrics["real_time_factor"] = s.duration / wall if wall > 0 else math.inf
-        return MissionResult(s, sc, flown, self.log, metrics, self.tracks.phi, self.tracks, self.truth,
-                             self.segments, ev, wall)
+        metrics["real_time_factor"] = self.duration / wall if wall > 0 else math.inf
+        return MissionResult(None, sc, flown, self.log, metrics, self.tracks.phi, self.tracks, self.truth,
+                             self.segments, ev, wall, self.name)
 
 
-def run_mission(spec: MissionSpec, *, progress: ProgressFn | None = None) -> MissionResult:
-    """Simulate the mission end to end (module docstring); the same spec (and seed) gives the same log."""
-    return _Run(spec, progress).run()
+def run_mission(scenario: Scenario, planner: Planner | str | None = None,
+                policy: HorizonPolicy | str | None = None, *, targets: int | None = None,
+                target_mean: float | None = None, objective: Objective | None = None,
+                planning: PlanningSettings | None = None, replan_on=EVENT_TYPES, seed: int = 0,
+                name: str | None = None, progress: ProgressFn | None = None) -> MissionResult:
+    """Simulate a receding-horizon mission end to end (module docstring); the same inputs give the same log.
+
+    From Python: ``scenario`` is the whole mission (its grid ``dt`` and
+    ``duration`` are the mission's; its threats with ``appears_at > 0`` are
+    pop-ups), ``planner`` a :class:`~trajopt_sat.planning.Planner` or a
+    planner's name (default options), ``policy`` a
+    :class:`~trajopt_sat.mission.policies.HorizonPolicy` or a policy's name
+    (``poisson``, ``fixed``, ``greedy``, ``none``); the true targets are
+    exactly ``targets`` or a Poisson number of mean ``target_mean``, drawn
+    from the scenario's prior with ``seed``; ``objective`` is G (default:
+    constant importance); ``planning`` says how each window is planned;
+    ``replan_on`` the event types that end a window early.
+
+    A mission file's :class:`MissionSpec` runs through
+    :func:`trajopt_sat.mission.run_mission` (the same loop; the TOML tables
+    become these arguments, :func:`trajopt_sat.mission.setup.mission_arguments`).
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"run_mission needs a Scenario or a MissionSpec, got {type(scenario).__name__}")
+    if isinstance(planner, str):
+        planner = get_planner(planner)
+    if not isinstance(planner, Planner):
+        raise TypeError(f"planner must be a Planner or a planner's name, got {planner!r}")
+    if policy is None:
+        policy = "poisson"
+    if isinstance(policy, str):
+        if policy not in POLICIES:
+            raise ValueError(f"unknown horizon policy {policy!r}; known: {sorted(POLICIES)}")
+        policy = POLICIES[policy]()
+    if not isinstance(policy, HorizonPolicy):
+        raise TypeError(f"policy must be a HorizonPolicy or a policy's name, got {policy!r}")
+    if (targets is None) == (target_mean is None):
+        raise ValueError("give exactly one of targets (a fixed number) and target_mean (a Poisson mean)")
+    if targets is not None and (isinstance(targets, bool) or not isinstance(targets, (int, np.integer))
+                                or targets < 0):
+        raise ValueError(f"targets must be an integer >= 0, got {targets!r}")
+    if target_mean is not None and not (isinstance(target_mean, (int, float)) and not isinstance(target_mean, bool)
+                                        and math.isfinite(target_mean) and target_mean >= 0):
+        raise ValueError(f"target_mean must be a number >= 0, got {target_mean!r}")
+    objective = objective if objective is not None else Objective(importance="constant", metric="G")
+    if objective.metric != "G":
+        raise ValueError(f"a mission accumulates G: objective metric must be 'G', got {objective.metric!r}")
+    planning = planning if planning is not None else PlanningSettings()
+    if planning.samples_per_hour is not None:
+        m = units.HOUR / planning.samples_per_hour / scenario.dt
+        if abs(m - round(m)) > 1e-9 or round(m) < 1:
+            raise ValueError(f"planning samples_per_hour {planning.samples_per_hour:g}: the planning step "
+                             f"({units.HOUR / planning.samples_per_hour:g} s) must be a whole number of the "
+                             f"mission's dt ({scenario.dt:g} s)")
+    bad = [e for e in replan_on if e not in EVENT_TYPES]
+    if bad:
+        raise ValueError(f"replan_on: unknown event type(s) {bad}; known: {list(EVENT_TYPES)}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    run = _Run(scenario, planner, policy, objective=objective, planning=planning, target_count=targets,
+               target_mean=target_mean, replan_on=tuple(replan_on), seed=int(seed),
+               name=name if name is not None else scenario.name, progress=progress)
+    return run.run()
 
 
-__all__ = ["MissionResult", "run_mission"]
+__all__ = ["MissionResult", "PlanningSettings", "EVENT_TYPES", "run_mission"]

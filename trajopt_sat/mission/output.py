@@ -53,7 +53,7 @@ def plot_map(result: MissionResult, path: Path) -> Path:
     f = length_factor(unit)
     fig, ax = plt.subplots(figsize=(7, 7))
     plot_world(sc.world, ax=ax, paths=[p.positions for p in result.flown.paths], unit=unit,
-               title=f"{result.spec.name}: flown (solid), planned (dashed), tracks (black)")
+               title=f"{result.name}: flown (solid), planned (dashed), tracks (black)")
     _threats(ax, result, f)
     for _, alive, seg in result.segments:
         for i, u in enumerate(alive):
@@ -82,7 +82,7 @@ def plot_phi(result: MissionResult, path: Path) -> Path:
             ax.axvline(e["t"] / 60.0, color="0.7", lw=0.5)
     ax.set_xlabel("time (min)")
     ax.set_ylabel("Σ tr(I)  (1/m² + s²/m²)")
-    ax.set_title(f"{result.spec.name}: Φ_k over time (grey: replans)")
+    ax.set_title(f"{result.name}: Φ_k over time (grey: replans)")
     ax.legend(fontsize=8)
     save_figure(fig, path, dpi=100, tight_bbox=True)
     return path

@@ -6,8 +6,10 @@ from dataclasses import replace
 
 from .. import units
 from ..evaluation import Objective
+from .loop import MissionResult, PlanningSettings, ProgressFn, run_mission as _run
+from .policies import FixedHorizon, GreedyHorizon, HorizonPolicy, NoHorizon, PoissonHorizon
 from .spec import MissionSpec
-from ..scenario import Scenario, Threat, builtin_scenario
+from ..scenario import Scenario, Threat, get_scenario
 from ..sensors import CameraSensor
 from ..vehicles import Vehicle
 from ..world import World
@@ -20,7 +22,7 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     simulation only count a threat from that time on. Raises ValueError
     (e.g. a vehicle starting outside the region).
     """
-    sc = builtin_scenario(spec.scenario, samples_per_hour=units.HOUR / spec.dt, duration_h=spec.duration / units.HOUR)
+    sc = get_scenario(spec.scenario, samples_per_hour=units.HOUR / spec.dt, duration_h=spec.duration / units.HOUR)
     sc = sc.replace(duration=spec.duration, dt=spec.dt)
     if spec.map_file:
         sc = sc.replace(world=World.load(spec.map_file))
@@ -66,3 +68,41 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
 def mission_objective(spec: MissionSpec) -> Objective:
     """G with the file's importance (constant/decaying α) and constant time factor λ."""
     return Objective(importance=spec.importance, eta=spec.eta, time_factor=spec.time_factor, metric="G")
+
+
+def mission_policy(spec: MissionSpec) -> HorizonPolicy:
+    """The file's ``[horizon]`` table as a policy object."""
+    if spec.policy == "poisson":
+        return PoissonHorizon(rho=spec.rho, min_steps=spec.min_steps, extra_rate=spec.extra_rate)
+    if spec.policy == "fixed":
+        return FixedHorizon(tau=spec.tau, min_steps=spec.min_steps, extra_rate=spec.extra_rate)
+    if spec.policy == "greedy":
+        return GreedyHorizon(steps=spec.greedy_steps, extra_rate=spec.extra_rate)
+    if spec.policy == "none":
+        return NoHorizon(extra_rate=spec.extra_rate)
+    raise ValueError(f"unknown horizon policy {spec.policy!r}")  # pragma: no cover - the reader checks it
+
+
+def run_spec(spec: MissionSpec, *, progress: ProgressFn | None = None) -> MissionResult:
+    """Run a mission file's mission: its tables as :func:`~trajopt_sat.mission.loop.run_mission`'s arguments."""
+    return replace(_run(**mission_arguments(spec), progress=progress), spec=spec)
+
+
+def mission_arguments(spec: MissionSpec) -> dict:
+    """The keyword arguments of :func:`trajopt_sat.mission.run_mission` that run the file's mission."""
+    from ..planning import get_planner
+
+    return {
+        "scenario": mission_scenario(spec),
+        "planner": get_planner(spec.planner, **spec.planner_options),
+        "policy": mission_policy(spec),
+        "targets": spec.target_count,
+        "target_mean": spec.target_mean,
+        "objective": mission_objective(spec),
+        "planning": PlanningSettings(samples_per_hour=spec.planning_rate, targets=spec.planning_targets,
+                                     guide_sets=spec.guide_sets, score_sets=spec.score_sets,
+                                     track_weight=spec.track_weight),
+        "replan_on": spec.replan_on,
+        "seed": spec.seed,
+        "name": spec.name,
+    }

@@ -295,12 +295,13 @@ def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tupl
 
 
 def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
-    from ..scenario import BUILTIN
+    from ..scenario import available_scenarios
 
     m = data["mission"]
     sc = data["scenario"]
-    if sc["name"] not in BUILTIN:
-        raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; built-in: {', '.join(sorted(BUILTIN))}")
+    names = available_scenarios()
+    if sc["name"] not in names:
+        raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; available: {', '.join(names)}")
     map_file = None
     if "map" in sc:
         mp = Path(sc["map"])
@@ -385,7 +386,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     tf = _positive(r, "objective", "time_factor", ob.get("time_factor", 1.0))
 
     pl = data["planner"]
-    from solvers.base import UnknownOptionError, available_planners, get_planner
+    from ..planning import UnknownOptionError, available_planners, get_planner
 
     names = available_planners()
     if pl["name"] not in names:
