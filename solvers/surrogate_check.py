@@ -50,7 +50,7 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
     from trajopt_sat.evaluation import CDP_OBJECTIVE, score_batch
     from trajopt_sat.targets import TargetSet
 
-    from .nlp_model import SCALE, TeamNLP, target_columns
+    from .nlp_model import TeamNLP, target_columns
 
     gen = np.random.default_rng(rng)
     v0 = scenario.vehicles[0]

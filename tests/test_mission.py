@@ -89,7 +89,7 @@ def test_windows_are_rho_over_lambda_hat(short_run):
     assert len(reps) >= 2
     for e in reps:
         assert e["tau_rule"] == pytest.approx(rho / e["lambda_hat"], rel=1e-9)
-        remaining = (res.scenario.n_steps - 1 - e["step"]) * spec.dt
+        remaining = (res.scenario.n_steps - 1 - e["step"]) * spec.mission.dt
         if e["clamped"] is None:
             assert e["tau"] == pytest.approx(e["tau_rule"], rel=1e-9)
             assert abs(e["plan_steps"] * e["plan_dt"] - e["tau"]) <= e["plan_dt"] / 2 + 1e-9
@@ -97,19 +97,19 @@ def test_windows_are_rho_over_lambda_hat(short_run):
             assert e["tau_rule"] > remaining and e["tau"] == pytest.approx(remaining)
         else:
             assert e["clamped"] == "min_steps"
-            assert e["tau_rule"] < e["tau"] == pytest.approx(spec.min_steps * e["plan_dt"])
+            assert e["tau_rule"] < e["tau"] == pytest.approx(spec.horizon.min_steps * e["plan_dt"])
     # the first λ̂: the prior after the looks of sample 0, N̂ thinned by them, Koopman's sweep of both UAVs
     first = reps[0]
     sc = mission_scenario(spec)
-    b = Belief.from_prior(sc, spec.target_mean, poisson=True)
+    b = Belief.from_prior(sc, spec.targets.mean, poisson=True)
     assert np.allclose(b.density(), sc.density())
     starts = np.array([v.start for v in sc.vehicles])
     kept = b.look(starts, np.array([v.altitude for v in sc.vehicles]), detected_so_far=0, n_fixed=None)
     dens = b.density()
-    assert first["n_expected"] == pytest.approx(spec.target_mean * kept, rel=1e-9)
+    assert first["n_expected"] == pytest.approx(spec.targets.mean * kept, rel=1e-9)
     alt = sc.world.altitude
     sweep = sum(2 * float(np.mean(sc.sensor.detection_range(v.altitude - alt))) * v.speed for v in sc.vehicles)
-    lam0 = detection_event_rate(dens, b.pd_cells(), sc.world.cell_size ** 2, sweep, spec.target_mean * kept,
+    lam0 = detection_event_rate(dens, b.pd_cells(), sc.world.cell_size ** 2, sweep, spec.targets.mean * kept,
                                 mode="random")
     assert first["lambda_hat"] == pytest.approx(lam0, rel=1e-9)
 
@@ -212,4 +212,4 @@ def test_good_file_checks(tmp_path, capsys):
 def test_example_missions_are_valid(name):
     root = Path(__file__).resolve().parents[1] / "studies" / "horizon_policies" / "missions"
     spec = mission.load_mission(root / name)
-    assert spec.policy == "poisson" and math.isclose(spec.rho, optimal_horizon_factor())
+    assert spec.horizon.policy == "poisson" and math.isclose(spec.horizon.rho, optimal_horizon_factor())

@@ -261,10 +261,11 @@ def _mission_check(file: str) -> int:
         spec = load_mission(file)
     except MissionFileError as exc:
         return _mission_error(exc)
-    n = f"{spec.target_count} targets" if spec.target_count is not None else f"Poisson(mean {spec.target_mean:g}) targets"
-    print(f"{file}: ok: mission {spec.name!r}, scenario {spec.scenario}, {spec.duration / 60:g} min at dt = "
-          f"{spec.dt:g} s, planner {spec.planner}, horizon {spec.policy}, {n}, {len(spec.threats)} threats "
-          f"({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {spec.seed}")
+    ms, tg = spec.mission, spec.targets
+    n = f"{tg.count} targets" if tg.count is not None else f"Poisson(mean {tg.mean:g}) targets"
+    print(f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
+          f"{ms.dt:g} s, planner {spec.planner.name}, horizon {spec.horizon.policy}, {n}, {len(spec.threats)} "
+          f"threats ({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {ms.seed}")
     return 0
 
 
@@ -285,14 +286,15 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     paths = write_outputs(result, Path(out))
     m = result.metrics
     ev = m["evaluator"] or {}
-    print(f"mission {spec.name!r} ({spec.policy}, {spec.planner}, seed {spec.seed}): G = {m['G']:.6g}, "
+    print(f"mission {spec.mission.name!r} ({spec.horizon.policy}, {spec.planner.name}, seed {spec.mission.seed}): "
+          f"G = {m['G']:.6g}, "
           f"G_s = {m['G_s']:.6g}, {m['detections']} of {m['true_targets']} targets detected, "
           f"{m['observations']} observations, {m['uavs_lost']} UAVs lost, {m['replans']} replans")
     if ev:
         print(f"evaluator on the flown paths vs the true targets: G = {ev['G']:.6g}, G_s = {ev['G_s']:.6g}, "
               f"detections = {ev['detections']:.0f}")
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
-    print(f"simulated {spec.duration / 60:g} min in {m['wall_time']:.1f} s "
+    print(f"simulated {spec.mission.duration / 60:g} min in {m['wall_time']:.1f} s "
           f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
     return 0
 

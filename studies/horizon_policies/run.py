@@ -43,27 +43,27 @@ from trajopt_sat.mission import load_mission, run_mission
 HERE = Path(__file__).resolve().parent
 MISSIONS = ("ch3_popup", "park")
 DEFAULT_OUT = Path("out/horizon_policies")
-#: name -> MissionSpec changes
+#: name -> changes of the missions' [horizon] table
 POLICIES: dict[str, dict] = {
     "none": {"policy": "none"},
     "fixed-10min": {"policy": "fixed", "tau": 600.0},
     "fixed-30min": {"policy": "fixed", "tau": 1800.0},
     "fixed-60min": {"policy": "fixed", "tau": 3600.0},
-    "greedy": {"policy": "greedy", "greedy_steps": 2},
+    "greedy": {"policy": "greedy", "steps": 2},
     "poisson": {"policy": "poisson", "rho": 1.15},
 }
 METRICS = ("G", "G_s", "detections", "observations", "uavs_lost", "replans")
-QUICK = {"duration": 1200.0, "planner_options": {"particles": 8, "iterations": 2, "waypoint_every": 4},
-         "planning_targets": 80}
+QUICK = {"mission": {"duration": 1200.0},
+         "planner": {"options": {"particles": 8, "iterations": 2, "waypoint_every": 4}, "targets": 80}}
 
 
 def run_one(mission: str, policy: str, seed: int, quick: bool) -> dict:
     """One mission under one policy and seed; returns its metrics (no wall times)."""
     spec = load_mission(HERE / "missions" / f"{mission}.toml", seed=seed)
-    changes = dict(POLICIES[policy])
+    changes = {"horizon": dict(POLICIES[policy])}
     if quick:
         changes.update({k: v for k, v in QUICK.items()})
-        changes["threats"] = tuple(t for t in spec.threats if t.appears_at < QUICK["duration"])
+        changes["threats"] = tuple(t for t in spec.threats if t.appears_at < QUICK["mission"]["duration"])
     res = run_mission(spec.replace(**changes))
     m = res.metrics
     out = {k: m[k] for k in METRICS}

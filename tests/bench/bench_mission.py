@@ -33,4 +33,4 @@ def test_bench_two_hour_ch3_mission(benchmark) -> None:
     assert res.metrics["flyable"] and res.metrics["replans"] > 1
     mean = benchmark.stats.stats.mean
     print(f"\n2-hour mission: {res.metrics['replans']} replans, {mean:.1f} s per run, "
-          f"real-time factor {spec.duration / mean:.0f}x")
+          f"real-time factor {spec.mission.duration / mean:.0f}x")

@@ -68,12 +68,11 @@ from ..targets import TargetSet, sample_targets
 from ..vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
 from .belief import Belief, moving_targets
 from .policies import POLICIES, HorizonPolicy, clamp_window
-from .spec import MissionSpec
+from .spec import EVENT_TYPES, MissionSpec
 from .truth import Tracks, Truth
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
-EVENT_TYPES = ("detection", "threat_appears", "uav_lost")
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,10 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     simulation only count a threat from that time on. Raises ValueError
     (e.g. a vehicle starting outside the region).
     """
-    sc = get_scenario(spec.scenario, samples_per_hour=units.HOUR / spec.dt, duration_h=spec.duration / units.HOUR)
-    sc = sc.replace(duration=spec.duration, dt=spec.dt)
-    if spec.map_file:
-        sc = sc.replace(world=World.load(spec.map_file))
+    sc = get_scenario(spec.scenario.name, samples_per_hour=units.HOUR / spec.mission.dt, duration_h=spec.mission.duration / units.HOUR)
+    sc = sc.replace(duration=spec.mission.duration, dt=spec.mission.dt)
+    if spec.scenario.map_file:
+        sc = sc.replace(world=World.load(spec.scenario.map_file))
     vehicles = list(sc.vehicles)
     for v in spec.vehicles:
         if v.index < len(vehicles):
@@ -56,31 +56,31 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
                 s["half_angle"] = float(s["half_angle"]) * units.DEG
             sensor = replace(sensor, **{k: float(v) for k, v in s.items()})
         else:
-            f = units.length_factor(spec.length_unit)
+            f = units.length_factor(spec.mission.length_unit)
             ren = {"radius": ("radius", f), "pd": ("pd_value", 1.0), "sigma": ("sigma_value", 1.0),
                    "period": ("period", 1.0)}
             sensor = replace(sensor, **{ren[k][0]: float(v) * ren[k][1] for k, v in s.items()})
-    threats = list(sc.threats) if spec.keep_scenario_threats else []
+    threats = list(sc.threats) if spec.scenario.keep_threats else []
     threats += [Threat(t.position, t.radius, t.cost, t.appears_at) for t in spec.threats]
-    return sc.replace(name=spec.name, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats))
+    return sc.replace(name=spec.mission.name, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats))
 
 
 def mission_objective(spec: MissionSpec) -> Objective:
     """G with the file's importance (constant/decaying α) and constant time factor λ."""
-    return Objective(importance=spec.importance, eta=spec.eta, time_factor=spec.time_factor, metric="G")
+    return Objective(importance=spec.objective.importance, eta=spec.objective.eta, time_factor=spec.objective.time_factor, metric="G")
 
 
 def mission_policy(spec: MissionSpec) -> HorizonPolicy:
     """The file's ``[horizon]`` table as a policy object."""
-    if spec.policy == "poisson":
-        return PoissonHorizon(rho=spec.rho, min_steps=spec.min_steps, extra_rate=spec.extra_rate)
-    if spec.policy == "fixed":
-        return FixedHorizon(tau=spec.tau, min_steps=spec.min_steps, extra_rate=spec.extra_rate)
-    if spec.policy == "greedy":
-        return GreedyHorizon(steps=spec.greedy_steps, extra_rate=spec.extra_rate)
-    if spec.policy == "none":
-        return NoHorizon(extra_rate=spec.extra_rate)
-    raise ValueError(f"unknown horizon policy {spec.policy!r}")  # pragma: no cover - the reader checks it
+    if spec.horizon.policy == "poisson":
+        return PoissonHorizon(rho=spec.horizon.rho, min_steps=spec.horizon.min_steps, extra_rate=spec.horizon.extra_rate)
+    if spec.horizon.policy == "fixed":
+        return FixedHorizon(tau=spec.horizon.tau, min_steps=spec.horizon.min_steps, extra_rate=spec.horizon.extra_rate)
+    if spec.horizon.policy == "greedy":
+        return GreedyHorizon(steps=spec.horizon.steps, extra_rate=spec.horizon.extra_rate)
+    if spec.horizon.policy == "none":
+        return NoHorizon(extra_rate=spec.horizon.extra_rate)
+    raise ValueError(f"unknown horizon policy {spec.horizon.policy!r}")  # pragma: no cover - the reader checks it
 
 
 def run_spec(spec: MissionSpec, *, progress: ProgressFn | None = None) -> MissionResult:
@@ -94,15 +94,15 @@ def mission_arguments(spec: MissionSpec) -> dict:
 
     return {
         "scenario": mission_scenario(spec),
-        "planner": get_planner(spec.planner, **spec.planner_options),
+        "planner": get_planner(spec.planner.name, **spec.planner.options),
         "policy": mission_policy(spec),
-        "targets": spec.target_count,
-        "target_mean": spec.target_mean,
+        "targets": spec.targets.count,
+        "target_mean": spec.targets.mean,
         "objective": mission_objective(spec),
-        "planning": PlanningSettings(samples_per_hour=spec.planning_rate, targets=spec.planning_targets,
-                                     guide_sets=spec.guide_sets, score_sets=spec.score_sets,
-                                     track_weight=spec.track_weight),
-        "replan_on": spec.replan_on,
-        "seed": spec.seed,
-        "name": spec.name,
+        "planning": PlanningSettings(samples_per_hour=spec.planner.samples_per_hour, targets=spec.planner.targets,
+                                     guide_sets=spec.planner.guide_sets, score_sets=spec.planner.score_sets,
+                                     track_weight=spec.planner.track_weight),
+        "replan_on": spec.events.replan_on,
+        "seed": spec.mission.seed,
+        "name": spec.mission.name,
     }

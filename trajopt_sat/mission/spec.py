@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import units
+from .policies import POLICIES
 
 # --------------------------------------------------------------------------- errors
 
@@ -88,7 +89,6 @@ class _Lines:
 
 # --------------------------------------------------------------------------- the spec
 
-POLICIES = ("poisson", "fixed", "greedy", "none")
 EVENT_TYPES = ("detection", "threat_appears", "uav_lost")
 
 
@@ -114,51 +114,139 @@ class ThreatSpec:
 
 
 @dataclass(frozen=True)
-class MissionSpec:
-    """A validated mission (immutable, SI units). See :mod:`trajopt_sat.mission` for the file format."""
+class MissionTable:
+    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit."""
 
-    path: str
     name: str
-    scenario: str
-    map_file: str | None
-    duration: float
-    dt: float
+    duration: float  # s
+    dt: float  # s
     seed: int
     length_unit: str
+
+
+@dataclass(frozen=True)
+class ScenarioTable:
+    """``[scenario]``: a named scenario, an optional map file replacing its map, whether its threats stay."""
+
+    name: str
+    map_file: str | None = None
+    keep_threats: bool = True
+
+
+@dataclass(frozen=True)
+class ObjectiveTable:
+    """``[objective]``: G's importance (``constant`` or ``decaying``), η and the time factor λ."""
+
+    importance: str = "constant"
+    eta: float = 0.01 ** 0.1
+    time_factor: float = 1.0
+
+
+@dataclass(frozen=True)
+class PlannerTable:
+    """``[planner]``: the planner's name and options and how each window is planned."""
+
+    name: str
+    options: dict = field(default_factory=dict)
+    samples_per_hour: float = 360.0  # of the planning grid
+    targets: int = 300
+    guide_sets: int = 1
+    score_sets: int = 2
+    track_weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class HorizonTable:
+    """``[horizon]``: the policy and its parameters (``rho`` poisson, ``tau`` fixed, ``steps`` greedy)."""
+
+    policy: str
+    rho: float = 1.1462
+    tau: float | None = None  # s
+    steps: int = 2
+    min_steps: int = 3
+    extra_rate: float = 0.0  # 1/s
+
+
+@dataclass(frozen=True)
+class EventsTable:
+    """``[events]``: the event types that end a window early."""
+
+    replan_on: tuple[str, ...] = EVENT_TYPES
+
+
+@dataclass(frozen=True)
+class TargetsTable:
+    """``[targets]``: exactly one of ``count`` (a fixed number) and ``mean`` (a Poisson mean)."""
+
+    count: int | None = None
+    mean: float | None = None
+
+
+#: the nested tables of a spec, by TOML table name
+TABLES = {"mission": MissionTable, "scenario": ScenarioTable, "objective": ObjectiveTable, "planner": PlannerTable,
+          "horizon": HorizonTable, "events": EventsTable, "targets": TargetsTable}
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """A validated mission file (immutable, SI units), one attribute per TOML table.
+
+    See :mod:`trajopt_sat.mission` for the file format. ``vehicles``,
+    ``threats`` are tuples of :class:`VehicleSpec` / :class:`ThreatSpec`;
+    ``sensor`` the ``[sensor]`` overrides as given (converted by
+    :func:`trajopt_sat.mission.setup.mission_scenario`).
+    """
+
+    path: str
+    mission: MissionTable
+    scenario: ScenarioTable
     vehicles: tuple[VehicleSpec, ...]
     sensor: dict
-    keep_scenario_threats: bool
     threats: tuple[ThreatSpec, ...]
-    importance: str
-    eta: float
-    time_factor: float
-    planner: str
-    planner_options: dict
-    planning_rate: float  # samples per hour of the planning grid
-    planning_targets: int
-    guide_sets: int
-    score_sets: int
-    track_weight: float
-    policy: str
-    rho: float
-    tau: float | None
-    greedy_steps: int
-    min_steps: int
-    extra_rate: float
-    replan_on: tuple[str, ...]
-    target_count: int | None
-    target_mean: float | None
+    objective: ObjectiveTable
+    planner: PlannerTable
+    horizon: HorizonTable
+    events: EventsTable
+    targets: TargetsTable
     sources: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def with_seed(self, seed: int) -> "MissionSpec":
-        from dataclasses import replace
+    @property
+    def name(self) -> str:
+        return self.mission.name
 
-        return replace(self, seed=int(seed))
+    @property
+    def seed(self) -> int:
+        return self.mission.seed
+
+    def with_seed(self, seed: int) -> "MissionSpec":
+        return self.replace(mission={"seed": int(seed)})
 
     def replace(self, **changes) -> "MissionSpec":
-        from dataclasses import replace
+        """A copy with some tables changed: ``spec.replace(horizon={"policy": "fixed", "tau": 600.0})``.
 
-        return replace(self, **changes)
+        Each keyword is a table name with a dict of its fields to change
+        (or a whole table object); ``vehicles`` and ``threats`` take tuples.
+        An unknown table or field raises ValueError naming it.
+        """
+        from dataclasses import fields as _fields
+        from dataclasses import replace as _replace
+
+        new = {}
+        for key, value in changes.items():
+            if key in ("vehicles", "threats", "sensor"):
+                new[key] = tuple(value) if key != "sensor" else dict(value)
+                continue
+            if key not in TABLES:
+                raise ValueError(f"unknown mission table {key!r}; tables: {sorted(TABLES) + ['sensor', 'threats', 'vehicles']}")
+            if isinstance(value, TABLES[key]):
+                new[key] = value
+                continue
+            known = {f.name for f in _fields(TABLES[key])}
+            bad = sorted(set(value) - known)
+            if bad:
+                raise ValueError(f"unknown field(s) {bad} of table [{key}]; fields: {sorted(known)}")
+            new[key] = _replace(getattr(self, key), **value)
+        return _replace(self, **new)
 
 
 # --------------------------------------------------------------------------- the schema
@@ -457,16 +545,21 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
         mean = _positive(r, "targets", "mean", tg["mean"])
 
     return MissionSpec(
-        path=source, name=m.get("name", Path(source).stem), scenario=sc["name"], map_file=map_file,
-        duration=duration, dt=dt, seed=seed, length_unit=lu, vehicles=tuple(vehicles), sensor=sensor,
-        keep_scenario_threats=bool(sc.get("keep_threats", True)), threats=tuple(threats),
-        importance=importance, eta=eta, time_factor=tf, planner=pl["name"], planner_options=options,
-        planning_rate=rate, planning_targets=ints["targets"], guide_sets=ints["guide_sets"],
-        score_sets=ints["score_sets"], track_weight=track_weight, policy=policy, rho=rho, tau=tau,
-        greedy_steps=greedy_steps, min_steps=min_steps, extra_rate=extra, replan_on=replan_on,
-        target_count=count, target_mean=mean,
+        path=source,
+        mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
+                             length_unit=lu),
+        scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True))),
+        vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats),
+        objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
+        planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
+                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight),
+        horizon=HorizonTable(policy=policy, rho=rho, tau=tau, steps=greedy_steps, min_steps=min_steps,
+                             extra_rate=extra),
+        events=EventsTable(replan_on=replan_on),
+        targets=TargetsTable(count=count, mean=mean),
     )
 
 
-__all__ = ["MissionFileError", "MissionSpec", "VehicleSpec", "ThreatSpec", "read_mission", "parse_mission",
-           "POLICIES", "EVENT_TYPES"]
+__all__ = ["MissionFileError", "MissionSpec", "MissionTable", "ScenarioTable", "ObjectiveTable", "PlannerTable",
+           "HorizonTable", "EventsTable", "TargetsTable", "TABLES", "VehicleSpec", "ThreatSpec", "read_mission",
+           "parse_mission", "POLICIES", "EVENT_TYPES"]
