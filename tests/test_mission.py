@@ -213,3 +213,71 @@ def test_example_missions_are_valid(name):
     root = Path(__file__).resolve().parents[1] / "studies" / "horizon_policies" / "missions"
     spec = mission.load_mission(root / name)
     assert spec.horizon.policy == "poisson" and math.isclose(spec.horizon.rho, optimal_horizon_factor())
+
+
+# --------------------------------------------------------------------------- missions from Python
+
+def test_python_mission_equals_the_file_mission(tmp_path):
+    from dataclasses import dataclass
+
+    from trajopt_sat.mission import FixedHorizon, HorizonPolicy, PlanningSettings
+    from trajopt_sat.mission.setup import mission_scenario
+    from trajopt_sat.planning import get_planner
+
+    text = SHORT_CH3.replace("duration = 2400.0", "duration = 1200.0").replace(
+        'policy = "poisson"', 'policy = "fixed"\ntau = 600.0')
+    spec = mission.load_mission(_write(tmp_path, text))
+    from_file = mission.run_mission(spec)
+    sc = mission_scenario(spec)  # the file's scenario, built from its tables
+    planner = get_planner("mpso", particles=8, iterations=2, waypoint_every=3)
+    from_python = mission.run_mission(sc, planner, FixedHorizon(tau=600.0), target_mean=40.0, seed=3,
+                                      planning=PlanningSettings(samples_per_hour=120, targets=120), name="short")
+    assert from_python.log == from_file.log
+    assert np.array_equal(from_python.flown.positions, from_file.flown.positions)
+    assert from_file.spec is spec and from_python.spec is None and from_python.name == "short"
+
+    @dataclass(frozen=True)
+    class FourSteps(HorizonPolicy):
+        """A policy of one's own: always four planning steps."""
+
+        name = "four-steps"
+
+        def window(self, rate, dt_p, remaining):
+            return 4 * dt_p, dt_p
+
+    res = mission.run_mission(sc, planner, FourSteps(), targets=5, seed=1, replan_on=(),
+                              planning=PlanningSettings(samples_per_hour=120, targets=60))
+    reps = [e for e in res.log if e["type"] == "replan"]
+    assert reps and all(e["policy"] == "four-steps" for e in reps)
+    assert all(e["plan_steps"] == 4 or e["clamped"] == "mission_end" for e in reps)
+    assert [e["step"] for e in reps][:3] == [0, 12, 24]  # 4 planning steps of 3 mission steps each
+    assert check_plan(res.flown, res.scenario.vehicles, res.scenario.bounds).ok
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"targets": 3, "target_mean": 2.0}, "exactly one of targets"),
+    ({}, "exactly one of targets"),
+    ({"targets": 3, "policy": "sometimes"}, "unknown horizon policy 'sometimes'"),
+    ({"targets": 3, "replan_on": ("rain",)}, "unknown event type"),
+    ({"targets": -1}, "targets must be an integer >= 0"),
+    ({"targets": 3, "seed": -2}, "seed must be an integer >= 0"),
+])
+def test_python_mission_bad_arguments(kwargs, match):
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("ch3", samples_per_hour=360, duration_h=0.25)
+    kwargs = dict(kwargs)
+    policy = kwargs.pop("policy", "greedy")
+    with pytest.raises(ValueError, match=match):
+        mission.run_mission(sc, "ladder", policy, **kwargs)
+
+
+def test_python_mission_planning_grid_must_divide():
+    from trajopt_sat.mission import PlanningSettings
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("ch3", samples_per_hour=360, duration_h=0.25)
+    with pytest.raises(ValueError, match="whole number of the mission's dt"):
+        mission.run_mission(sc, "ladder", "greedy", targets=2, planning=PlanningSettings(samples_per_hour=250))
+    with pytest.raises(ValueError, match="planning targets must be a positive integer"):
+        PlanningSettings(targets=0)

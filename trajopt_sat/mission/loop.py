@@ -170,7 +170,7 @@ class _Run:
         self.n_fixed = n_true if fixed else None
         self.belief = Belief.from_prior(self.sc, n_true if fixed else target_mean, poisson=not fixed)
         self.tracks = Tracks(self.sc, self.K1, importance=objective.importance, eta=objective.eta,
-                             time_factor=objective.time_factor)
+                             time_factor=1.0 if objective.time_factor is None else float(objective.time_factor))
         rate = planning.samples_per_hour if planning.samples_per_hour is not None else units.HOUR / self.dt
         self.m = int(round(units.HOUR / rate / self.dt))
         U = len(self.sc.vehicles)
@@ -470,6 +470,9 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
     objective = objective if objective is not None else Objective(importance="constant", metric="G")
     if objective.metric != "G":
         raise ValueError(f"a mission accumulates G: objective metric must be 'G', got {objective.metric!r}")
+    if callable(objective.importance) or callable(objective.time_factor):
+        raise ValueError("a mission's objective needs importance 'constant' or 'decaying' and a constant "
+                         "time_factor (the tracks accumulate G as flown)")
     planning = planning if planning is not None else PlanningSettings()
     if planning.samples_per_hour is not None:
         m = units.HOUR / planning.samples_per_hour / scenario.dt
