@@ -13,11 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from trajopt_sat import executor as executor_mod
 from trajopt_sat.executor import (
     LocalExecutor,
     RunStore,
+    StaleResultsError,
     Task,
     TaskError,
+    code_fingerprint,
     derive_seed,
     make_executor,
     run_tasks,
@@ -246,3 +249,86 @@ def test_study_killed_and_resumed_gives_identical_results(tmp_path):
     _, err = ref.communicate(timeout=180)
     assert ref.returncode == 0, err.decode()[-2000:]
     assert (killed / "results.json").read_bytes() == (clean / "results.json").read_bytes()
+
+
+# code fingerprints and orphaned workers ----------------------------------------------------------
+
+
+def test_code_fingerprint_is_stable_and_covers_the_task_package():
+    a = code_fingerprint()
+    assert a == code_fingerprint() and len(a) == 16
+    assert code_fingerprint("studies") != a  # the study's own package is part of it
+
+
+def test_results_of_other_code_are_refused_then_recomputed(tmp_path, monkeypatch):
+    log = tmp_path / "log.txt"
+    store = RunStore(tmp_path / "out")
+    first = run_tasks(_tasks(4, log=str(log)), store, LocalExecutor(1))
+    assert len(log.read_text().split()) == 4
+    assert run_tasks(_tasks(4, log=str(log)), store, LocalExecutor(1)) == first  # same code: nothing redone
+    assert len(log.read_text().split()) == 4
+    monkeypatch.setattr(executor_mod, "code_fingerprint", lambda *p: "0123456789abcdef")
+    with pytest.raises(StaleResultsError, match=r"4 of the 4 results in .* were computed by other code"):
+        run_tasks(_tasks(4, log=str(log)), store, LocalExecutor(1))
+    assert len(log.read_text().split()) == 4  # refused before running anything
+    again = run_tasks(_tasks(4, log=str(log)), store, LocalExecutor(1), on_code_change="recompute")
+    assert again == first and len(log.read_text().split()) == 8
+    assert {store.record(k)["code"] for k in store.keys()} == {"0123456789abcdef"}
+    with pytest.raises(ValueError, match="on_code_change"):
+        run_tasks(_tasks(1), store, LocalExecutor(1), on_code_change="mix")
+
+
+_SLEEPER = """
+import os, time
+def sleep_task(*, seconds, pidfile):
+    with open(pidfile, "a") as fh:
+        fh.write(f"{os.getpid()}\\n")
+    time.sleep(seconds)
+    return {}
+"""
+
+_PARENT = """
+import sys
+from trajopt_sat.executor import LocalExecutor, Task
+from sleeper import sleep_task
+tasks = [Task(f"s{i}", sleep_task, {"seconds": 120, "pidfile": sys.argv[1]}) for i in range(2)]
+for _ in LocalExecutor(workers=2).run(tasks):
+    pass
+"""
+
+
+def _dead(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+    return any(line.startswith("State:") and ("Z" in line or "X" in line) for line in status.splitlines())
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_workers_exit_when_their_parent_is_killed(tmp_path):
+    (tmp_path / "sleeper.py").write_text(_SLEEPER)
+    pidfile = tmp_path / "pids.txt"
+    env = _env()
+    env["PYTHONPATH"] = str(tmp_path) + os.pathsep + env["PYTHONPATH"]
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, str(pidfile)], cwd=REPO, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not pidfile.exists() or len(pidfile.read_text().split()) < 2):
+            time.sleep(0.05)
+        pids = [int(x) for x in pidfile.read_text().split()]
+        assert len(pids) == 2 and not any(_dead(p) for p in pids)
+        parent.send_signal(signal.SIGKILL)  # the parent only, not its process group
+        parent.wait()
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and not all(_dead(p) for p in pids):
+            time.sleep(0.1)
+        assert all(_dead(p) for p in pids), "worker processes outlived their parent"
+    finally:
+        if parent.poll() is None:
+            os.killpg(parent.pid, signal.SIGKILL)
+        try:
+            os.killpg(parent.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

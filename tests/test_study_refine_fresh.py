@@ -19,7 +19,8 @@ def test_quick_study_and_resume(tmp_path) -> None:
         assert r["fresh_gain"] == pytest.approx(r["fresh"] - r["fresh_start"])
         assert r["paired_se"] >= 0.0
     assert "final<best" in (out / "table.txt").read_text()
-    files = sorted((out / "rows").glob("*.json"))
+    files = sorted((out / "runs").glob("*.json"))
+    assert len(files) == 2
     stamp = [f.stat().st_mtime_ns for f in files]
     assert main(["--quick", "--out", str(out)]) == 0  # nothing recomputed
     assert [f.stat().st_mtime_ns for f in files] == stamp

@@ -31,8 +31,8 @@ def test_quick_study(tmp_path):
     for f in ("table.txt", "score_vs_time_park.png", "paths_park.png", "surrogate.json"):
         assert (tmp_path / f).exists(), f
     # resumable: a rerun plans nothing and keeps the rows
-    mtimes = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "rows").glob("*.json")}
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")}
     logged: list[str] = []
     run(cfg, tmp_path, log=logged.append)
-    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "rows").glob("*.json")} == mtimes
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")} == mtimes
     assert not any("__s" in line.split(":")[0] for line in logged if ": score" in line)

@@ -37,8 +37,16 @@ temporary name in the same folder, flushed and fsynced, then renamed over
 the final name with :func:`os.replace` (atomic on POSIX), so a reader sees
 either no file or a complete one. ``digest`` is a hash of the task's function
 name and kwargs: a stored result counts as done only for the same task, so a
-folder reused with other settings recomputes what changed. Wall times are
-kept in the record, never in the result.
+folder reused with other settings recomputes what changed. ``code`` is the
+fingerprint of the code that computed it (:func:`code_fingerprint`: a hash
+of every source file of ``trajopt_sat``, ``solvers`` and the task function's
+own package): :func:`run_tasks` refuses to resume a folder whose results were
+computed by other code (:class:`StaleResultsError`, naming how many and the
+folder) unless told to recompute them, so a study never mixes rows of two
+versions. Wall times are kept in the record, never in the result.
+
+Worker processes watch their parent: when it dies (killed, or its terminal
+closed) they exit instead of computing on with nobody to store the result.
 """
 
 from __future__ import annotations
@@ -58,6 +66,39 @@ from urllib.parse import quote
 import numpy as np
 
 RECORD_FORMAT = "trajopt_sat.run/1"
+#: packages whose source is always part of the code fingerprint
+FINGERPRINT_PACKAGES = ("trajopt_sat", "solvers")
+_FINGERPRINTS: dict[tuple[str, ...], str] = {}
+
+
+def code_fingerprint(*packages: str) -> str:
+    """SHA-256 (hex, 16 characters) of the source files of ``FINGERPRINT_PACKAGES`` and ``packages``.
+
+    Every ``*.py`` file under each package's folder, by relative path and
+    content, in sorted order; computed once per process.
+    """
+    import importlib.util
+
+    names = tuple(sorted(set(FINGERPRINT_PACKAGES) | {p for p in packages if p}))
+    if names in _FINGERPRINTS:
+        return _FINGERPRINTS[names]
+    h = hashlib.sha256()
+    for name in names:
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            h.update(f"{name}:missing".encode())
+            continue
+        for root in sorted(spec.submodule_search_locations):
+            base = Path(root)
+            for f in sorted(base.rglob("*.py")):
+                h.update(f"{name}/{f.relative_to(base).as_posix()}\0".encode())
+                h.update(f.read_bytes())
+    _FINGERPRINTS[names] = h.hexdigest()[:16]
+    return _FINGERPRINTS[names]
+
+
+class StaleResultsError(RuntimeError):
+    """A results folder holds results computed by other code than the running one."""
 
 # ---------------------------------------------------------------------------
 # tasks and seeds
@@ -190,9 +231,10 @@ class RunStore:
             raise KeyError(f"no stored result for task {key!r} in {self.runs_dir}")
         return rec["result"]
 
-    def put(self, key: str, result: Any, *, digest: str = "", wall_time: float | None = None) -> Path:
+    def put(self, key: str, result: Any, *, digest: str = "", wall_time: float | None = None,
+            code: str | None = None) -> Path:
         """Write ``result`` for ``key`` atomically (temporary file, fsync, os.replace)."""
-        rec = {"format": RECORD_FORMAT, "key": key, "digest": digest, "result": result,
+        rec = {"format": RECORD_FORMAT, "key": key, "digest": digest, "code": code, "result": result,
                "wall_time": None if wall_time is None else float(wall_time)}
         text = json.dumps(rec, allow_nan=True)
         json.loads(text)  # refuse values that would not read back
@@ -304,7 +346,8 @@ class LocalExecutor(Executor):
             return
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)))
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), initializer=watch_parent,
+                                   initargs=(os.getpid(),))
         try:
             futures = {pool.submit(_execute, t.fn, t.kwargs): t for t in tasks}
             pending = set(futures)
@@ -393,35 +436,82 @@ def make_executor(scheduler: str | None = None, workers: int | None = None) -> E
 # running
 
 
+def watch_parent(parent_pid: int, interval: float = 1.0) -> None:
+    """In a worker process: exit when the process ``parent_pid`` is gone.
+
+    On Linux the kernel is asked to kill the worker with its parent
+    (``PR_SET_PDEATHSIG``); everywhere a daemon thread checks every
+    ``interval`` s that the parent is still the worker's parent.
+    """
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - no libc: the thread below still works
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the worker started
+        os._exit(3)
+
+    def _watch() -> None:
+        while True:
+            time.sleep(interval)
+            if os.getppid() != parent_pid:
+                os._exit(3)
+
+    threading.Thread(target=_watch, name="watch-parent", daemon=True).start()
+
+
 def run_tasks(
     tasks: Sequence[Task],
     store: RunStore,
     executor: Executor | None = None,
     *,
     progress: Callable[[int, int, str, float], None] | None = None,
+    on_code_change: str = "error",
 ) -> dict[str, Any]:
     """Run the tasks not yet in ``store`` and return every task's result (read from the store).
 
     Each result is written to the store as soon as its task completes.
     ``executor`` defaults to ``LocalExecutor()``. ``progress(done, total,
     key, wall_time)`` is called after each task completes here.
+    ``on_code_change``: what to do with stored results of these tasks that
+    other code computed (their ``code`` fingerprint differs from
+    :func:`code_fingerprint` of the running code): ``"error"`` (the
+    default) raises :class:`StaleResultsError` before running anything,
+    ``"recompute"`` computes them again and replaces them.
     Raises :class:`TaskError` when a task fails (results already finished
     stay in the store, so a rerun resumes after fixing the cause).
     """
+    if on_code_change not in ("error", "recompute"):
+        raise ValueError(f"on_code_change must be 'error' or 'recompute', got {on_code_change!r}")
     tasks = list(tasks)
     keys = [t.key for t in tasks]
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"task keys must be unique; repeated: {dup}")
     digests = {t.key: t.digest() for t in tasks}
-    todo = [t for t in tasks if not store.done(t.key, digests[t.key])]
+    codes = {t.key: code_fingerprint(t.fn.__module__.split(".")[0]) for t in tasks}
+    stale = [t.key for t in tasks if store.done(t.key, digests[t.key])
+             and store.record(t.key).get("code") != codes[t.key]]
+    if stale and on_code_change == "error":
+        raise StaleResultsError(
+            f"{len(stale)} of the {len(tasks)} results in {store.root} were computed by other code than the "
+            f"running one (code fingerprint {codes[stale[0]]}, stored {store.record(stale[0]).get('code')!r}; "
+            f"e.g. {stale[0]!r}): use a new folder, or recompute them (--recompute)")
+    todo = [t for t in tasks if not store.done(t.key, digests[t.key]) or t.key in stale]
     if todo:
         own = executor is None
         ex = LocalExecutor() if own else executor
         try:
             n_done = len(tasks) - len(todo)
             for task, result, wall in ex.run(todo):
-                store.put(task.key, result, digest=digests[task.key], wall_time=wall)
+                store.put(task.key, result, digest=digests[task.key], wall_time=wall, code=codes[task.key])
                 n_done += 1
                 if progress is not None:
                     progress(n_done, len(tasks), task.key, wall)
@@ -450,5 +540,6 @@ def json_clean(value: Any) -> Any:
 
 __all__ = [
     "Task", "TaskError", "RunStore", "Executor", "LocalExecutor", "DaskExecutor", "make_executor",
-    "run_tasks", "derive_seed", "task_rng", "json_clean", "RECORD_FORMAT",
+    "run_tasks", "derive_seed", "task_rng", "json_clean", "RECORD_FORMAT", "code_fingerprint", "StaleResultsError",
+    "watch_parent",
 ]

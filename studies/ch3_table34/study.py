@@ -59,7 +59,8 @@ from pathlib import Path
 import numpy as np
 
 from trajopt_sat.evaluation import G1_OBJECTIVE, G2_OBJECTIVE, evaluate, kill_steps
-from trajopt_sat.executor import Executor, RunStore, Task, derive_seed, json_clean, make_executor, run_tasks
+from trajopt_sat.executor import (Executor, RunStore, StaleResultsError, Task, derive_seed, json_clean, make_executor,
+                                  run_tasks)
 from trajopt_sat.scenario import Scenario, Threat, builtin_scenario
 from trajopt_sat.vehicles import Plan, check_plan, plan_from_dict, resample_plan
 
@@ -544,7 +545,7 @@ def format_table(rows: dict[str, dict]) -> str:
 
 
 def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, figures: bool = True,
-              nlp: bool = True) -> dict:
+              nlp: bool = True, on_code_change: str = "error") -> dict:
     """Run (or resume) the study into ``out``; returns the results dict also written to ``out/results.json``."""
     from trajopt_sat.planning import available_planners
 
@@ -565,7 +566,8 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, f
         print(f"note: {m['path_set']} skipped: {m['reason']}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    plan_results = run_tasks(build_plan_tasks(sets, cfg), store, executor, progress=_progress("plan"))
+    plan_results = run_tasks(build_plan_tasks(sets, cfg), store, executor, progress=_progress("plan"),
+                             on_code_change=on_code_change)
     t_plan = time.perf_counter() - t0
     plans: dict[str, tuple[PathSet, Plan]] = {}
     plan_info: dict[str, dict] = {}
@@ -578,7 +580,8 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, f
         plan.save(plan_dir / f"{ps.key}.json")
 
     t0 = time.perf_counter()
-    ev = run_tasks(build_eval_tasks(plans, cfg), store, executor, progress=_progress("eval"))
+    ev = run_tasks(build_eval_tasks(plans, cfg), store, executor, progress=_progress("eval"),
+                   on_code_change=on_code_change)
     t_eval = time.perf_counter() - t0
 
     threats_sc = study_scenario("ch3-threats", cfg.eval_rate, cfg.duration_h)
@@ -655,6 +658,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--restarts", type=int, default=None, help="override the optimiser runs per path set")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-nlp", action="store_true", help="skip the NLP-refined path sets")
+    p.add_argument("--recompute", action="store_true", help="recompute stored results that other code computed (default: refuse to mix them)")
     return p.parse_args(argv)
 
 
@@ -672,8 +676,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = config_from_args(args)
     t0 = time.perf_counter()
-    with make_executor(args.scheduler, args.workers) as ex:
-        results = run_study(cfg, args.out, ex, quick=args.quick, figures=not args.no_figures, nlp=not args.no_nlp)
+    try:
+        with make_executor(args.scheduler, args.workers) as ex:
+            results = run_study(cfg, args.out, ex, quick=args.quick, figures=not args.no_figures, nlp=not args.no_nlp,
+                                on_code_change="recompute" if args.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     rows = {r["key"]: r for r in results["rows"]}
     print(format_table(rows))
     for name, c in results["checks"].items():

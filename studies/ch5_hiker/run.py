@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -165,7 +166,7 @@ def hiker_task(cfg: dict, seed: int, variant: str, base_seed: int, out_dir: str)
 
 
 def run_study(cfg: HikerConfig, out: Path, seeds: Sequence[int], *, base_seed: int | None = None,
-              figures: bool = True, log=print, executor=None) -> dict:
+              figures: bool = True, log=print, executor=None, on_code_change: str = "error") -> dict:
     """Run (or resume) the study in ``out`` and write ``results.json``; returns the results.
 
     Every (seed, variant) run is one :class:`trajopt_sat.executor.Task`; its
@@ -189,7 +190,7 @@ def run_study(cfg: HikerConfig, out: Path, seeds: Sequence[int], *, base_seed: i
 
     ex = executor if executor is not None else LocalExecutor()
     try:
-        res = run_tasks(tasks, RunStore(out), ex, progress=progress)
+        res = run_tasks(tasks, RunStore(out), ex, progress=progress, on_code_change=on_code_change)
     finally:
         if executor is None:
             ex.close()
@@ -295,6 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="initial swarm: range of the heading-change std per waypoint, rad (default 0 0.2)")
     ap.add_argument("--max-velocity", type=float, default=None,
                     help="max_velocity option of both variants, waypoint spacings (default: each planner's own)")
+    ap.add_argument("--recompute", action="store_true", help="recompute stored results that other code computed (default: refuse to mix them)")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be at least 1")
@@ -313,8 +315,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(f"--max-velocity must be positive, got {a.max_velocity}")
         cfg = replace(cfg, max_velocity=a.max_velocity)
     seeds = list(range(a.seed, a.seed + a.seeds))
-    with make_executor(a.scheduler, a.workers) as ex:
-        res = run_study(cfg, Path(a.out), seeds, figures=not a.no_figures, executor=ex)
+    from trajopt_sat.executor import StaleResultsError
+
+    try:
+        with make_executor(a.scheduler, a.workers) as ex:
+            res = run_study(cfg, Path(a.out), seeds, figures=not a.no_figures, executor=ex,
+                            on_code_change="recompute" if a.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     k = cfg.short_iterations
     for v, lab in (("modified_pso", "modified PSO"), ("pso", "PSO"), ("handmade", "trail following"),
                    (f"modified_pso_after_{k}", f"modified PSO after {k} iterations")):

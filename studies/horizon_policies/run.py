@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from trajopt_sat.executor import LocalExecutor, RunStore, Task, json_clean, run_tasks
+from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, json_clean, run_tasks
 from trajopt_sat.mission import load_mission, run_mission
 
 HERE = Path(__file__).resolve().parent
@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help=f"output folder (default {DEFAULT_OUT}, or …_quick)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per policy (default 20; 2 with --quick)")
     ap.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
+    ap.add_argument("--recompute", action="store_true", help="recompute stored results that other code computed (default: refuse to mix them)")
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(str(DEFAULT_OUT) + ("_quick" if args.quick else ""))
     n_seeds = args.seeds if args.seeds is not None else (2 if args.quick else 20)
@@ -138,8 +139,13 @@ def main(argv: list[str] | None = None) -> int:
     def progress(done: int, total: int, key: str, wall: float) -> None:
         print(f"[{done}/{total}] {key} {wall:.1f} s", file=sys.stderr, flush=True)
 
-    with LocalExecutor(args.workers) as ex:
-        results = run_tasks(tasks, store, ex, progress=progress)
+    try:
+        with LocalExecutor(args.workers) as ex:
+            results = run_tasks(tasks, store, ex, progress=progress,
+                                on_code_change="recompute" if args.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     summary = summarise(results, seeds)
     doc = {"missions": list(MISSIONS), "policies": POLICIES, "seeds": seeds, "quick": bool(args.quick),
            "summary": summary, "runs": results}

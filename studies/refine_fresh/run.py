@@ -23,8 +23,9 @@ Configurations (``CONFIGS``):
 * ``mpso-nlp`` -- the planner with its defaults (its own guide sets: the
   seed's three 500-target sets).
 
-Outputs in ``--out DIR``: ``rows/<key>.json`` as each finishes (a rerun skips
-them), ``results.json``, ``table.txt`` (with ``final<best``: the refinement
+Outputs in ``--out DIR``: ``runs/<key>.json`` as each finishes
+(:class:`trajopt_sat.executor.RunStore`: a rerun skips them and refuses rows
+that other code computed unless ``--recompute``), ``results.json``, ``table.txt`` (with ``final<best``: the refinement
 rounds whose last iterate was not the best one the evaluator confirmed, of
 all rounds).
 """
@@ -33,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -140,30 +142,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="planning seeds 0..N-1")
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     ap.add_argument("--only", nargs="+", default=None, choices=sorted(CONFIGS), help="configurations to run")
+    ap.add_argument("--recompute", action="store_true",
+                    help="recompute stored rows that other code computed (default: refuse to mix them)")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {a.seeds}")
+    from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, run_tasks
+
     out = Path(a.out)
-    (out / "rows").mkdir(parents=True, exist_ok=True)
     scen = ("park",) if a.quick else tuple(a.scenarios)
     seeds = range(1 if a.quick else a.seeds)
     labels = a.only or (["refine-g500", "mpso-nlp"] if a.quick else list(CONFIGS))
-    for s in scen:
-        for label in labels:
-            if label == "refine-prior" and s != "park":
-                continue
-            for seed in seeds:
-                f = out / "rows" / f"{_key(s, label, seed)}.json"
-                if f.exists():
-                    continue
-                row = run_row(s, label, seed, quick=a.quick)
-                tmp = f.with_suffix(".tmp")
-                tmp.write_text(json.dumps(row))
-                tmp.replace(f)
-                g = f"{100 * row['fresh_gain']:+.2f} pts" if s == "park" else f"x{row['fresh_ratio']:.3f}"
-                print(f"{row['key']}: fresh {row['fresh_start']:.5g} -> {row['fresh']:.5g} ({g}) "
-                      f"{row['wall_time']:.1f} s", flush=True)
-    rows = [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
+    tasks = [Task(_key(s, label, seed), run_row, {"scenario": s, "label": label, "seed": seed, "quick": a.quick})
+             for s in scen for label in labels if not (label == "refine-prior" and s != "park") for seed in seeds]
+    store = RunStore(out)
+
+    def progress(done: int, total: int, key: str, wall: float) -> None:
+        row = store.get(key)
+        g = f"{100 * row['fresh_gain']:+.2f} pts" if row["scenario"] == "park" else f"x{row['fresh_ratio']:.3f}"
+        print(f"[{done}/{total}] {key}: fresh {row['fresh_start']:.5g} -> {row['fresh']:.5g} ({g}) "
+              f"{row['wall_time']:.1f} s", flush=True)
+
+    try:
+        results = run_tasks(tasks, store, LocalExecutor(1), progress=progress,
+                            on_code_change="recompute" if a.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = [results[k] for k in sorted(results)]
     (out / "results.json").write_text(json.dumps({"rows": rows}, indent=1))
     t = _table(rows)
     (out / "table.txt").write_text(t + "\n")

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import math
 import os
 import time
@@ -301,18 +302,19 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         save_figure(fig, out / f"paths_{name}.png", dpi=90)
 
 
-def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
+def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str = "error") -> list[dict]:
     """Run every missing row, then write results.json, bound.json, table and figures; return the rows.
 
     The rows are :class:`trajopt_sat.executor.Task` values run by ``executor``
     (default: local processes, one per CPU; a Dask cluster with
-    ``--scheduler``); each finished row is written to ``out/rows/`` at once
-    (temporary file then rename), and a rerun skips the rows already there.
+    ``--scheduler``) through :func:`trajopt_sat.executor.run_tasks`: each
+    finished row is written to ``out/runs/`` at once (atomically), a rerun
+    skips the rows already there, and rows computed by other code are
+    refused (``on_code_change="recompute"`` replaces them).
     """
-    from trajopt_sat.executor import LocalExecutor, Task
+    from trajopt_sat.executor import LocalExecutor, RunStore, Task, run_tasks
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "rows").mkdir(exist_ok=True)
     cache: dict = {}
     bounds = {}
     for name in cfg.scenarios:
@@ -334,27 +336,24 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
             for budget, opts in budgets:
                 for seed in cfg.seeds:
                     key = _key(name, planner, budget, seed)
-                    if (out / "rows" / f"{key}.json").exists():
-                        continue
                     tasks.append(Task(key=key, fn=row_task, kwargs=dict(
                         name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
                         n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
                         eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out))))
-    if tasks:
-        ex = executor if executor is not None else LocalExecutor()
-        try:
-            for task, row, _ in ex.run(tasks):
-                f = out / "rows" / f"{task.key}.json"
-                tmp = f.with_suffix(".tmp")
-                tmp.write_text(json.dumps(row))
-                tmp.replace(f)
-                log(f"{task.key}: score {row['score']:.5g} CDP {100 * row['cdp']:.1f} % "
-                    f"({100 * row['fraction_of_bound']:.1f} % of bound) {row['wall_time']:.1f} s {row['status']}")
-        finally:
-            if executor is None:
-                ex.close()
-    rows = [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
-    rows = [r for r in rows if r["scenario"] in cfg.scenarios]
+    store = RunStore(out)
+
+    def progress(done: int, total: int, key: str, wall: float) -> None:
+        row = store.get(key)
+        log(f"[{done}/{total}] {key}: score {row['score']:.5g} CDP {100 * row['cdp']:.1f} % "
+            f"({100 * row['fraction_of_bound']:.1f} % of bound) {row['wall_time']:.1f} s {row['status']}")
+
+    ex = executor if executor is not None else LocalExecutor()
+    try:
+        results = run_tasks(tasks, store, ex, progress=progress, on_code_change=on_code_change)
+    finally:
+        if executor is None:
+            ex.close()
+    rows = [results[k] for k in sorted(results)]
     if not (out / "surrogate.json").exists():
         (out / "surrogate.json").write_text(json.dumps(surrogate_check(cfg), indent=1))
     if not (out / "surrogate_local.json").exists():
@@ -377,9 +376,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", default="results/solver_comparison", help="output directory (resumable)")
     ap.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local processes)")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
+    ap.add_argument("--recompute", action="store_true",
+                    help="recompute stored rows that other code computed (default: refuse to mix them)")
     a = ap.parse_args(argv)
-    from trajopt_sat.executor import make_executor
+    from trajopt_sat.executor import StaleResultsError, make_executor
 
-    with make_executor(a.scheduler, a.workers) as ex:
-        run(quick_config() if a.quick else Config(), Path(a.out), executor=ex)
+    try:
+        with make_executor(a.scheduler, a.workers) as ex:
+            run(quick_config() if a.quick else Config(), Path(a.out), executor=ex,
+                on_code_change="recompute" if a.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return 0
