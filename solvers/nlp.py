@@ -659,7 +659,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         p = nlp.params(st, columns=cols, weights=w, scale=scale)
         w0 = nlp.layout.pack(centre.headings, centre.positions)
         if nlp.layout.n_extra:
-            w0[nlp.layout.n_path:] = nlp.hazards(w0, p)
+            w0[nlp.variables["hazard"]] = nlp.hazards(w0, p)
         lbx, ubx = nlp.position_bounds(centre.positions, radius) if bounded else (None, None)
         sol = nlp.solve(w0, p, lbx=lbx, ubx=ubx, record_every=s.confirm_every,
                         max_iter=min(per_round, s.max_iter - iters))

@@ -62,6 +62,18 @@ Objectives (chosen when the model is built):
     (Spearman >= 0.9; ``tests/test_nlp.py``, ``studies/solver_comparison``).
     They are used to *rank* paths locally, never as a score.
 
+The model is assembled from named pieces (:meth:`TeamNLP._build`): the
+kinematics (start state, arc step, turn bound, regulariser), the threat
+keep-out, the optional end constraint, the region (variable bounds) and the
+objective each add their variables' bounds, constraints and parameters to a
+builder that names every block. The blocks of the decision, constraint and
+parameter vectors are :attr:`TeamNLP.variables` (per UAV ``psi{u}``,
+``x{u}``, ``y{u}``, then ``hazard``), :attr:`TeamNLP.constraints`
+(``start``, ``arc``, ``turn``, ``keep_out``, ``end``, ``hazard``) and
+:attr:`TeamNLP.parameters` (``start``, ``end``, then ``waypoints`` or
+``columns``, ``weights``, ``scale``), each a :class:`NamedBlocks` of slices;
+blocks a model does not have (``end`` without an end constraint) are absent.
+
 Targets enter as parameters: per target a column of its track (K x 2, km),
 :math:`1/r^2` per (UAV, step) (the camera's footprint shrinks over high
 terrain) and the per-look weight (hazard or information weight) per (UAV,
@@ -73,6 +85,7 @@ repair uses the exact (sparse) Hessian.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -265,34 +278,96 @@ def sinc_half(dpsi):
     return ca.if_else(small, taylor, ca.sin(xs) / xs)
 
 
+class NamedBlocks:
+    """Named blocks of one flat vector (decision variables, constraints or parameters).
+
+    Blocks are added in order and are contiguous, so the order in which they
+    are added *is* the vector's order; ``blocks[name]`` is the block's slice.
+    A block may also be named by a strided slice over blocks already added
+    (:meth:`alias`), e.g. every fourth entry of an interleaved vector.
+    """
+
+    def __init__(self) -> None:
+        self._slices: dict[str, slice] = {}
+        self.size = 0
+
+    def add(self, name: str, n: int) -> slice:
+        """Append a block of ``n`` entries named ``name``; returns its slice."""
+        if name in self._slices:
+            raise ValueError(f"block {name!r} is already defined")
+        sl = slice(self.size, self.size + int(n))
+        self._slices[name] = sl
+        self.size += int(n)
+        return sl
+
+    def alias(self, name: str, sl: slice) -> slice:
+        """Name ``sl`` (within the vector) without adding entries."""
+        if name in self._slices:
+            raise ValueError(f"block {name!r} is already defined")
+        self._slices[name] = sl
+        return sl
+
+    def __getitem__(self, name: str) -> slice:
+        return self._slices[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._slices
+
+    def names(self) -> tuple[str, ...]:
+        """Block names, in the vector's order."""
+        return tuple(self._slices)
+
+    def __repr__(self) -> str:
+        items = ", ".join(f"{k}={v.start}:{v.stop}" + (f":{v.step}" if v.step else "") for k, v in self._slices.items())
+        return f"NamedBlocks({items})"
+
+
 @dataclass(frozen=True)
 class Layout:
-    """Index layout of the decision vector: per UAV ``[psi (K), x (K), y (K)]``, then ``n_extra``."""
+    """Decision vector of the team NLP: per UAV ``u`` the blocks ``psi{u}`` (K), ``x{u}`` (K), ``y{u}`` (K),
+    then ``hazard`` (``n_extra``: the lifted hazards, possibly empty)."""
 
     U: int
     K: int
     n_extra: int = 0
 
+    @functools.cached_property
+    def blocks(self) -> NamedBlocks:
+        """The named blocks of the decision vector (see the class docstring)."""
+        b = NamedBlocks()
+        for u in range(self.U):
+            for name in ("psi", "x", "y"):
+                b.add(f"{name}{u}", self.K)
+        b.add("hazard", self.n_extra)
+        return b
+
     @property
     def n_path(self) -> int:
-        return 3 * self.U * self.K
+        return self.blocks["hazard"].start
 
     @property
     def n(self) -> int:
-        return self.n_path + self.n_extra
+        return self.blocks.size
 
     def pack(self, headings: np.ndarray, positions_m: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
         """Decision vector from headings (U, K) rad and positions (U, K, 2) m."""
+        b = self.blocks
         h = np.asarray(headings, float).reshape(self.U, self.K)
         p = np.asarray(positions_m, float).reshape(self.U, self.K, 2) / SCALE
-        w = np.stack([h, p[..., 0], p[..., 1]], axis=1).ravel()
-        e = np.zeros(self.n_extra) if extra is None else np.asarray(extra, float).ravel()
-        return np.concatenate([w, e])
+        w = np.zeros(self.n)
+        for u in range(self.U):
+            w[b[f"psi{u}"]], w[b[f"x{u}"]], w[b[f"y{u}"]] = h[u], p[u, :, 0], p[u, :, 1]
+        if extra is not None:
+            w[b["hazard"]] = np.asarray(extra, float).ravel()
+        return w
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(headings (U, K) rad, positions (U, K, 2) m) from a decision vector."""
-        a = np.asarray(w, float).ravel()[: self.n_path].reshape(self.U, 3, self.K)
-        return a[:, 0].copy(), np.stack([a[:, 1], a[:, 2]], axis=-1) * SCALE
+        b = self.blocks
+        a = np.asarray(w, float).ravel()
+        h = np.stack([a[b[f"psi{u}"]] for u in range(self.U)])
+        p = np.stack([np.stack([a[b[f"x{u}"]], a[b[f"y{u}"]]], axis=-1) for u in range(self.U)])
+        return h, p * SCALE
 
 
 def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int | None = None,
@@ -444,6 +519,144 @@ class _IterateRecorder(ca.Callback):
         return [0]
 
 
+class _Builder:
+    """The team NLP in named blocks, as :meth:`TeamNLP._build`'s pieces add to it.
+
+    ``x`` (the :class:`Layout`'s blocks), ``g`` and ``p`` name the blocks of
+    the decision, constraint and parameter vectors; a block's place in its
+    vector is the order in which it was added. The model is made in two
+    levels:
+
+    * the *path* level, one SX function of the path variables (``w``, per
+      UAV :meth:`path_of`) and of the parameters declared with
+      :meth:`path_parameter`; its outputs are the constraint blocks declared
+      with :meth:`path_block` (filled by :meth:`subject_to`), the regulariser
+      (:meth:`regularise`) and the positions (2, U*K) km;
+    * the *problem* level (MX), made by :meth:`close`: the decision vector
+      ``X`` and parameter vector ``P`` (blocks by :meth:`var` and
+      :meth:`param`), the path function's outputs (:attr:`positions`,
+      :attr:`regulariser`) and further constraint blocks (:meth:`subject_to`
+      after :meth:`close`).
+
+    Bounds: :meth:`bound` for variables (default unbounded), ``lb``/``ub``
+    per constraint block.
+    """
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self.x = layout.blocks
+        self.g = NamedBlocks()
+        self.p = NamedBlocks()
+        self.lbx = np.full(layout.n, -np.inf)
+        self.ubx = np.full(layout.n, np.inf)
+        self.w = ca.SX.sym("w", layout.n_path)
+        self._path_in: list[tuple[str, ca.SX]] = []
+        self._path_g: dict[str, list] = {}  # block -> [(expr, lb, ub)], path level
+        self._reg = 0
+        self._rows: list = []  # problem-level constraint blocks, in the order of g
+        self._lb: list[np.ndarray] = []
+        self._ub: list[np.ndarray] = []
+        self.X = self.P = self.positions = self.regulariser = None
+
+    @property
+    def closed(self) -> bool:
+        return self.X is not None
+
+    # path level
+    def path_of(self, u: int) -> tuple:
+        """(psi, x, y) SX variables (K each) of UAV ``u``."""
+        b = self.x
+        return self.w[b[f"psi{u}"]], self.w[b[f"x{u}"]], self.w[b[f"y{u}"]]
+
+    def path_parameter(self, name: str, n: int):
+        """A parameter block of ``n`` entries used by the path function; returns its SX symbol."""
+        self._not_closed()
+        self.p.add(name, n)
+        sym = ca.SX.sym(name, n)
+        self._path_in.append((name, sym))
+        return sym
+
+    def path_block(self, name: str) -> None:
+        """Declare the path-level constraint block ``name`` (its place in g)."""
+        self._not_closed()
+        if name in self._path_g:
+            raise ValueError(f"constraint block {name!r} is already declared")
+        self._path_g[name] = []
+
+    def regularise(self, term) -> None:
+        """Add ``term`` to the regulariser."""
+        self._reg = self._reg + term
+
+    def parameter(self, name: str, n: int) -> None:
+        """A problem-level parameter block (after the path parameters in P); see :meth:`param`."""
+        self._not_closed()
+        self.p.add(name, n)
+
+    def bound(self, name: str, lb: float, ub: float) -> None:
+        """Bounds of the variable block ``name``."""
+        sl = self.x[name]
+        self.lbx[sl], self.ubx[sl] = lb, ub
+
+    def subject_to(self, name: str, expr, lb: float, ub: float) -> None:
+        """lb <= expr <= ub, appended to the constraint block ``name``.
+
+        Before :meth:`close`: a declared path block (SX, path variables);
+        after: the problem-level block ``name``, added to g now (MX).
+        """
+        n = int(expr.size1())
+        if not self.closed:
+            if name not in self._path_g:
+                raise ValueError(f"path constraint block {name!r} was not declared")
+            self._path_g[name].append((expr, np.full(n, lb), np.full(n, ub)))
+            return
+        self.g.add(name, n)
+        self._rows.append(expr)
+        self._lb.append(np.full(n, lb))
+        self._ub.append(np.full(n, ub))
+
+    # problem level
+    def close(self) -> None:
+        """Make the path function and call it on the problem's decision and parameter vectors."""
+        self._not_closed()
+        L = self.layout
+        outs = [ca.vertcat(*[e for e, _, _ in parts]) if parts else ca.SX(0, 1) for parts in self._path_g.values()]
+        xs = ca.vertcat(*[self.path_of(u)[1] for u in range(L.U)])
+        ys = ca.vertcat(*[self.path_of(u)[2] for u in range(L.U)])
+        path = ca.Function("kinematics", [self.w] + [s for _, s in self._path_in],
+                           outs + [self._reg, ca.vertcat(xs.T, ys.T)])
+        self.P = ca.MX.sym("p", self.p.size)
+        self.X = ca.MX.sym("x", L.n)
+        res = path(self.X[:L.n_path], *[self.P[self.p[name]] for name, _ in self._path_in])
+        for (name, parts), out in zip(self._path_g.items(), res):
+            self.g.add(name, int(out.size1()))
+            self._rows.append(out)
+            self._lb.append(np.concatenate([lb for _, lb, _ in parts]) if parts else np.zeros(0))
+            self._ub.append(np.concatenate([ub for _, _, ub in parts]) if parts else np.zeros(0))
+        self.regulariser, self.positions = res[-2], res[-1]
+
+    def var(self, name: str):
+        """The MX decision variables of block ``name``."""
+        return self.X[self.x[name]]
+
+    def param(self, name: str):
+        """The MX parameters of block ``name``."""
+        return self.P[self.p[name]]
+
+    def constraints(self):
+        """g (MX), its blocks in order."""
+        return ca.vertcat(*self._rows)
+
+    def lbg(self) -> np.ndarray:
+        return np.concatenate(self._lb)
+
+    def ubg(self) -> np.ndarray:
+        return np.concatenate(self._ub)
+
+    def _not_closed(self) -> None:
+        if self.closed:
+            raise ValueError("the path function is already made")
+
+
 @dataclass
 class Solution:
     """One solve: headings (U, K) rad, positions (U, K, 2) m (the solver's iterate, not yet re-integrated)."""
@@ -488,6 +701,11 @@ class TeamNLP:
         constraint Jacobian has N dense rows; with the default L-BFGS Hessian
         the direct form ``sum_n w_n (1 - exp(-H_n(p)))`` (same maths, hazards
         summed inside the per-target kernel) is far cheaper to build and run.
+
+    After the build, :attr:`variables`, :attr:`constraints` and
+    :attr:`parameters` (:class:`NamedBlocks`) name the slices of the
+    decision, constraint and parameter vectors; :attr:`layout` packs and
+    unpacks decision vectors.
     """
 
     scenario: Scenario
@@ -536,133 +754,149 @@ class TeamNLP:
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
+        """The NLP from its pieces, in the vectors' order (see :class:`_Builder`).
+
+        Parameters: ``start`` (3U), ``end`` (2U, with an end constraint),
+        then the objective's (``waypoints``, or ``columns``, ``weights``,
+        ``scale``). Constraints: ``start``, ``arc``, ``turn``, ``keep_out``,
+        ``end`` (with an end constraint), ``hazard`` (lifted ``"cdp"``).
+        """
         sc = self.scenario
         U, K = len(sc.vehicles), sc.n_steps
         N = self.n_targets if self.kind != "repair" else 0
         self.layout = Layout(U, K, N if (self.kind == "cdp" and self.lifted) else 0)
-        L = self.layout
+        b = _Builder(self.layout)
+        self._kinematics(b)
+        self._keep_out(b)
+        if self.end_radius is not None:
+            self._end_constraint(b)
+        self._region(b)
+        if self.kind == "repair":
+            b.parameter("waypoints", 2 * U * len(self.wp_steps))
+        else:
+            b.parameter("columns", (2 * K + 2 * U * K) * N)
+            b.parameter("weights", N)
+            b.parameter("scale", 1)
+        b.close()
+        f = self._repair_objective(b) if self.kind == "repair" else self._surrogate_objective(b)
+        g = b.constraints()
+        self.variables, self.constraints, self.parameters = b.x, b.g, b.p
+        self._lbg, self._ubg = b.lbg(), b.ubg()
+        self._g_fun = ca.Function("g", [b.X, b.P], [g])
+        self._lbx, self._ubx = b.lbx, b.ubx
+        opts = dict(self._opts)
+        self._recorder = None
+        if self.kind != "repair" and "iteration_callback" not in opts:
+            self._recorder = _IterateRecorder(self.layout.n, int(g.size1()), int(b.P.size1()))
+            opts["iteration_callback"] = self._recorder
+        try:
+            self._solver = ca.nlpsol("team_nlp", self.solver, {"x": b.X, "p": b.P, "f": f, "g": g}, opts)
+        except RuntimeError as exc:
+            msg = str(exc)
+            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: {msg.splitlines()[-1] if msg else msg}") from None
+
+    # the pieces: each adds its parameters, constraints, bounds or objective terms to the builder
+
+    def _kinematics(self, b: "_Builder") -> None:
+        """Start state (parameter ``start``: x, y km and heading per UAV), exact arc step, turn bound, and
+        the turn regulariser sum((dpsi/(omega dt))^2)."""
+        sc = self.scenario
         dt = sc.dt
-        # ---- kinematics in SX
-        w = ca.SX.sym("w", L.n_path)
-        s = ca.SX.sym("s", 3 * U)  # start x, y (km), psi per UAV
-        g_init, g_dyn, g_turn, g_thr, g_end = [], [], [], [], []
-        lb_turn, ub_turn, lb_thr = [], [], []
-        xs_all, ys_all, reg = [], [], 0
-        e_sym = ca.SX.sym("e", 2 * U) if self.end_radius is not None else None
-        m_km = self.margin / SCALE
+        s = b.path_parameter("start", 3 * len(sc.vehicles))
+        b.path_block("start")
+        b.path_block("arc")
+        b.path_block("turn")
         for u, v in enumerate(sc.vehicles):
-            o = 3 * u * K
-            psi, x, y = w[o:o + K], w[o + K:o + 2 * K], w[o + 2 * K:o + 3 * K]
-            xs_all.append(x)
-            ys_all.append(y)
-            g_init += [x[0] - s[3 * u], y[0] - s[3 * u + 1], psi[0] - s[3 * u + 2]]
+            psi, x, y = b.path_of(u)
+            b.subject_to("start", ca.vertcat(x[0] - s[3 * u], y[0] - s[3 * u + 1], psi[0] - s[3 * u + 2]), 0.0, 0.0)
             dpsi = psi[1:] - psi[:-1]
             step = v.speed * dt / SCALE * sinc_half(dpsi)
             mid = psi[:-1] + 0.5 * dpsi
-            g_dyn += [x[1:] - x[:-1] - step * ca.cos(mid), y[1:] - y[:-1] - step * ca.sin(mid)]
+            b.subject_to("arc", ca.vertcat(x[1:] - x[:-1] - step * ca.cos(mid), y[1:] - y[:-1] - step * ca.sin(mid)),
+                         0.0, 0.0)
             lim = v.max_turn_rate * dt
-            g_turn.append(dpsi)
-            lb_turn.append(np.full(K - 1, -lim))
-            ub_turn.append(np.full(K - 1, lim))
-            reg = reg + ca.sumsqr(dpsi / lim)
+            b.subject_to("turn", dpsi, -lim, lim)
+            b.regularise(ca.sumsqr(dpsi / lim))
+
+    def _keep_out(self, b: "_Builder") -> None:
+        """Threat keep-out |p_k - c_m|^2 >= (r_m + margin)^2 at every step threat m is active."""
+        sc = self.scenario
+        m_km = self.margin / SCALE
+        b.path_block("keep_out")
+        for u in range(len(sc.vehicles)):
+            _, x, y = b.path_of(u)
             for th in sc.threats:
                 act = np.flatnonzero(sc.times >= th.appears_at - 1e-9)
                 if act.size == 0:
                     continue
                 cx, cy = th.position[0] / SCALE, th.position[1] / SCALE
-                g_thr.append((x[act] - cx) ** 2 + (y[act] - cy) ** 2)
-                lb_thr.append(np.full(act.size, (th.radius / SCALE + m_km) ** 2))
-            if e_sym is not None:
-                g_end.append((x[K - 1] - e_sym[2 * u]) ** 2 + (y[K - 1] - e_sym[2 * u + 1]) ** 2)
-        kin_out = [ca.vertcat(*g_init), ca.vertcat(*g_dyn), ca.vertcat(*g_turn)]
-        kin_out.append(ca.vertcat(*g_thr) if g_thr else ca.SX(0, 1))
-        kin_in = [w, s] + ([e_sym] if e_sym is not None else [])
-        kin_out.append(ca.vertcat(*g_end) if g_end else ca.SX(0, 1))
-        kin_out.append(reg)
-        kin_out.append(ca.vertcat(ca.vertcat(*xs_all).T, ca.vertcat(*ys_all).T))  # (2, U*K)
-        kin = ca.Function("kinematics", kin_in, kin_out)
-        # ---- parameters
-        J = len(self.wp_steps)
-        rows = 2 * K + 2 * U * K
-        n_obj = 2 * U * J if self.kind == "repair" else rows * N + N + 1
-        n_end = 2 * U if self.end_radius is not None else 0
-        self._p_sizes = (3 * U, n_end, n_obj)
-        P = ca.MX.sym("p", sum(self._p_sizes))
-        X = ca.MX.sym("x", L.n)
-        ps = P[0:3 * U]
-        pe = P[3 * U:3 * U + n_end]
-        po = P[3 * U + n_end:]
-        outs = kin(X[:L.n_path], ps, *([pe] if n_end else []))
-        gi, gd, gt, gthr, gend, greg, pos = outs
-        g_parts = [gi, gd, gt, gthr, gend]
-        lbg = [np.zeros(3 * U), np.zeros(2 * U * (K - 1)), np.concatenate(lb_turn),
-               np.concatenate(lb_thr) if lb_thr else np.zeros(0),
-               np.zeros(n_end // 2) if n_end else np.zeros(0)]
-        ubg = [np.zeros(3 * U), np.zeros(2 * U * (K - 1)), np.concatenate(ub_turn),
-               np.full(sum(a.size for a in lb_thr), np.inf),
-               np.full(n_end // 2, (self.end_radius / SCALE) ** 2) if n_end else np.zeros(0)]
-        if self.kind == "repair":
-            wp = ca.reshape(po, 2, U * J)  # columns (u, j), u-major
-            cols = [u * K + k for u in range(U) for k in self.wp_steps]
-            sel = pos[:, cols]
-            f = ca.sumsqr(sel - wp) + self.smoothing * greg
-            self._value_fun = None
-        else:
-            cols = ca.reshape(po[:rows * N], rows, N)
-            weights = po[rows * N:rows * N + N]
-            scale = po[rows * N + N]
-            kern = _target_kernel(U, K, self.kind, int(self.footprint_order), self.eta)
-            mapped = kern.map(N, self.parallel, 2) if self.parallel != "serial" else kern.map(N)
-            terms = mapped(pos, cols).T  # (N, 1)
-            if self.kind == "cdp" and self.lifted:
-                z = X[L.n_path:]
-                g_parts.append(z - terms)
-                lbg.append(np.zeros(N))
-                ubg.append(np.zeros(N))
-                value = ca.dot(weights, 1 - ca.exp(-z))
-            elif self.kind == "cdp":
-                value = ca.dot(weights, 1 - ca.exp(-terms))
-            else:
-                value = ca.dot(weights, terms)
-            f = -scale * value + self.smoothing * greg
-            # surrogate of given positions (no decision variables): pos (2, U*K) km
-            Pp = ca.MX.sym("pos", 2, U * K)
-            Pc = ca.MX.sym("cols", rows, N)
-            Pw = ca.MX.sym("w", N)
-            t2 = mapped(Pp, Pc).T
-            v2 = ca.dot(Pw, 1 - ca.exp(-t2)) if self.kind == "cdp" else ca.dot(Pw, t2)
-            self._value_fun = ca.Function("surrogate", [Pp, Pc, Pw], [v2])
-            self._grad_fun = ca.Function("surrogate_grad", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp)])
-            self._terms_fun = ca.Function("terms", [X, P], [terms])
-        g = ca.vertcat(*g_parts)
-        self._lbg = np.concatenate(lbg)
-        self._ubg = np.concatenate(ubg)
-        self._g_fun = ca.Function("g", [X, P], [g])
-        xmin, xmax, ymin, ymax = sc.bounds
-        lbx = np.full(L.n, -np.inf)
-        ubx = np.full(L.n, np.inf)
+                b.subject_to("keep_out", (x[act] - cx) ** 2 + (y[act] - cy) ** 2, (th.radius / SCALE + m_km) ** 2,
+                             np.inf)
+
+    def _end_constraint(self, b: "_Builder") -> None:
+        """|p_{K-1} - e_u|^2 <= end_radius^2 (parameter ``end``: x, y km per UAV)."""
+        U, K = self.layout.U, self.layout.K
+        e = b.path_parameter("end", 2 * U)
+        b.path_block("end")
         for u in range(U):
-            o = 3 * u * K
-            lbx[o + K:o + 2 * K], ubx[o + K:o + 2 * K] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
-            lbx[o + 2 * K:o + 3 * K], ubx[o + 2 * K:o + 3 * K] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
-        if L.n_extra:
-            lbx[L.n_path:] = 0.0
-        self._lbx, self._ubx = lbx, ubx
-        opts = dict(self._opts)
-        self._recorder = None
-        if self.kind != "repair" and "iteration_callback" not in opts:
-            self._recorder = _IterateRecorder(L.n, int(g.size1()), int(P.size1()))
-            opts["iteration_callback"] = self._recorder
-        try:
-            self._solver = ca.nlpsol("team_nlp", self.solver, {"x": X, "p": P, "f": f, "g": g}, opts)
-        except RuntimeError as exc:
-            msg = str(exc)
-            raise UnknownOptionError(f"NLP solver {self.solver!r} rejected its options: {msg.splitlines()[-1] if msg else msg}") from None
+            _, x, y = b.path_of(u)
+            b.subject_to("end", (x[K - 1] - e[2 * u]) ** 2 + (y[K - 1] - e[2 * u + 1]) ** 2, 0.0,
+                         (self.end_radius / SCALE) ** 2)
+
+    def _region(self, b: "_Builder") -> None:
+        """The region, ``margin`` inside its edge, as bounds of the position variables; hazards >= 0."""
+        xmin, xmax, ymin, ymax = self.scenario.bounds
+        for u in range(self.layout.U):
+            b.bound(f"x{u}", (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE)
+            b.bound(f"y{u}", (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE)
+        if self.layout.n_extra:
+            b.bound("hazard", 0.0, np.inf)
+
+    def _repair_objective(self, b: "_Builder"):
+        """Least squares to the waypoints (parameter ``waypoints``: x, y km per (UAV, waypoint)) plus the
+        regulariser."""
+        U, K = self.layout.U, self.layout.K
+        wp = ca.reshape(b.param("waypoints"), 2, U * len(self.wp_steps))  # columns (u, j), u-major
+        cols = [u * K + k for u in range(U) for k in self.wp_steps]
+        sel = b.positions[:, cols]
+        self._value_fun = None
+        return ca.sumsqr(sel - wp) + self.smoothing * b.regulariser
+
+    def _surrogate_objective(self, b: "_Builder"):
+        """-scale * (surrogate over the guide targets) plus the regulariser (parameters ``columns``, per-target
+        ``weights``, ``scale``); with ``lifted``, the hazard variables and their defining constraints
+        ``hazard``. Also the surrogate of given positions (:meth:`surrogate`) and the hazards (:meth:`hazards`)."""
+        U, K, N = self.layout.U, self.layout.K, self.n_targets
+        rows = 2 * K + 2 * U * K
+        cols = ca.reshape(b.param("columns"), rows, N)
+        weights = b.param("weights")
+        scale = b.param("scale")
+        kern = _target_kernel(U, K, self.kind, int(self.footprint_order), self.eta)
+        mapped = kern.map(N, self.parallel, 2) if self.parallel != "serial" else kern.map(N)
+        terms = mapped(b.positions, cols).T  # (N, 1)
+        if self.kind == "cdp" and self.lifted:
+            z = b.var("hazard")
+            b.subject_to("hazard", z - terms, 0.0, 0.0)
+            value = ca.dot(weights, 1 - ca.exp(-z))
+        elif self.kind == "cdp":
+            value = ca.dot(weights, 1 - ca.exp(-terms))
+        else:
+            value = ca.dot(weights, terms)
+        # surrogate of given positions (no decision variables): pos (2, U*K) km
+        Pp = ca.MX.sym("pos", 2, U * K)
+        Pc = ca.MX.sym("cols", rows, N)
+        Pw = ca.MX.sym("w", N)
+        t2 = mapped(Pp, Pc).T
+        v2 = ca.dot(Pw, 1 - ca.exp(-t2)) if self.kind == "cdp" else ca.dot(Pw, t2)
+        self._value_fun = ca.Function("surrogate", [Pp, Pc, Pw], [v2])
+        self._grad_fun = ca.Function("surrogate_grad", [Pp, Pc, Pw], [v2, ca.gradient(v2, Pp)])
+        self._terms_fun = ca.Function("terms", [b.X, b.P], [terms])
+        return -scale * value + self.smoothing * b.regulariser
 
     # ------------------------------------------------------------------ parameters
     def params(self, starts: np.ndarray, *, waypoints: np.ndarray | None = None, columns: np.ndarray | None = None,
                weights: np.ndarray | None = None, scale: float = 1.0, ends: np.ndarray | None = None) -> np.ndarray:
-        """Parameter vector.
+        """Parameter vector (its blocks: :attr:`parameters`).
 
         starts : (U, 3) start x m, y m, heading rad; waypoints : (U, J, 2) m
         (repair); columns : (2K + 2UK, N) from :func:`target_columns`;
@@ -670,24 +904,27 @@ class TeamNLP:
         ends : (U, 2) m (end constraint).
         """
         U = self.layout.U
+        blocks = self.parameters
+        p = np.zeros(blocks.size)
         st = np.asarray(starts, float).reshape(U, 3).copy()
         st[:, :2] /= SCALE
-        parts = [st.ravel()]
+        p[blocks["start"]] = st.ravel()
         if self.end_radius is not None:
             if ends is None:
                 raise ValueError("this NLP has an end constraint: give ends (U, 2) m")
-            parts.append(np.asarray(ends, float).reshape(U * 2) / SCALE)
+            p[blocks["end"]] = np.asarray(ends, float).reshape(U * 2) / SCALE
         if self.kind == "repair":
             wp = np.asarray(waypoints, float).reshape(U, len(self.wp_steps), 2) / SCALE
-            parts.append(wp.reshape(-1, 2).T.ravel(order="F"))
+            p[blocks["waypoints"]] = wp.reshape(-1, 2).T.ravel(order="F")
         else:
             c = np.asarray(columns, float)
             N = self.n_targets
             if c.shape[1] != N:
                 raise ValueError(f"this NLP was built for {N} targets, got {c.shape[1]}")
-            wts = np.ones(N) if weights is None else np.asarray(weights, float).reshape(N)
-            parts += [c.ravel(order="F"), wts, np.array([float(scale)])]
-        return np.concatenate(parts)
+            p[blocks["columns"]] = c.ravel(order="F")
+            p[blocks["weights"]] = np.ones(N) if weights is None else np.asarray(weights, float).reshape(N)
+            p[blocks["scale"]] = float(scale)
+        return p
 
     def surrogate(self, positions: np.ndarray, columns: np.ndarray, weights: np.ndarray | None = None,
                   *, gradient: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
@@ -726,9 +963,8 @@ class TeamNLP:
         lbx, ubx = self._lbx.copy(), self._ubx.copy()
         r = float(radius) / SCALE
         for u in range(L.U):
-            o = 3 * u * L.K
-            for a, off in ((0, L.K), (1, 2 * L.K)):
-                sl = slice(o + off, o + off + L.K)
+            for a, axis in enumerate("xy"):
+                sl = self.variables[f"{axis}{u}"]
                 lbx[sl] = np.maximum(lbx[sl], c[u, :, a] - r)
                 ubx[sl] = np.minimum(ubx[sl], c[u, :, a] + r)
         return lbx, ubx
@@ -770,7 +1006,7 @@ class TeamNLP:
         viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg])))
         h, pos = self.layout.unpack(wopt)
         its = list(rec.iterates) if rec is not None else []
-        return Solution(h, pos, wopt[self.layout.n_path:], status, str(stats.get("return_status", "")),
+        return Solution(h, pos, wopt[self.variables["hazard"]], status, str(stats.get("return_status", "")),
                         int(stats.get("iter_count", 0) or 0), el, fval, viol, its)
 
 
@@ -779,5 +1015,5 @@ def starts_of(scenario: Scenario) -> np.ndarray:
     return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
 
 
-__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",
+__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "NamedBlocks", "canonical_status", "check_solver",
            "solver_options", "sinc_half", "target_columns", "starts_of"]

@@ -161,6 +161,33 @@ def test_end_constraint_is_met(park):
     assert np.all(np.hypot(*(sol.positions[:, -1] - ends).T) <= 500.0 + 1e-3)
 
 
+def test_named_blocks_tile_the_vectors(park):
+    sc = park.with_threats([Threat((30_000.0, 30_000.0), 3000.0)]) if not park.threats else park
+    U, K = len(sc.vehicles), sc.n_steps
+    rep = TeamNLP(sc, "repair", wp_steps=(20, 40), end_radius=500.0, options={"expand": True})
+    assert rep.constraints.names() == ("start", "arc", "turn", "keep_out", "end")
+    assert rep.parameters.names() == ("start", "end", "waypoints")
+    assert rep.variables.names()[:3] == ("psi0", "x0", "y0") and rep.variables.names()[-1] == "hazard"
+    for blocks, size in ((rep.variables, rep.layout.n), (rep.constraints, rep._lbg.size),
+                         (rep.parameters, rep.params(starts_of(sc), waypoints=np.zeros((U, 2, 2)), ends=np.zeros((U, 2))).size)):
+        stops = 0
+        for name in blocks.names():
+            assert blocks[name].start == stops
+            stops = blocks[name].stop
+        assert stops == blocks.size == size
+    assert rep.constraints["keep_out"].stop > rep.constraints["keep_out"].start
+    st = starts_of(sc)
+    p = rep.params(st, waypoints=np.zeros((U, 2, 2)), ends=np.ones((U, 2)) * 1000.0)
+    assert np.array_equal(p[rep.parameters["start"]].reshape(U, 3)[:, 2], st[:, 2])
+    assert np.all(p[rep.parameters["end"]] == 1.0)
+    w = rep.layout.pack(np.ones((U, K)), np.full((U, K, 2), 2000.0))
+    assert np.all(w[rep.variables["psi1"]] == 1.0) and np.all(w[rep.variables["y0"]] == 2.0)
+    lifted = TeamNLP(sc, "cdp", n_targets=3, lifted=True, options={"max_iter": 1})
+    assert lifted.constraints.names()[-1] == "hazard" and "end" not in lifted.constraints
+    assert lifted.parameters.names() == ("start", "columns", "weights", "scale")
+    assert lifted.variables["hazard"].stop - lifted.variables["hazard"].start == 3
+
+
 def test_unknown_solver_and_options_are_named(park):
     with pytest.raises(ValueError, match="no_such_solver"):
         TeamNLP(park, "repair", wp_steps=(10,), solver="no_such_solver")
