@@ -307,6 +307,16 @@ class NamedBlocks:
         self._slices[name] = sl
         return sl
 
+    @classmethod
+    def interleaved(cls, names, size: int) -> "NamedBlocks":
+        """A vector of ``size`` entries in which the ``i``-th of ``names`` is every ``len(names)``-th entry
+        from ``i`` (e.g. the stage-wise ``[x, y, psi, delta]`` of each stage)."""
+        b = cls()
+        b.size = int(size)
+        for i, name in enumerate(names):
+            b.alias(name, slice(i, b.size, len(names)))
+        return b
+
     def __getitem__(self, name: str) -> slice:
         return self._slices[name]
 

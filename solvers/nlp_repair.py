@@ -46,7 +46,7 @@ import numpy as np
 from trajopt_sat.scenario import Scenario
 
 from .base import Status, UnknownOptionError
-from .nlp_model import _GENERIC, SCALE, canonical_status, check_solver, sinc_half, solver_options
+from .nlp_model import _GENERIC, SCALE, NamedBlocks, canonical_status, check_solver, sinc_half, solver_options
 
 #: default options per back end (FATROP's own options are routed into its ``fatrop`` dict)
 DEFAULTS: dict[str, dict[str, Any]] = {
@@ -120,8 +120,11 @@ class UavRepairNLP:
     ``expand``, on by default).
 
     Decision vector per stage ``k``: ``[x_k (km), y_k (km), psi_k (rad)]``
-    then, for ``k < K-1``, ``delta_k`` (rad). Parameters:
-    ``[x0 (km), y0 (km), psi0 (rad), v dt (km), omega_max dt (rad), waypoints (2J, km, x/y interleaved)]``.
+    then, for ``k < K-1``, ``delta_k`` (rad); :attr:`variables` names the
+    four interleaved blocks ``x``, ``y``, ``psi``, ``delta``. Parameters
+    (:attr:`parameters`): ``start`` ``[x0 (km), y0 (km), psi0 (rad)]``,
+    ``arc`` ``[v dt (km), omega_max dt (rad)]``, ``waypoints`` (2J, km, x/y
+    interleaved).
     """
 
     def __init__(self, scenario: Scenario, wp_steps, *, solver: str = "fatrop",
@@ -167,15 +170,20 @@ class UavRepairNLP:
                 sc.times >= th.appears_at - 1e-9) for th in sc.threats]
         thr = [t for t in thr if t[3].any()]
         nT = len(thr)
+        self.variables = NamedBlocks.interleaved(("x", "y", "psi", "delta"), 4 * K - 1)
+        self.parameters = pb = NamedBlocks()
+        pb.add("start", 3)
+        pb.add("arc", 2)
+        pb.add("waypoints", 2 * J)
         # the whole horizon in MX: the stage functions mapped over the K-1 steps
-        p = ca.MX.sym("p", 5 + 2 * J)
-        W = ca.MX.sym("w", 4 * K - 1)
+        p = ca.MX.sym("p", pb.size)
+        W = ca.MX.sym("w", self.variables.size)
         Wm = ca.reshape(ca.vertcat(W, ca.MX(1, 1)), 4, K)  # column k: x_k, y_k, psi_k, delta_k
         X, D = Wm[0:3, :], Wm[3, 0:K - 1]
-        nxt, reg = stage.map(K - 1)(X[:, 0:K - 1], D, ca.repmat(p[3:5], 1, K - 1))
+        nxt, reg = stage.map(K - 1)(X[:, 0:K - 1], D, ca.repmat(p[pb["arc"]], 1, K - 1))
         gap = X[:, 1:] - nxt  # (3, K-1)
-        f = ca.sumsqr(X[0:2, list(self.wp_steps)] - ca.reshape(p[5:], 2, J)) + ca.sum2(reg)
-        init = X[:, 0] - p[0:3]
+        f = ca.sumsqr(X[0:2, list(self.wp_steps)] - ca.reshape(p[pb["waypoints"]], 2, J)) + ca.sum2(reg)
+        init = X[:, 0] - p[pb["start"]]
         lo_thr = np.full((nT, K), -np.inf)
         if nT:
             Xt = ca.SX.sym("Xt", 3)
@@ -196,12 +204,13 @@ class UavRepairNLP:
         self._lbg = np.concatenate(lbg)
         self._ubg = np.where(self._lbg == 0.0, 0.0, np.inf)  # equalities; keep-out rows (and unbounded ones)
         xmin, xmax, ymin, ymax = sc.bounds
-        lbw = np.full(4 * K - 1, -np.inf)
-        ubw = np.full(4 * K - 1, np.inf)
-        lbw[0::4], ubw[0::4] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
-        lbw[1::4], ubw[1::4] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
+        vb = self.variables
+        lbw = np.full(vb.size, -np.inf)
+        ubw = np.full(vb.size, np.inf)
+        lbw[vb["x"]], ubw[vb["x"]] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
+        lbw[vb["y"]], ubw[vb["y"]] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
         self._lbw, self._ubw = lbw, ubw
-        self.n_params = 5 + 2 * J
+        self.n_params = pb.size
         opts = dict(self._opts)
         if self.jit:
             opts.pop("expand", None)
@@ -226,29 +235,34 @@ class UavRepairNLP:
         """Decision vector from one UAV's headings (K,) rad and positions (K, 2) m."""
         h = np.asarray(headings, float)
         p = np.asarray(positions_m, float) / SCALE
-        K = h.size
-        out = np.empty(4 * K - 1)
-        out[0::4], out[1::4], out[2::4] = p[:, 0], p[:, 1], h
-        out[3::4] = np.diff(h)
+        vb = self.variables
+        out = np.empty(vb.size)
+        out[vb["x"]], out[vb["y"]], out[vb["psi"]] = p[:, 0], p[:, 1], h
+        out[vb["delta"]] = np.diff(h)
         return out
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(headings (K,) rad, positions (K, 2) m) from a decision vector."""
         a = np.asarray(w, float).ravel()
-        return a[2::4].copy(), np.stack([a[0::4], a[1::4]], axis=-1) * SCALE
+        vb = self.variables
+        return a[vb["psi"]].copy(), np.stack([a[vb["x"]], a[vb["y"]]], axis=-1) * SCALE
 
     def params(self, start: np.ndarray, speed: float, max_turn_rate: float, waypoints: np.ndarray) -> np.ndarray:
         """Parameters from a start (x m, y m, heading rad), speed m/s, turn rate rad/s and waypoints (J, 2) m."""
         st = np.asarray(start, float)
         wp = np.asarray(waypoints, float).reshape(len(self.wp_steps), 2) / SCALE
-        return np.concatenate([[st[0] / SCALE, st[1] / SCALE, st[2], speed * self.scenario.dt / SCALE,
-                                max_turn_rate * self.scenario.dt], wp.ravel()])
+        pb = self.parameters
+        out = np.empty(pb.size)
+        out[pb["start"]] = st[0] / SCALE, st[1] / SCALE, st[2]
+        out[pb["arc"]] = speed * self.scenario.dt / SCALE, max_turn_rate * self.scenario.dt
+        out[pb["waypoints"]] = wp.ravel()
+        return out
 
     def bounds(self, max_turn_rate: float) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds (lbx, ubx) for a UAV turning at most ``max_turn_rate`` rad/s."""
         lim = max_turn_rate * self.scenario.dt
         lbx, ubx = self._lbw.copy(), self._ubw.copy()
-        lbx[3::4], ubx[3::4] = -lim, lim
+        lbx[self.variables["delta"]], ubx[self.variables["delta"]] = -lim, lim
         return lbx, ubx
 
     # ------------------------------------------------------------------ solve
@@ -293,7 +307,7 @@ def solve_batch(model: UavRepairNLP, scenario: Scenario, starts: np.ndarray, way
     """
     B, U, K = np.asarray(headings0).shape
     n = B * U
-    W0 = np.empty((n, 4 * K - 1))
+    W0 = np.empty((n, model.variables.size))
     Pm = np.empty((n, model.n_params))
     LB = np.empty_like(W0)
     UB = np.empty_like(W0)
