@@ -16,8 +16,10 @@
 
 The model (variables, constraints, surrogates, back ends) is in
 :mod:`solvers.nlp_model`. Models are built once per scenario and settings
-and reused (cached per scenario object), so repeated repairs in a PSO loop or
-receding-horizon re-plans only re-solve.
+and reused from a :class:`~solvers.nlp_model.ModelCache` (per scenario
+object), so repeated repairs in a PSO loop or a planner's later plans only
+re-solve. Each planner owns its cache (``planner.models``); the functions
+take one as ``models=`` and otherwise use :data:`DEFAULT_MODELS`.
 
 Every returned path is re-integrated exactly from its headings with
 :func:`trajopt_sat.vehicles.integrate_headings` (turns clipped to the limit
@@ -29,7 +31,6 @@ from __future__ import annotations
 
 import math
 import time
-import weakref
 from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
 from typing import Any, Mapping
@@ -42,24 +43,14 @@ from trajopt_sat.targets import TargetSet
 from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative_int, positive_int, register
-from .nlp_model import OBJECTIVES, TeamNLP, default_footprint_order, check_solver, starts_of, target_columns
+from .nlp_model import OBJECTIVES, ModelCache, default_footprint_order, check_solver, starts_of, target_columns
 
-# ---------------------------------------------------------------------------
-# model cache: one dict of built models per scenario object
-
-_MODELS: "weakref.WeakKeyDictionary[Scenario, dict]" = weakref.WeakKeyDictionary()
+#: the models built by :func:`repair_positions`, :func:`repair_plan` and :func:`refine` when they are not given
+#: a cache (``models=None``); they live as long as their scenario object. Planners use their own
+#: (``planner.models``).
+DEFAULT_MODELS = ModelCache()
 
 REPAIR_DEFAULTS: dict[str, Any] = {"expand": True, "mu_strategy": "adaptive", "max_iter": 300}
-
-
-def _model(scenario: Scenario, **kw: Any) -> TeamNLP:
-    opts = kw.get("options") or {}
-    key = tuple(sorted((k, repr(v)) for k, v in kw.items() if k != "options")) + (
-        tuple(sorted((k, repr(v)) for k, v in opts.items())),)
-    per = _MODELS.setdefault(scenario, {})
-    if key not in per:
-        per[key] = TeamNLP(scenario, **kw)
-    return per[key]
 
 
 # ---------------------------------------------------------------------------
@@ -221,7 +212,7 @@ def _check_steps(scenario: Scenario, wp_steps) -> tuple[int, ...]:
 
 def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, solver: str | None = None,
                      options: Mapping[str, Any] | None = None, method: str = "uav",
-                     jit: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     jit: bool | None = None, models: ModelCache | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The flyable team paths nearest (least squares) to time-stamped waypoints.
 
     waypoints : (B, U, J, 2) m, ``waypoints[b, u, j]`` is where UAV ``u`` of
@@ -249,6 +240,8 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     options : the solver's options (added to the defaults).
     jit : compile the ``"uav"`` model to C (None: when gcc is on the PATH);
     see :class:`solvers.nlp_repair.UavRepairNLP`.
+    models : the cache the models are built in and reused from (None:
+    :data:`DEFAULT_MODELS`).
     """
     from .nlp_repair import DEFAULTS, UavRepairNLP, check_jit, check_method, solve_batch
 
@@ -265,6 +258,7 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         raise ValueError(f"{wps.shape[2]} waypoints per UAV but {len(steps)} wp_steps")
     check_start_feasible(scenario)
     B, K = wps.shape[0], scenario.n_steps
+    models = DEFAULT_MODELS if models is None else models
     st = starts_of(scenario)
     speed = np.array([v.speed for v in scenario.vehicles])
     wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
@@ -277,25 +271,22 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
         solver = solver or "fatrop"
         opts = dict(DEFAULTS.get(solver, {"expand": True}))
         opts.update(options or {})
-        per = _MODELS.setdefault(scenario, {})
         key = ("uav", steps, solver, jit_on, tuple(sorted((k, repr(v)) for k, v in opts.items())))
-        if key not in per:
-            per[key] = UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit)
+        model = models.get(scenario, key, lambda: UavRepairNLP(scenario, steps, solver=solver, options=opts, jit=jit))
         ropts = dict(opts, mu_init=10.0 * float(opts.get("mu_init", 0.1)))  # a more cautious barrier path
         rkey = key[:4] + (tuple(sorted((k, repr(v)) for k, v in ropts.items())),)
 
         def retry() -> UavRepairNLP:
-            if rkey not in per:
-                per[rkey] = UavRepairNLP(scenario, steps, solver=solver, options=ropts, jit=jit)
-            return per[rkey]
+            return models.get(scenario, rkey,
+                              lambda: UavRepairNLP(scenario, steps, solver=solver, options=ropts, jit=jit))
 
-        heads, usable = solve_batch(per[key], scenario, st, wps, H, P,
+        heads, usable = solve_batch(model, scenario, st, wps, H, P,
                                     retry=retry if solver in ("fatrop", "ipopt") else None)
     else:
         solver = solver or "ipopt"
         opts = dict(REPAIR_DEFAULTS)
         opts.update(options or {})
-        nlp = _model(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
+        nlp = models.team(scenario, kind="repair", wp_steps=steps, solver=solver, options=opts)
         heads, usable = np.empty_like(H), np.zeros((B, U), dtype=bool)
         for b in range(B):
             sol = nlp.solve(nlp.layout.pack(H[b], P[b]), nlp.params(st, waypoints=wps[b]))
@@ -324,14 +315,15 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
 
 
 def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, solver: str | None = None,
-                options: Mapping[str, Any] | None = None, method: str = "uav") -> Plan:
+                options: Mapping[str, Any] | None = None, method: str = "uav", models: ModelCache | None = None
+                ) -> Plan:
     """The flyable plan nearest (least squares) to ``waypoints``.
 
     waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
     position per step of the scenario's grid (e.g. a rough or hand-drawn
     path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
     ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
-    check_plan at 1e-6. solver, options, method : as :func:`repair_positions`.
+    check_plan at 1e-6. solver, options, method, models : as :func:`repair_positions`.
     """
     w = np.asarray(waypoints, dtype=float)
     K = scenario.n_steps
@@ -339,7 +331,8 @@ def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, sol
         if w.ndim != 3 or w.shape[1] != K:
             raise ValueError(f"without wp_steps, waypoints must have shape (U, {K}, 2), got {w.shape}")
         w, wp_steps = w[:, 1:], np.arange(1, K)
-    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options, method=method)
+    pos, hd = repair_positions(scenario, w[None], wp_steps, solver=solver, options=options, method=method,
+                               models=models)
     return _plan(scenario, pos[0], hd[0])
 
 
@@ -587,7 +580,8 @@ def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int) ->
     return np.concatenate([cols, pad], axis=1), np.concatenate([weights, np.zeros(n_model - n)])
 
 
-def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None) -> RefineResult:
+def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings | None = None, *,
+           models: ModelCache | None = None) -> RefineResult:
     """Local ascent of the smooth surrogate from a flyable ``warm_start``, with confirmed iterates.
 
     Trust-region rounds: each round solves the NLP (the surrogate over the
@@ -602,9 +596,13 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     The result never scores below ``warm_start`` on the score sets (then it
     *is* the warm start, status NOT_IMPROVED). Raises ValueError for a warm
     start that is not flyable or a start state from which no flyable path
-    exists.
+    exists. models : the cache the NLP models (and the repair's, for an
+    iterate the exact re-integration cannot make flyable) are built in and
+    reused from (None: :data:`DEFAULT_MODELS`); ``build_time`` counts the
+    models this call built.
     """
     s = settings or RefineSettings()
+    models = DEFAULT_MODELS if models is None else models
     sc = problem.scenario
     feas = check_plan(warm_start, sc.vehicles, sc.bounds, tol=1e-6)
     if not feas.ok:
@@ -644,10 +642,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             hist.append(best_score)
             continue
         n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
-        n_before = len(_MODELS.get(sc, {}))
-        nlp = _model(sc, kind=kind, n_targets=n_model, solver=s.solver, options=opts,
-                     footprint_order=order, margin=s.margin, smoothing=s.smoothing)
-        if len(_MODELS.get(sc, {})) > n_before:
+        n_before = models.count(sc)
+        nlp = models.team(sc, kind=kind, n_targets=n_model, solver=s.solver, options=opts,
+                          footprint_order=order, margin=s.margin, smoothing=s.smoothing)
+        if models.count(sc) > n_before:
             build_time += nlp.build_time
         cols, w = _pad_columns(pool_cols[:, act], pool_w[act], n_model, K)
         w_sum = float(pool_w[act].sum())
@@ -677,7 +675,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
                     final_idx = len(cands) - 1
             elif wv is None:
                 try:
-                    rep = repair_plan(sc, sol.positions)
+                    rep = repair_plan(sc, sol.positions, models=models)
                     if _clear_of_threats(sc, rep.positions[None]):
                         cands.append(rep)
                         final_idx = len(cands) - 1
@@ -780,6 +778,11 @@ class NLPRefinePlanner(Planner):
         polish_evaluations: int = 0
         polish_targets: int = 10_000
 
+    def __init__(self, **options: Any) -> None:
+        super().__init__(**options)
+        #: the NLP models this planner built, reused by its later plans
+        self.models = ModelCache()
+
     def _validate(self, o) -> None:
         if o.warm not in ("ladder", "ladder-noprior"):
             raise ValueError(f"option warm must be 'ladder' or 'ladder-noprior', got {o.warm!r}")
@@ -792,7 +795,7 @@ class NLPRefinePlanner(Planner):
         t0 = time.perf_counter()
         warm = warm_start if warm_start is not None else ladder_plan(problem.scenario,
                                                                      use_prior=self.options.warm == "ladder")
-        res = refine(problem, warm, _refine_settings(self.options))
+        res = refine(problem, warm, _refine_settings(self.options), models=self.models)
         plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng)
         if progress is not None:
             progress(1, res.score)
@@ -875,6 +878,11 @@ class MPSONLPPlanner(Planner):
         screen_iter: int = 25
         confirm_targets: int = 5000
 
+    def __init__(self, **options: Any) -> None:
+        #: the NLP models this planner (its swarm's repairs and its refinements) built, reused by its later plans
+        self.models = ModelCache()
+        super().__init__(**options)
+
     @property
     def pattern_names(self) -> tuple[str, ...]:
         """The ``patterns`` option as a tuple of planner names."""
@@ -905,8 +913,10 @@ class MPSONLPPlanner(Planner):
             if k in given:
                 raise ValueError(f"option pso_options must not set {k!r}: it is set by planner {self.name!r}")
         extra = {**self.SWARM_DEFAULTS, **given}
-        return get_planner("mpso", repair="nlp", particles=o.particles, iterations=o.iterations,
-                           waypoint_every=o.waypoint_every, **extra)
+        swarm = get_planner("mpso", repair="nlp", particles=o.particles, iterations=o.iterations,
+                            waypoint_every=o.waypoint_every, **extra)
+        swarm.models = self.models  # the swarm repairs on this planner's models
+        return swarm
 
     def plan(self, problem: PlanningProblem, *, rng=None, warm_start: Plan | None = None, progress=None) -> PlanResult:
         from .base import get_planner
@@ -937,13 +947,15 @@ class MPSONLPPlanner(Planner):
         if len(ranked) > 1 and o.screen_iter > 0:
             # successive halving: a short refinement of every start, then the best one goes on with the full budget
             short = replace(_refine_settings(o), max_iter=o.screen_iter, rounds=1)
-            screened = [(name, judge.score_plan(start), refine(judge, start, short)) for name, start in ranked]
+            screened = [(name, judge.score_plan(start), refine(judge, start, short, models=self.models))
+                        for name, start in ranked]
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
-            results.append((name, s0, refine(judge, first.plan, _refine_settings(o))))
+            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), models=self.models)))
         else:
             for name, start in ranked:
-                results.append((name, judge.score_plan(start), refine(judge, start, _refine_settings(o))))
+                results.append((name, judge.score_plan(start),
+                                refine(judge, start, _refine_settings(o), models=self.models)))
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng)
         refined_score = problem.score_plan(res.plan)

@@ -88,8 +88,9 @@ from __future__ import annotations
 import functools
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import casadi as ca
 import numpy as np
@@ -202,6 +203,8 @@ def check_solver(name: str) -> str:
     return name
 
 
+#: IPOPT option sets already probed and accepted: a fact about the installed IPOPT, not about a model, so it is
+#: kept for the process (built models are kept in a :class:`ModelCache`)
 _IPOPT_CHECKED: dict[tuple, None] = {}
 
 
@@ -1020,10 +1023,48 @@ class TeamNLP:
                         int(stats.get("iter_count", 0) or 0), el, fval, viol, its)
 
 
+class ModelCache:
+    """Built NLP models, kept per scenario and settings so that later solves only re-solve.
+
+    A model is built once for a scenario *object* and the settings it was
+    built with, and reused after that (a PSO loop repairs its particles,
+    a planner re-plans, on the models it built first). Scenarios are held
+    weakly: their models go when the scenario does. Each NLP planner owns
+    one (its ``models`` attribute); :func:`solvers.nlp.repair_positions` and
+    :func:`solvers.nlp.refine` take one as ``models=``, and use
+    :data:`solvers.nlp.DEFAULT_MODELS` without it.
+    """
+
+    def __init__(self) -> None:
+        self._per: "weakref.WeakKeyDictionary[Scenario, dict]" = weakref.WeakKeyDictionary()
+
+    def get(self, scenario: Scenario, key: tuple, build: Callable[[], Any]) -> Any:
+        """The model of ``scenario`` under ``key``, made by ``build()`` the first time."""
+        per = self._per.setdefault(scenario, {})
+        if key not in per:
+            per[key] = build()
+        return per[key]
+
+    def team(self, scenario: Scenario, **settings: Any) -> "TeamNLP":
+        """The :class:`TeamNLP` of ``scenario`` with these settings (keyword arguments of :class:`TeamNLP`)."""
+        opts = settings.get("options") or {}
+        key = tuple(sorted((k, repr(v)) for k, v in settings.items() if k != "options")) + (
+            tuple(sorted((k, repr(v)) for k, v in opts.items())),)
+        return self.get(scenario, key, lambda: TeamNLP(scenario, **settings))
+
+    def count(self, scenario: Scenario) -> int:
+        """Models built for ``scenario`` and kept."""
+        return len(self._per.get(scenario, {}))
+
+    def clear(self) -> None:
+        """Forget every model."""
+        self._per.clear()
+
+
 def starts_of(scenario: Scenario) -> np.ndarray:
     """(U, 3) start states (x m, y m, heading rad) of the scenario's vehicles."""
     return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
 
 
-__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "NamedBlocks", "canonical_status", "check_solver",
+__all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "NamedBlocks", "ModelCache", "canonical_status", "check_solver",
            "solver_options", "sinc_half", "target_columns", "starts_of"]

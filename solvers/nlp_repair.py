@@ -54,6 +54,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "ipopt": {"expand": True, "mu_strategy": "adaptive", "max_iter": 300},
 }
 
+#: FATROP option sets already probed and accepted (a fact about the installed FATROP, kept for the process)
 _FATROP_CHECKED: dict[tuple, None] = {}
 
 

@@ -69,8 +69,10 @@ Before scoring, each particle's waypoints are flown by
 clipped, kept inside the region) and the waypoints are replaced by the
 flown positions at the waypoint steps, so particles stay on flyable paths
 (``repair="geometric"``). ``repair="nlp"`` calls
-``solvers.nlp.repair_positions(scenario, waypoints, wp_steps)`` instead
-(imported lazily; an error says so when it is not available).
+``solvers.nlp.repair_positions(scenario, waypoints, wp_steps, models=...)``
+instead, on the planner's own models (``planner.models``, built at its
+first plan and reused by its later ones; imported lazily; an error says so
+when it is not available).
 
 Scoring (the seed's scheme, made fair)
 --------------------------------------
@@ -94,6 +96,7 @@ or set the option ``init_seed`` (the initial swarm is then drawn from
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -177,8 +180,9 @@ def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.nda
     return P.reshape(B, U, scenario.n_steps, 2), H.reshape(B, U, scenario.n_steps)
 
 
-def nlp_repair() -> RepairFn:
-    """``solvers.nlp.repair_positions``, imported lazily; a clear error when it is not available."""
+def nlp_repair(models=None) -> RepairFn:
+    """``solvers.nlp.repair_positions``, imported lazily (building its models in ``models``, a
+    :class:`solvers.nlp_model.ModelCache`, when given); a clear error when it is not available."""
     try:
         from . import nlp  # noqa: PLC0415 - optional back end, imported on demand
     except ModuleNotFoundError as exc:
@@ -188,7 +192,7 @@ def nlp_repair() -> RepairFn:
     if fn is None:
         raise ValueError("repair='nlp' needs solvers.nlp.repair_positions(scenario, waypoints, wp_steps), "
                          "which this build of solvers.nlp does not provide; use repair='geometric'")
-    return fn
+    return fn if models is None else functools.partial(fn, models=models)
 
 
 def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | None = None) -> np.ndarray | None:
@@ -615,9 +619,19 @@ class PSOPlanner(Planner):
             if o.repair != "nlp":
                 raise ValueError(f"option nlp_elites needs repair='nlp', got repair={o.repair!r}")
 
+    #: the NLP models of ``repair="nlp"`` (a :class:`solvers.nlp_model.ModelCache`, made by the first
+    #: :meth:`repair_function` that needs one; later plans reuse them)
+    models = None
+
     def repair_function(self) -> RepairFn:
-        """The repair used by this planner (``repair_geometric`` or the NLP one)."""
-        return repair_geometric if self.options.repair == "geometric" else nlp_repair()
+        """The repair used by this planner (``repair_geometric`` or the NLP one, on :attr:`models`)."""
+        if self.options.repair == "geometric":
+            return repair_geometric
+        if self.models is None:
+            from .nlp_model import ModelCache
+
+            self.models = ModelCache()
+        return nlp_repair(self.models)
 
     def plan(self, problem: PlanningProblem, *, rng: np.random.Generator | int | None = None,
              warm_start: Plan | None = None, progress: Callable[[int, float], None] | None = None,

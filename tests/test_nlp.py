@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from solvers.base import PlanningProblem, Status, UnknownOptionError, get_planner
-from solvers.nlp import (RefineSettings, _model, random_flyable_positions, check_start_feasible, guide_targets, objective_kind, refine,
+from solvers.nlp import (DEFAULT_MODELS, RefineSettings, random_flyable_positions, check_start_feasible, guide_targets, objective_kind, refine,
                          repair_plan, repair_positions)
 from solvers.nlp_model import TeamNLP, canonical_status, sinc_half, starts_of, target_columns
 from solvers.patterns import ladder_plan
@@ -226,7 +226,7 @@ def test_surrogate_ranks_like_the_evaluator(name, objective):
     pr = PlanningProblem.sample(sc, n_targets=500, n_guide=1, n_score=1, objective=objective, seed=3)
     kind = objective_kind(objective)
     ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
-    nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
+    nlp = DEFAULT_MODELS.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
     cols = target_columns(sc, ts, kind)
     P = random_paths(sc, 100, np.random.default_rng(5))
     sur, _ = nlp.surrogate(P, cols, w, gradient=False)
@@ -242,7 +242,7 @@ def test_gradients_finite_at_degenerate_points(park):
     pr = PlanningProblem.sample(sc, n_targets=50, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=1)
     ts, w = guide_targets(pr, 100, np.random.default_rng(0))
     for kind in ("cdp", "g1", "g2"):
-        nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
+        nlp = DEFAULT_MODELS.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
         cols = target_columns(sc, ts, kind)
         on = np.broadcast_to(ts.positions[:, :2].transpose(1, 0, 2).astype(float), (2, sc.n_steps, 2))[None]
         far = np.full((1, 2, sc.n_steps, 2), -1e6)
@@ -365,12 +365,49 @@ def test_surrogate_ranks_small_moves_around_the_trail_plan_like_the_evaluator():
     ev = score_batch(P, sc, ts, objective=CDP_OBJECTIVE, seed=0, information=False).cdp
     rho = {}
     for order, cal in ((8, "pass"), (2, "look")):
-        nlp = _model(sc, kind="cdp", n_targets=ts.n, solver="ipopt", options={"max_iter": 1}, footprint_order=order)
+        nlp = DEFAULT_MODELS.team(sc, kind="cdp", n_targets=ts.n, solver="ipopt", options={"max_iter": 1}, footprint_order=order)
         sur, _ = nlp.surrogate(P, target_columns(sc, ts, "cdp", footprint_order=order, calibration=cal), w,
                                gradient=False)
         rho[cal] = spearmanr(sur, ev)[0]
     assert rho["pass"] >= 0.8, rho
     assert rho["look"] < rho["pass"], rho
+
+
+def test_models_are_built_once_per_cache_and_reused(park):
+    from solvers.nlp_model import ModelCache
+    from solvers.pso import waypoint_steps
+
+    sc = park
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    warm = ladder_plan(sc, use_prior=True)
+    models = ModelCache()
+    s = RefineSettings(max_iter=3, rounds=1)
+    a = refine(pr, warm, s, models=models)
+    n = models.count(sc)
+    assert a.build_time > 0 and n >= 1
+    b = refine(pr, warm, s, models=models)
+    assert b.build_time == 0.0 and models.count(sc) == n
+    assert np.array_equal(a.plan.positions, b.plan.positions)
+    # a planner owns its cache: its second plan builds nothing, another planner starts empty
+    pl = get_planner("nlp-refine", max_iter=3, rounds=1)
+    r1, r2 = pl.plan(pr, warm_start=warm), pl.plan(pr, warm_start=warm)
+    assert r1.stats.extra["build_time"] > 0 and r2.stats.extra["build_time"] == 0.0
+    assert pl.models.count(sc) == n and get_planner("nlp-refine").models.count(sc) == 0
+    assert np.array_equal(r1.plan.positions, a.plan.positions)
+    # repeated repairs reuse the per-UAV model
+    steps = waypoint_steps(sc.n_steps, 6)
+    wps = warm.positions[None][:, :, steps]
+    repair_positions(sc, wps, steps, models=models)
+    k = models.count(sc)
+    assert k == n + 1
+    repair_positions(sc, wps, steps, models=models)
+    assert models.count(sc) == k
+    # the swarm's NLP repairs build in the PSO planner's own cache
+    swarm = get_planner("mpso", repair="nlp", particles=2, iterations=0)
+    swarm.plan(pr, rng=0)
+    assert swarm.models.count(sc) >= 1
+    models.clear()
+    assert models.count(sc) == 0
 
 
 def test_trust_region_bounds_the_move_and_history_is_monotone(park):

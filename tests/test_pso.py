@@ -165,8 +165,9 @@ def test_nlp_repair_hook(park_problem, monkeypatch) -> None:
         get_planner("pso", repair="nlp", **TINY["pso"]).plan(park_problem, rng=0)
     calls = []
 
-    def fake(scenario, waypoints, wp_steps):
+    def fake(scenario, waypoints, wp_steps, *, models=None):
         calls.append(waypoints.shape)
+        assert models is not None  # the planner's own model cache
         return repair_geometric(scenario, waypoints, wp_steps)
 
     monkeypatch.setattr(empty, "repair_positions", fake, raising=False)

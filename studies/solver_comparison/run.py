@@ -193,10 +193,11 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
     """
     from scipy.stats import spearmanr
 
-    from solvers.nlp import _model, guide_targets, objective_kind, perturbed_flyable_positions
-    from solvers.nlp_model import default_footprint_order, target_columns
+    from solvers.nlp import guide_targets, objective_kind, perturbed_flyable_positions
+    from solvers.nlp_model import ModelCache, default_footprint_order, target_columns
     from trajopt_sat.evaluation import score_batch
 
+    models = ModelCache()
     res = {}
     cases = [("park", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)]
     for name, obj in cases:
@@ -221,8 +222,8 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
             same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
             indep = score_batch(P, sc, indep_t, objective=obj, seed=pr.seed, information=info).score(obj)
             for label, order, cal in (("pass", default_footprint_order(sc), "pass"), ("look-order2", 2, "look")):
-                nlp = _model(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
-                             footprint_order=order)
+                nlp = models.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
+                                  footprint_order=order)
                 cols = target_columns(sc, ts, kind, footprint_order=order, calibration=cal)
                 sur, _ = nlp.surrogate(P, cols, w, gradient=False)
                 res[f"{name}:{kind}:{scale / 1000:g}km:{label}"] = {
