@@ -1,0 +1,31 @@
+"""The README's Python examples run as written (in order, sharing one namespace)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_has_examples():
+    assert len(python_blocks()) >= 3
+
+
+@pytest.mark.slow
+def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # anything an example writes lands here
+    ns: dict = {"__name__": "__readme__"}
+    for i, block in enumerate(python_blocks()):
+        try:
+            exec(compile(block, f"README.md python block {i + 1}", "exec"), ns)
+        except Exception as exc:  # pragma: no cover - the message says which block
+            raise AssertionError(f"README python block {i + 1} failed: {type(exc).__name__}: {exc}\n{block}") from exc
+    out = capsys.readouterr().out
+    assert "ladder" in out and "time_limit" in out
