@@ -32,6 +32,33 @@ class CliError(Exception):
     pass
 
 
+def _int_arg(lo: int, hi: int | None = None):
+    """An argparse type: an integer in [lo, hi] (argparse names the option in its message)."""
+    span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+
+    def conv(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {v}")
+        return v
+
+    return conv
+
+
+def _rate_arg(text: str) -> float:
+    """Samples per hour: a number in (0, 3600] (at most one sample a second)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text!r}") from None
+    if not (0 < v <= 3600):
+        raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text}")
+    return v
+
+
 def _progress(label: str, total: int | None):
     """A plain-text progress bar on stderr (a callable ``cb(i, best)``).
 
@@ -115,17 +142,24 @@ def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
     from .vehicles import read_plan
 
+    from .files import check_memory, check_output
+
+    if args.json:
+        check_output(args.json, option="--json", inputs=[args.plan])
     plan = read_plan(args.plan)
     sc = _scenario_for_plan(plan, _scenario(args.scenario))
-    if args.targets < 1 or args.runs < 1:
-        raise CliError(f"--targets and --runs must be positive, got {args.targets} and {args.runs}")
+    n = args.targets * args.runs
+    check_memory(10.0 * sc.n_steps * n, f"evaluating {n:,} targets ({args.runs} runs x {args.targets}) over "
+                 f"{sc.n_steps} samples")
     t0 = time.perf_counter()
     ts = sc.sample_targets(args.targets * args.runs, np.random.default_rng(args.seed))
     e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE)
     print(metrics_table([(Path(args.plan).name, e)]))
     print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}, {time.perf_counter() - t0:.2f} s)")
     if args.json:
-        Path(args.json).write_text(json.dumps(e.row(), indent=2))
+        from .files import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(e.row(), indent=2))
     return 0
 
 
@@ -161,9 +195,10 @@ def cmd_plan(args) -> int:
         opts["iterations"] = args.iterations
     if args.particles is not None:
         opts["particles"] = args.particles
+    from .files import check_output
+
+    out = check_output(args.out, option="--out")
     res, plan, full = _plan_with(args.planner, args.scenario, rate=args.rate, seed=args.seed, options=opts)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     plan.save(out)
     print(f"{args.planner}: status {res.status.value}, score {res.score:.6g} (evaluator, planning targets), "
           f"{res.stats.wall_time:.2f} s, {res.stats.evaluations} evaluations -> {out}")
@@ -205,18 +240,24 @@ def cmd_run(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dataclasses import fields
+
     from .evaluation import evaluate, metrics_table
-    from .planning import available_planners
+    from .files import atomic_write_text, check_output
+    from .planning import available_planners, planner_class
     from .plotting import plot_world, save_figure
 
-    out = Path(args.out)
+    out = check_output(args.out, option="--out", folder=True)
     out.mkdir(parents=True, exist_ok=True)
     sc = _scenario(args.scenario)
     plans = []
     if args.planner:
         if args.planner not in available_planners():
             raise CliError(f"unknown planner {args.planner!r}; available: {available_planners()}")
-        opts = {"iterations": 3, "particles": 32} if args.quick else {}
+        opts = {}
+        if args.quick:  # small budgets, for the options this planner has
+            known = {f.name for f in fields(planner_class(args.planner).Options)}
+            opts = {k: v for k, v in {"iterations": 3, "particles": 32}.items() if k in known}
         res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts)
         plans.append((args.planner, plan))
     plans.append(("ladder with prior", _pattern_plan("ladder", sc)))
@@ -232,8 +273,8 @@ def cmd_run(args) -> int:
     table = metrics_table(rows)
     print(f"scenario {sc.name}: {runs} runs x {n} targets, evaluated in {time.perf_counter() - t0:.1f} s")
     print(table)
-    (out / "table.txt").write_text(table + "\n")
-    (out / "results.json").write_text(json.dumps({name: e.row() for name, e in rows}, indent=2))
+    atomic_write_text(out / "table.txt", table + "\n")
+    atomic_write_text(out / "results.json", json.dumps({name: e.row() for name, e in rows}, indent=2))
     fig, ax = plt.subplots(figsize=(7, 7))
     plot_world(sc.world, ax=ax, paths=[p.positions for _, plan in plans[:1] for p in plan.paths],
                threats=np.array([t.position for t in sc.threats]) if sc.threats else None)
@@ -274,10 +315,13 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     from .mission import MissionFileError, load_mission, run_mission
     from .mission.output import write_outputs
 
+    from .files import check_output
+
     try:
         spec = load_mission(file, seed=seed)
     except MissionFileError as exc:
         return _mission_error(exc)
+    check_output(out, option="--out", folder=True, inputs=[file])
 
     def progress(frac: float, msg: str) -> None:
         print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
@@ -314,16 +358,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out/run")
     r.add_argument("--planner", default=None, help="planner to compare with the ladders (default: the best available)")
     r.add_argument("--no-planner", action="store_true", help="evaluate the ladders only")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=_int_arg(0), default=0)
     r.add_argument("--quick", action="store_true", help="small budgets (for a smoke test)")
     r.set_defaults(func=cmd_run)
 
     e = sub.add_parser("evaluate", help="print the metrics table of a plan file")
     e.add_argument("plan")
     e.add_argument("--scenario", default="ch3")
-    e.add_argument("--targets", type=int, default=1000, help="targets per run")
-    e.add_argument("--runs", type=int, default=100)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--targets", type=_int_arg(1), default=1000, help="targets per run")
+    e.add_argument("--runs", type=_int_arg(1), default=100)
+    e.add_argument("--seed", type=_int_arg(0), default=0)
     e.add_argument("--json", default=None, help="also write the metrics as JSON here")
     e.set_defaults(func=cmd_evaluate)
 
@@ -331,10 +375,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--planner", required=True)
     pl.add_argument("--scenario", default="ch3")
     pl.add_argument("--out", required=True)
-    pl.add_argument("--iterations", type=int, default=None)
-    pl.add_argument("--particles", type=int, default=None)
-    pl.add_argument("--seed", type=int, default=0)
-    pl.add_argument("--rate", type=float, default=120.0, help="samples/h while planning (the plan is written at the scenario's rate)")
+    pl.add_argument("--iterations", type=_int_arg(0), default=None)
+    pl.add_argument("--particles", type=_int_arg(1), default=None)
+    pl.add_argument("--seed", type=_int_arg(0), default=0)
+    pl.add_argument("--rate", type=_rate_arg, default=120.0, help="samples/h while planning (the plan is written at the scenario's rate)")
     pl.add_argument("--option", action="append", help="planner option key=value (repeatable)")
     pl.set_defaults(func=cmd_plan)
 
@@ -347,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     mr = msub.add_parser("run")
     mr.add_argument("file")
     mr.add_argument("--out", required=True)
-    mr.add_argument("--seed", type=int, default=None)
+    mr.add_argument("--seed", type=_int_arg(0), default=None)
     mc = msub.add_parser("check")
     mc.add_argument("file")
     m.set_defaults(func=cmd_mission)

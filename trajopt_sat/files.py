@@ -1,0 +1,136 @@
+"""Writing outputs safely: checked before any work, written atomically.
+
+* :func:`check_output` -- called before a command computes anything: the
+  path is not a directory (or is one, for folder outputs), is not one of the
+  command's inputs, and its folder exists (made if ``make_parents``) and is
+  writable. A bad path costs nothing but the message.
+* :func:`atomic_write_text` / :func:`atomic_write_bytes` -- the file is
+  written to a temporary name in the same folder, flushed and fsynced, then
+  renamed over the final name (:func:`os.replace`, atomic on POSIX): a reader
+  sees the old file or the complete new one, never a part.
+* :func:`available_memory` and :func:`check_memory` -- a request whose
+  estimated memory exceeds what the machine has free (or the cap in the
+  environment variable ``TRAJOPT_SAT_MAX_MEMORY``, bytes, e.g. ``8e9``) is
+  refused with the estimate in the message, before anything is allocated.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable
+
+
+class OutputPathError(ValueError):
+    """An output path that cannot be written (names the option and the path)."""
+
+
+def check_output(path: str | os.PathLike, *, option: str = "--out", inputs: Iterable[str | os.PathLike] = (),
+                 folder: bool = False, make_parents: bool = True) -> Path:
+    """Check an output path before any computation; return it as a Path.
+
+    folder : the output is a folder (it may exist; it must not be a file);
+    otherwise a file (it may exist and is then replaced; it must not be a
+    folder). inputs : paths the command reads; writing over one of them is
+    refused. make_parents : missing parent folders of a file output are
+    created (else refused); a folder output is only checked (nothing is made).
+    """
+    p = Path(path)
+    if str(path) == "":
+        raise OutputPathError(f"{option}: empty path")
+    resolved = p.resolve()
+    for inp in inputs:
+        if inp is not None and Path(inp).resolve() == resolved:
+            raise OutputPathError(f"{option} {str(p)!r} is also an input of this command: it would be overwritten")
+    if folder:
+        if p.exists() and not p.is_dir():
+            raise OutputPathError(f"{option} {str(p)!r} is an existing file, not a folder")
+        target_dir = p
+    else:
+        if p.is_dir():
+            raise OutputPathError(f"{option} {str(p)!r} is a folder; give a file name")
+        target_dir = p.parent if str(p.parent) else Path(".")
+    existing = target_dir
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputPathError(f"{option} {str(p)!r}: {str(existing)!r} is a file, so the folder cannot be made")
+    if existing != target_dir and not make_parents:
+        raise OutputPathError(f"{option} {str(p)!r}: folder {str(target_dir)!r} does not exist")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{option} {str(p)!r}: folder {str(existing)!r} is not writable")
+    if not folder and p.exists() and not os.access(p, os.W_OK):
+        raise OutputPathError(f"{option} {str(p)!r}: the file exists and is not writable")
+    if make_parents and not folder:
+        try:
+            target_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputPathError(f"{option} {str(p)!r}: cannot make folder {str(target_dir)!r}: {exc}") from None
+    return p
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+    final = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent if str(final.parent) else ".")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return final
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def available_memory() -> float:
+    """Bytes the machine can give now (``MemAvailable`` of /proc/meminfo), capped by ``TRAJOPT_SAT_MAX_MEMORY``."""
+    cap = os.environ.get("TRAJOPT_SAT_MAX_MEMORY")
+    avail = math.inf
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = float(line.split()[1]) * 1024.0
+                break
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    if cap:
+        try:
+            c = float(cap)
+        except ValueError:
+            raise ValueError(f"TRAJOPT_SAT_MAX_MEMORY must be a number of bytes, got {cap!r}") from None
+        if not c > 0:
+            raise ValueError(f"TRAJOPT_SAT_MAX_MEMORY must be positive, got {cap!r}")
+        avail = min(avail, c)
+    return avail
+
+
+def format_bytes(n: float) -> str:
+    for unit, f in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= f:
+            return f"{n / f:.1f} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_memory(need: float, what: str, *, fraction: float = 0.8) -> None:
+    """Refuse (MemoryError-free ValueError) a request estimated at ``need`` bytes beyond ``fraction`` of what is free."""
+    have = available_memory()
+    if need > fraction * have:
+        raise ValueError(f"{what} needs about {format_bytes(need)} of memory; {format_bytes(have)} is available "
+                         f"(set TRAJOPT_SAT_MAX_MEMORY to change the cap)")
+
+
+__all__ = ["OutputPathError", "check_output", "atomic_write_bytes", "atomic_write_text", "available_memory",
+           "format_bytes", "check_memory"]
