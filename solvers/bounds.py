@@ -67,7 +67,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.sensors import CameraSensor
 
 DETECTIONS = ("definite", "exponential")
 METHODS = ("closed_form", "cvxpy")
@@ -122,12 +121,9 @@ def effort_model(scenario: Scenario, *, pd: str = "one_pass") -> EffortModel:
     sensor = scenario.sensor
     alt = w.altitude.ravel()
     r = np.max(np.stack([sensor.detection_range(v.altitude - alt) for v in scenario.vehicles]), axis=0)
-    if isinstance(sensor, CameraSensor):
-        terrain = w.terrain.ravel().astype(np.int64)
-        road = w.road_mask.ravel()
-        pdv = np.asarray(sensor.detection_probability(terrain, road), dtype=float)
-    else:
-        pdv = np.full(dens.shape, float(sensor.pd_value))
+    terrain = w.terrain.ravel().astype(np.int64)
+    road = w.road_mask.ravel()
+    pdv = np.asarray(sensor.detection_probability(terrain, road), dtype=float)
     step = min(v.speed for v in scenario.vehicles) * scenario.dt
     n_looks = np.maximum(1, np.ceil(2 * r / step))
     q = np.ones_like(pdv) if pd == "certain" else 1 - (1 - pdv) ** n_looks

@@ -13,9 +13,9 @@ from trajopt_sat.evaluation import (
     G2_OBJECTIVE,
     Objective,
     evaluate,
-    look_uniforms,
     score_batch,
 )
+from trajopt_sat.looks import look_uniforms
 from trajopt_sat.scenario import Threat
 from trajopt_sat.tracking import information_traces
 from trajopt_sat.vehicles import Plan, check_plan

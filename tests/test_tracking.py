@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 import trajopt_sat.tracking as tracking
 from trajopt_sat.tracking import (
     ETA_DEFAULT,
+    CVFilter,
     accumulate_information,
     cv_axis_covariance,
     cv_matrices,
@@ -414,3 +415,44 @@ def test_accumulate_rejects_bad_inputs(args: tuple, kw: dict, name: str) -> None
 def test_information_traces_empty_shapes(shape: tuple[int, ...]) -> None:
     out = information_traces(np.zeros(shape, dtype=bool), **GOOD)
     assert out.shape == shape
+
+
+# ---------------------------------------------------------------------------
+# the state form (mission tracks) against filterpy and the covariance form
+
+
+def test_cv_filter_matches_filterpy_and_the_information_form():
+    dt, q, v0 = 0.7, 0.3, 4.0
+    rng = np.random.default_rng(5)
+    K = 60
+    looks = rng.random(K) < 0.4
+    looks[3] = True
+    var = rng.uniform(1.0, 9.0, K)
+    f = CVFilter(dt, q)
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    m = cv_matrices(dt, q, 1.0)
+    kf.F, kf.Q, kf.H = m["F"], m["Q"], m["H"]
+    x = P = None
+    traces = np.zeros(K)
+    first = int(np.argmax(looks))
+    for k in range(K):
+        z = rng.normal(0.0, 50.0, 2)
+        if P is not None:
+            x, P = f.predict(x[None], P[None])
+            x, P = x[0], P[0]
+            kf.predict()
+        if looks[k]:
+            if P is None:
+                x, P = f.start(z, var[k], v0)
+                kf.x, kf.P = x.copy(), P.copy()
+            else:
+                x, P = f.update(x, P, z, var[k])
+                kf.update(z, R=var[k] * np.eye(2))
+        if P is not None:
+            np.testing.assert_allclose(x, kf.x.ravel(), rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(P, kf.P, rtol=1e-9, atol=1e-12)
+            traces[k] = f.information_trace(P[None])[0]
+    # the covariance does not use the measurements: the state form gives the covariance form's traces
+    p0 = np.diag([var[first], v0, var[first], v0])
+    ref = information_traces(looks, dt=dt, accel_var=q, meas_var=var, p0=p0)
+    np.testing.assert_allclose(traces, ref, rtol=1e-9)

@@ -10,7 +10,8 @@ One evaluator scores every planner. For each candidate plan it
 3. draws the detection of each look with probability P_D (eq. 3.5-3.6) from
    *common random numbers*: the uniform for a look is a hash of (seed, target
    id, step, UAV), so every plan scored with the same seed and targets sees
-   the same draws and particle comparisons are not noise;
+   the same draws and particle comparisons are not noise (steps 2-3 are the
+   look model of :mod:`trajopt_sat.looks`, shared with the mission truth);
 4. fuses the observations of all UAVs per step (centralised fusion) and runs
    the CV Kalman filter of system 3.3 per detected target
    (:mod:`trajopt_sat.tracking`), accumulating
@@ -34,6 +35,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import tracking
+from .looks import find_looks
 from .scenario import Scenario
 from .targets import TargetSet
 from .vehicles import Plan
@@ -91,27 +93,6 @@ class Objective:
 G1_OBJECTIVE = Objective("constant")
 G2_OBJECTIVE = Objective("decaying")
 CDP_OBJECTIVE = Objective(metric="CDP")
-
-
-# ---------------------------------------------------------------------------
-# common random numbers
-
-
-def _splitmix64(x: np.ndarray) -> np.ndarray:
-    with np.errstate(over="ignore"):
-        z = x + np.uint64(0x9E3779B97F4A7C15)
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        return z ^ (z >> np.uint64(31))
-
-
-def look_uniforms(seed: int, target_id: np.ndarray, step: np.ndarray, uav: np.ndarray) -> np.ndarray:
-    """Uniform(0, 1) numbers that depend only on (seed, target id, step, UAV index)."""
-    key = (np.asarray(target_id, dtype=np.uint64) << np.uint64(24)) | (
-        np.asarray(step, dtype=np.uint64) << np.uint64(4)) | np.asarray(uav, dtype=np.uint64)
-    s = _splitmix64(np.array([int(seed) & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64))[0]
-    z = _splitmix64(key ^ s)
-    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
 
 # ---------------------------------------------------------------------------
@@ -176,100 +157,6 @@ def kill_steps(positions: np.ndarray, scenario: Scenario, times: np.ndarray) -> 
     return ks, cost
 
 
-def _find_observations(positions, alive_until, scenario: Scenario, targets: TargetSet, seed: int,
-                       block_seconds: float = 300.0):
-    """All successful looks: arrays (b, u, k, n, inverse variance)."""
-    B, U, K, _ = positions.shape
-    world = scenario.world
-    sensor = scenario.sensor
-    tpos = targets.positions
-    alts = np.array([v.altitude for v in scenario.vehicles], dtype=float)
-    r_max = scenario.max_detection_range()
-    # per-target slack: how far a target can move in one block
-    dt = scenario.dt
-    nb = max(1, int(round(block_seconds / dt)))
-    tspeed = targets.speeds
-    uav_flat = positions.reshape(B * U, K, 2)
-    alive_flat = alive_until.reshape(B * U)
-    out_b, out_u, out_k, out_n, out_w = [], [], [], [], []
-    alt_flat = world.altitude.ravel()
-    for k0 in range(0, K, nb):
-        k1 = min(K, k0 + nb)
-        seg = uav_flat[:, k0:k1]
-        lo = seg.min(axis=1)  # (BU, 2)
-        hi = seg.max(axis=1)
-        slack = r_max + tspeed * dt * (k1 - k0) + 1.0  # (N,)
-        p0 = tpos[k0]
-        tx = p0[:, 0].astype(float)
-        ty = p0[:, 1].astype(float)
-        live = alive_flat > k0
-        if not live.any():
-            break
-        bu_idx = np.flatnonzero(live)
-        if bu_idx.size < 16:
-            # few UAV paths: a dense box test over all targets is cheapest
-            inbox = ((tx[None, :] >= lo[bu_idx, 0, None] - slack) & (tx[None, :] <= hi[bu_idx, 0, None] + slack)
-                     & (ty[None, :] >= lo[bu_idx, 1, None] - slack) & (ty[None, :] <= hi[bu_idx, 1, None] + slack))
-            pr, pn = np.nonzero(inbox)
-        else:
-            # many candidate plans: targets sorted by x, each UAV's x-range found by
-            # bisection (a ragged gather), then the exact box test on the few in range
-            order = np.argsort(tx, kind="stable")
-            sx = tx[order]
-            smax = float(slack.max())
-            i0 = np.searchsorted(sx, lo[bu_idx, 0] - smax, side="left")
-            i1 = np.searchsorted(sx, hi[bu_idx, 0] + smax, side="right")
-            cnt = i1 - i0
-            tot = int(cnt.sum())
-            rows = np.repeat(np.arange(bu_idx.size), cnt)
-            starts = np.repeat(i0 - (np.cumsum(cnt) - cnt), cnt)
-            cn = order[starts + np.arange(tot)]
-            sl = slack[cn]
-            rb = bu_idx[rows]
-            ok = ((tx[cn] >= lo[rb, 0] - sl) & (tx[cn] <= hi[rb, 0] + sl)
-                  & (ty[cn] >= lo[rb, 1] - sl) & (ty[cn] <= hi[rb, 1] + sl))
-            pr, pn = rows[ok], cn[ok]
-        if pr.size == 0:
-            continue
-        pbu = bu_idx[pr]
-        # distances over the block steps: (pairs, nb)
-        tp = tpos[k0:k1][:, pn, :].astype(float)  # (nb, pairs, 2)
-        up = uav_flat[pbu, k0:k1]  # (pairs, nb, 2)
-        d2 = (tp[..., 0].T - up[..., 0]) ** 2 + (tp[..., 1].T - up[..., 1]) ** 2
-        cand = d2 < r_max * r_max
-        steps_abs = np.arange(k0, k1)
-        cand &= steps_abs[None, :] < alive_flat[pbu, None]
-        ci, cs = np.nonzero(cand)
-        if ci.size == 0:
-            continue
-        n_c = pn[ci]
-        bu_c = pbu[ci]
-        k_c = k0 + cs
-        txy = tpos[k_c, n_c].astype(float)
-        flat = world.flat_index(txy)
-        u_c = bu_c % U
-        dalt = alts[u_c] - alt_flat[flat]
-        vis = sensor.visible(np.sqrt(d2[ci, cs]), dalt)
-        if not vis.any():
-            continue
-        n_c, bu_c, k_c, u_c, dalt = n_c[vis], bu_c[vis], k_c[vis], u_c[vis], dalt[vis]
-        pd = sensor.detection_probability(targets.terrain[k_c, n_c], targets.on_road[n_c])
-        draw = look_uniforms(seed, targets.ids[n_c], k_c, u_c) < pd
-        if not draw.any():
-            continue
-        sig = sensor.sigma(dalt[draw])
-        out_b.append(bu_c[draw] // U)
-        out_u.append(u_c[draw])
-        out_k.append(k_c[draw])
-        out_n.append(n_c[draw])
-        out_w.append(1.0 / (sig * sig))
-    if out_b:
-        return (np.concatenate(out_b), np.concatenate(out_u), np.concatenate(out_k),
-                np.concatenate(out_n), np.concatenate(out_w))
-    e = np.zeros(0, dtype=np.int64)
-    return e, e, e, e, np.zeros(0)
-
-
 def score_batch(
     positions: np.ndarray,
     scenario: Scenario,
@@ -309,7 +196,7 @@ def score_batch(
         groups = np.zeros(N, dtype=np.int64)
         n_groups = 1
     ks, kcost = kill_steps(pos, scenario, times)
-    b, u, k, n, w = _find_observations(pos, ks, scenario, targets, seed)
+    b, u, k, n, w = find_looks(pos, ks, scenario, targets, seed)
     det = np.zeros((B, n_groups))
     obs = np.zeros((B, n_groups))
     g = np.zeros((B, n_groups))

@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from . import units
-from .sensors import CameraSensor, DiskSensor
+from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
 from .vehicles import Vehicle
 from .world import World
@@ -63,7 +63,7 @@ class Scenario:
     name: str
     world: World
     vehicles: tuple[Vehicle, ...]
-    sensor: CameraSensor | DiskSensor
+    sensor: Sensor
     prior: Prior
     motion: Motion
     duration: float
@@ -83,6 +83,10 @@ class Scenario:
         ratio = self.duration / self.dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
             raise ValueError(f"scenario duration {self.duration!r} s must be a whole number (>= 2) of dt = {self.dt!r} s")
+        if not isinstance(self.sensor, Sensor):
+            missing = [m for m in dir(Sensor) if not m.startswith("_") and not hasattr(self.sensor, m)]
+            raise TypeError(f"scenario sensor {self.sensor!r} does not implement trajopt_sat.sensors.Sensor "
+                            f"(missing {', '.join(missing)})")
         for v in self.vehicles:
             v.check_start(self.world.bounds)
         names = [v.name for v in self.vehicles]

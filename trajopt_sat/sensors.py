@@ -11,6 +11,12 @@ reaches 2 nmi from 9,842.5 ft: ``theta = atan(2 nmi / 9,842.5 ft)``.
 A :class:`DiskSensor` is the definite-range sensor of Chapter 5 (certain
 detection within a fixed ground radius).
 
+Every consumer of a sensor -- the evaluator and the mission truth (through
+:mod:`trajopt_sat.looks`), the mission belief, the convex bound, the NLP
+surrogate and its calibration, the patterns -- uses it only through the
+:class:`Sensor` protocol, so a user's own sensor class works everywhere a
+built-in one does without subclassing anything here.
+
 Measurement noise: the seed's Figure 3.10 shows the position-error standard
 deviation growing with ``dalt`` but does not tabulate it. This toolkit uses a
 linear model, ``sigma_v(dalt) = sigma0 + slope * dalt`` (metres), with the
@@ -21,7 +27,9 @@ target, 15 m at 2,800 m), both parameters.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -36,6 +44,61 @@ TABLE_3_1: dict[str, tuple[float, float]] = {
 }
 
 CH3_HALF_ANGLE = math.atan((2 * units.NMI) / (9842.5 * units.FT))
+
+
+@runtime_checkable
+class Sensor(Protocol):
+    """What the toolkit needs from a sensor (all arrays elementwise, SI units).
+
+    A structural :class:`typing.Protocol` rather than an abstract base class:
+    a sensor is a small value object, and a user's class (a dataclass, say)
+    qualifies by having these members, without importing or subclassing
+    anything from this package. It is ``runtime_checkable`` so that
+    :class:`~trajopt_sat.scenario.Scenario` can refuse an object that lacks
+    a member with a clear message (``isinstance`` checks only that the
+    members exist, not their signatures).
+
+    The look model (:mod:`trajopt_sat.looks`) asks, for a target at
+    horizontal distance ``d`` (m) from a UAV flying ``dalt`` m above the
+    terrain under the target, whether it is in view (:meth:`visible`), with
+    what probability one look detects it (:meth:`detection_probability`, by
+    terrain code and road flag) and with what position noise
+    (:meth:`sigma`). Planners, the bound and the belief size things by the
+    footprint radius (:meth:`detection_range`, a function of ``dalt`` for a
+    camera, constant for a definite-range sensor) and the candidate search
+    by its largest value (:meth:`max_range`). Mission files override
+    parameters through :meth:`with_parameters`.
+
+    Looks happen at the scenario's samples (``Scenario.dt``); a sensor's own
+    snapshot period, if it has one, is descriptive.
+    """
+
+    def visible(self, d: np.ndarray, dalt: np.ndarray) -> np.ndarray:
+        """(...) bool: target in view at ground distance ``d`` m from a UAV ``dalt`` m above it."""
+        ...
+
+    def detection_probability(self, terrain: np.ndarray, on_road: np.ndarray) -> np.ndarray:
+        """(...) float in [0, 1]: P_D of one look at a target in view, by terrain code and road flag."""
+        ...
+
+    def sigma(self, dalt: np.ndarray) -> np.ndarray:
+        """(...) m > 0: position measurement standard deviation per axis of a look from ``dalt`` m above."""
+        ...
+
+    def detection_range(self, dalt: np.ndarray) -> np.ndarray:
+        """(...) m >= 0: ground radius of the footprint from ``dalt`` m above the target."""
+        ...
+
+    def max_range(self, uav_altitude: float, min_terrain_altitude: float) -> float:
+        """m: the largest footprint radius over the terrain (the candidate search radius of the looks)."""
+        ...
+
+    def with_parameters(self, values: Mapping[str, float], *, length_factor: float = 1.0) -> "Sensor":
+        """A copy with mission-file parameters (file units; lengths times ``length_factor``) applied.
+
+        Raises ValueError naming a parameter the sensor does not have.
+        """
+        ...
 
 
 def _pd_table(pd: dict[str, tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
@@ -80,6 +143,9 @@ class CameraSensor:
         object.__setattr__(self, "_bonus", bonus)
 
     kind = "camera"
+    #: mission-file parameter -> (field, unit factor: "deg" for degrees, None for SI)
+    FILE_PARAMETERS = {"half_angle": ("half_angle", "deg"), "period": ("period", None), "sigma0": ("sigma0", None),
+                       "sigma_slope": ("sigma_slope", None)}
 
     def detection_range(self, dalt) -> np.ndarray:
         """Ground radius of the footprint, m, for a height ``dalt`` (m) above the target."""
@@ -107,6 +173,27 @@ class CameraSensor:
         """Bernoulli detection draws with probabilities ``p`` from ``rng``."""
         return rng.random(np.shape(p)) < p
 
+    def with_parameters(self, values: Mapping[str, float], *, length_factor: float = 1.0) -> "CameraSensor":
+        """Mission-file overrides: ``half_angle`` (degrees), ``period`` (s), ``sigma0`` (m), ``sigma_slope``."""
+        return _with_file_parameters(self, values, length_factor)
+
+
+def _with_file_parameters(sensor, values: Mapping[str, float], length_factor: float):
+    """``dataclasses.replace`` of a built-in sensor by its ``FILE_PARAMETERS`` table."""
+    table = type(sensor).FILE_PARAMETERS
+    kw = {}
+    for k, v in values.items():
+        if k not in table:
+            raise ValueError(f"sensor: {k!r} is not a parameter of the {sensor.kind} sensor; known: {sorted(table)}")
+        name, unit = table[k]
+        if unit == "deg":
+            kw[name] = float(float(v) * units.DEG)
+        elif unit == "length":
+            kw[name] = float(v) * length_factor
+        else:
+            kw[name] = float(v)
+    return replace(sensor, **kw)
+
 
 @dataclass(frozen=True)
 class DiskSensor:
@@ -118,6 +205,9 @@ class DiskSensor:
     sigma_value: float = 10.0
 
     kind = "disk"
+    #: mission-file parameter -> (field, unit: "length" for the file's length unit, None for SI)
+    FILE_PARAMETERS = {"radius": ("radius", "length"), "pd": ("pd_value", None), "sigma": ("sigma_value", None),
+                       "period": ("period", None)}
 
     def __post_init__(self) -> None:
         if not (self.radius > 0 and math.isfinite(self.radius)):
@@ -147,7 +237,8 @@ class DiskSensor:
     def draw(self, p, rng: np.random.Generator) -> np.ndarray:
         return rng.random(np.shape(p)) < p
 
-
-Sensor = CameraSensor | DiskSensor
+    def with_parameters(self, values: Mapping[str, float], *, length_factor: float = 1.0) -> "DiskSensor":
+        """Mission-file overrides: ``radius`` (file length unit), ``pd``, ``sigma`` (m), ``period`` (s)."""
+        return _with_file_parameters(self, values, length_factor)
 
 __all__ = ["CameraSensor", "DiskSensor", "Sensor", "TABLE_3_1", "CH3_HALF_ANGLE", "Terrain"]

@@ -41,7 +41,17 @@ three numbers :math:`P = [[a, b], [b, c]]`:
 * information trace of one axis :math:`(a + c)/(ac - b^2)`; the 4-state trace
   is twice that.
 
-Two entry points:
+One filter, two forms:
+
+* :class:`CVFilter` — the 4-state filter with its state estimate, for
+  tracks fed by real measurements (the mission's
+  :class:`~trajopt_sat.mission.truth.Tracks`): predict, update one
+  measurement, the first-measurement covariance, the information traces;
+* the per-axis covariance recursion above (:func:`_axis_predict`,
+  :func:`_axis_update`), which needs no measured values and serves the
+  dense and the evaluator's entry points below.
+
+Entry points of the covariance-only form:
 
 * :func:`information_traces` — the per-step traces for a dense look pattern
   ``(K,)`` or ``(K, N)``, any symmetric positive definite initial covariance
@@ -62,6 +72,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "CVFilter",
     "ETA_DEFAULT",
     "InformationAccumulation",
     "accumulate_information",
@@ -167,6 +178,70 @@ def _axis_noise(T: float, q: float) -> tuple[float, float, float]:
     return q * T**4 / 4.0, q * T**3 / 2.0, q * T * T
 
 
+def _axis_predict(a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], T: float,
+                  noise: tuple[float, float, float], u1: NDArray[np.float64], u2: NDArray[np.float64]) -> None:
+    """Per-axis predict in place: b' = b + Tc + qb; a' = a + T(b + b') - qa; c' = c + qc.
+
+    (``a' = a + 2Tb + T²c + qT⁴/4`` written with b'.) ``u1``, ``u2`` are
+    scratch arrays of the same length.
+    """
+    qa, qb, qc = noise
+    np.multiply(c, T, out=u1)
+    u1 += b
+    u1 += qb
+    np.add(b, u1, out=u2)
+    u2 *= T
+    a += u2
+    a -= qa
+    b[...] = u1
+    c += qc
+
+
+def _axis_update(a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], w: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Per-axis update with information weight w: a/(1 + wa), b/(1 + wa), c - w b²/(1 + wa) (new arrays)."""
+    s = 1.0 / (1.0 + w * a)
+    return a * s, b * s, c - w * b * b * s
+
+
+class CVFilter:
+    """The CV Kalman filter of system 3.3 on 4-state estimates ``(x, vx, y, vy)``, batched over tracks.
+
+    dt : sample period T, s; accel_var : q, m²/s⁴ (the matrices of
+    :func:`cv_matrices`). Shapes: states (n, 4), covariances (n, 4, 4).
+    """
+
+    def __init__(self, dt: float, accel_var: float) -> None:
+        m = cv_matrices(dt, accel_var, 1.0)
+        self.F, self.Q, self.H = m["F"], m["Q"], m["H"]
+
+    def predict(self, x: NDArray[np.float64], P: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Every track one sample ahead: ``F x`` and ``F P Fᵀ + Q``."""
+        return x @ self.F.T, np.einsum("ij,njk,lk->nil", self.F, P, self.F) + self.Q[None]
+
+    def update(self, x: NDArray[np.float64], P: NDArray[np.float64], z: NDArray[np.float64], var: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One track (4,), (4, 4) updated with a position measurement ``z`` (2,) m of variance ``var`` m² per axis."""
+        H = self.H
+        S = H @ P @ H.T + var * np.eye(2)
+        K = P @ H.T @ np.linalg.inv(S)
+        x = x + K @ (z - H @ x)
+        Pn = (np.eye(4) - K @ H) @ P
+        return x, 0.5 * (Pn + Pn.T)
+
+    @staticmethod
+    def start(z: NDArray[np.float64], var: float, vel_var: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A track at its first measurement: state ``(z_x, 0, z_y, 0)``, covariance ``diag(var, vel_var, var, vel_var)``."""
+        return np.array([z[0], 0.0, z[1], 0.0]), np.diag([var, vel_var, var, vel_var])
+
+    @staticmethod
+    def information_trace(P: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n,) ``tr(P⁻¹)`` of each covariance (n, 4, 4)."""
+        return np.trace(np.linalg.inv(P), axis1=1, axis2=2)
+
+
 def _split_axis_block(p0: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """The common 2×2 axis block of ``p0`` if p0 = blockdiag(A, A), else None."""
     blk = p0[0:2, 0:2]
@@ -263,7 +338,7 @@ def cv_axis_covariance(
         p[0, 0] * p[1, 1] - p[0, 1] ** 2 <= 0
     ):
         raise ValueError(f"p0_axis must be a symmetric positive definite 2x2 matrix, got {p.tolist()}")
-    qa, qb, qc = _axis_noise(T, q)
+    noise = _axis_noise(T, q)
     K, N = W.shape
     A = np.full((K, N), np.nan)
     B = np.full((K, N), np.nan)
@@ -271,21 +346,16 @@ def cv_axis_covariance(
     a = np.full(N, p[0, 0])
     b = np.full(N, p[0, 1])
     c = np.full(N, p[1, 1])
+    u1 = np.empty(N)
+    u2 = np.empty(N)
     for k in range(K):
         # predict (columns not yet seen sit at p0 and are reset below)
-        bn = b + T * c + qb
-        a = a + T * (b + bn) - qa
-        b = bn
-        c = c + qc
+        _axis_predict(a, b, c, T, noise, u1, u2)
         reset = fk >= k
         a[reset] = p[0, 0]
         b[reset] = p[0, 1]
         c[reset] = p[1, 1]
-        wk = W[k]
-        s = 1.0 / (1.0 + wk * a)
-        c = c - wk * b * b * s
-        a = a * s
-        b = b * s
+        a, b, c = _axis_update(a, b, c, W[k])
         started = fk <= k
         A[k, started] = a[started]
         B[k, started] = b[started]
@@ -601,7 +671,7 @@ def accumulate_information(
     obs_before = np.zeros(Nd, dtype=np.int64)
     obs_view = obs_before.view()
     obs_view.flags.writeable = False
-    qa, qb, qc = _axis_noise(T, q)
+    noise = _axis_noise(T, q)
     log_eta = math.log(eta_f)
     min_det = math.inf
 
@@ -614,17 +684,8 @@ def accumulate_information(
         jj = r_u[s:e]
         wk = w_u[s:e]
         if m:
-            # predict the tracked prefix: b' = b + Tc + qb; a' = a + T(b + b') - qa; c' = c + qc
-            av, bv, cv, u1, u2 = a[:m], b[:m], c[:m], t1[:m], t2[:m]
-            np.multiply(cv, T, out=u1)
-            u1 += bv
-            u1 += qb
-            np.add(bv, u1, out=u2)
-            u2 *= T
-            av += u2
-            av -= qa
-            bv[...] = u1
-            cv += qc
+            # predict the tracked prefix (in place on the views)
+            _axis_predict(a[:m], b[:m], c[:m], T, noise, t1[:m], t2[:m])
         if n > m:
             # targets first observed at this step: per axis diag(1/w_first, v0)
             new = jj >= m
@@ -636,12 +697,7 @@ def accumulate_information(
         else:
             jo, wo = jj, wk
         if jo.size:
-            ao = a[jo]
-            sc = 1.0 / (1.0 + wo * ao)
-            bo = b[jo]
-            c[jo] -= wo * bo * bo * sc
-            a[jo] = ao * sc
-            b[jo] = bo * sc
+            a[jo], b[jo], c[jo] = _axis_update(a[jo], b[jo], c[jo], wo)
         # trace of the 4-state information: 2 (a + c) / (ac - b²)
         av, bv, cv, u1, u2, trv = a[:n], b[:n], c[:n], t1[:n], t2[:n], tr[:n]
         np.multiply(av, cv, out=u1)

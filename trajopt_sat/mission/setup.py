@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 from .. import units
 from ..evaluation import Objective
 from .spec import MissionSpec
 from ..scenario import Scenario, Threat, builtin_scenario
-from ..sensors import CameraSensor
+from ..sensors import Sensor
 from ..vehicles import Vehicle
 from ..world import World
 
@@ -16,7 +14,11 @@ from ..world import World
 def mission_scenario(spec: MissionSpec) -> Scenario:
     """The whole mission as one scenario: the mission grid (``dt``), team, sensor and every threat.
 
-    Pop-up threats keep their ``appears_at``; the evaluator and the truth
+    ``spec.sensor`` is either the file's ``[sensor]`` parameters (applied with
+    the scenario sensor's ``with_parameters``) or a
+    :class:`~trajopt_sat.sensors.Sensor` object that replaces the scenario's
+    sensor (``spec.replace(sensor=MySensor(...))``, for sensors no file
+    describes). Pop-up threats keep their ``appears_at``; the evaluator and the truth
     simulation only count a threat from that time on. Raises ValueError
     (e.g. a vehicle starting outside the region).
     """
@@ -47,17 +49,10 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
         else:
             vehicles.append(new)
     sensor = sc.sensor
-    if spec.sensor:
-        s = dict(spec.sensor)
-        if isinstance(sensor, CameraSensor):
-            if "half_angle" in s:
-                s["half_angle"] = float(s["half_angle"]) * units.DEG
-            sensor = replace(sensor, **{k: float(v) for k, v in s.items()})
-        else:
-            f = units.length_factor(spec.length_unit)
-            ren = {"radius": ("radius", f), "pd": ("pd_value", 1.0), "sigma": ("sigma_value", 1.0),
-                   "period": ("period", 1.0)}
-            sensor = replace(sensor, **{ren[k][0]: float(v) * ren[k][1] for k, v in s.items()})
+    if isinstance(spec.sensor, Sensor):
+        sensor = spec.sensor
+    elif spec.sensor:
+        sensor = sensor.with_parameters(spec.sensor, length_factor=units.length_factor(spec.length_unit))
     threats = list(sc.threats) if spec.keep_scenario_threats else []
     threats += [Threat(t.position, t.radius, t.cost, t.appears_at) for t in spec.threats]
     return sc.replace(name=spec.name, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats))

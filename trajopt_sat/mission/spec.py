@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import units
+from ..sensors import CameraSensor, DiskSensor
 
 # --------------------------------------------------------------------------- errors
 
@@ -126,7 +127,7 @@ class MissionSpec:
     seed: int
     length_unit: str
     vehicles: tuple[VehicleSpec, ...]
-    sensor: dict
+    sensor: dict  # the file's [sensor] parameters, or (from Python) a Sensor object replacing the scenario's
     keep_scenario_threats: bool
     threats: tuple[ThreatSpec, ...]
     importance: str
@@ -355,10 +356,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             _positive(r, "sensor", k, val)
         if k == "half_angle" and not float(val) < 90:
             raise r.fail("sensor", k, f"must be below 90 degrees, got {val!r}")
-    camera_keys = {"half_angle", "sigma0", "sigma_slope"}
-    disk_keys = {"radius", "pd", "sigma"}
     is_disk = sc["name"] == "park"
-    wrong = (set(sensor) & camera_keys) if is_disk else (set(sensor) & disk_keys)
+    wrong = set(sensor) - set((DiskSensor if is_disk else CameraSensor).FILE_PARAMETERS)
     if wrong:
         k = sorted(wrong)[0]
         kind = "definite-range (disk)" if is_disk else "camera"

@@ -3,17 +3,18 @@ r"""The truth simulation of a mission and the Kalman tracks fed by its measureme
 Truth. The true targets are :func:`trajopt_sat.targets.sample_targets` over
 the whole mission grid (the scenario's prior and motion model) from the
 mission seed; the planner never sees them. At every sample each live UAV
-*looks*: a target inside its footprint (eq. 3.4, the UAV's altitude above the
-terrain under the target) is detected with probability P_D (eq. 3.5-3.6).
-The detection uniform of a look is the evaluator's common random number
-:func:`trajopt_sat.evaluation.look_uniforms` ``(seed, target id, step, UAV)``,
+*looks*, by the evaluator's look model (:func:`trajopt_sat.looks.detect`): a
+target inside its footprint (eq. 3.4, the UAV's altitude above the terrain
+under the target) is detected with probability P_D (eq. 3.5-3.6), the
+detection uniform of a look being the common random number
+:func:`trajopt_sat.looks.look_uniforms` ``(seed, target id, step, UAV)``,
 so the evaluator scoring the flown paths against the true targets sees
 exactly the detections the mission saw. A detection yields a measurement
 ``z = true position + v``, ``v ~ N(0, sigma_v^2 I)`` with ``sigma_v`` from the
 sensor model (the noise from the mission's own Generator).
 
-Tracks. One nearly-constant-velocity Kalman filter (system 3.3, the matrices
-of :func:`trajopt_sat.tracking.cv_matrices`, Q = q I with the scenario's
+Tracks. One nearly-constant-velocity Kalman filter (system 3.3,
+:class:`trajopt_sat.tracking.CVFilter`, Q = q I with the scenario's
 ``accel_var``) per detected target, state ``(x, vx, y, vy)``, run on the real
 measurements. A track starts at its first measurement with covariance
 ``diag(sigma^2, s_v^2, sigma^2, s_v^2)`` (``s_v`` the scenario's
@@ -39,10 +40,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..evaluation import look_uniforms
+from ..looks import detect
 from ..scenario import Scenario
 from ..targets import TargetSet
-from ..tracking import cv_matrices
+from ..tracking import CVFilter
 
 
 @dataclass(frozen=True)
@@ -76,8 +77,6 @@ class Truth:
         ts = self.targets
         if ts is None:
             return []
-        world = self.scenario.world
-        sensor = self.scenario.sensor
         tp = ts.positions[k].astype(float)  # (N, 2)
         out: list[Look] = []
         for u in np.flatnonzero(alive):
@@ -85,17 +84,12 @@ class Truth:
             cand = np.flatnonzero(d2 < self.r_max * self.r_max)
             if cand.size == 0:
                 continue
-            dalt = self._alt[u] - world.altitude.ravel()[world.flat_index(tp[cand])]
-            vis = sensor.visible(np.sqrt(d2[cand]), dalt)
-            cand, dalt = cand[vis], dalt[vis]
-            if cand.size == 0:
-                continue
-            pd = sensor.detection_probability(ts.terrain[k, cand], ts.on_road[cand])
-            hit = look_uniforms(self.look_seed, ts.ids[cand], np.full(cand.size, k), np.full(cand.size, u)) < pd
-            for n, da in zip(cand[hit], dalt[hit]):
-                sig = float(sensor.sigma(da))
-                z = tp[n] + sig * self.rng.standard_normal(2)
-                out.append(Look(int(n), int(u), (float(z[0]), float(z[1])), sig * sig))
+            hit, sig = detect(self.scenario.sensor, self.scenario.world, ts, self.look_seed, cand,
+                              np.full(cand.size, k), np.full(cand.size, u), d2[cand], self._alt[u])
+            for n, s in zip(cand[hit], sig):
+                s = float(s)
+                z = tp[n] + s * self.rng.standard_normal(2)
+                out.append(Look(int(n), int(u), (float(z[0]), float(z[1])), s * s))
         return out
 
 
@@ -118,8 +112,7 @@ class Tracks:
 
     def __post_init__(self) -> None:
         sc = self.scenario
-        m = cv_matrices(sc.dt, sc.accel_var, 1.0)
-        self.F, self.Q, self.H = m["F"], m["Q"], m["H"]
+        self.filter = CVFilter(sc.dt, sc.accel_var)
         self.v0 = sc.velocity_prior_std ** 2
         self.phi = np.zeros(self.n_steps)
         self.g = 0.0
@@ -130,20 +123,10 @@ class Tracks:
     def count(self) -> int:
         return len(self.ids)
 
-    def _update(self, j: int, z: np.ndarray, var: float) -> None:
-        P = self.P[j]
-        H = self.H
-        S = H @ P @ H.T + var * np.eye(2)
-        K = P @ H.T @ np.linalg.inv(S)
-        self.x[j] = self.x[j] + K @ (z - H @ self.x[j])
-        Pn = (np.eye(4) - K @ H) @ P
-        self.P[j] = 0.5 * (Pn + Pn.T)
-
     def step(self, k: int, looks: list[Look]) -> list[int]:
         """Predict every track to sample ``k``, apply ``looks``; returns truth indices detected for the first time."""
         if self.count:
-            self.x = self.x @ self.F.T
-            self.P = np.einsum("ij,njk,lk->nil", self.F, self.P, self.F) + self.Q[None]
+            self.x, self.P = self.filter.predict(self.x, self.P)
         before = self.looks_before.copy()
         new: list[int] = []
         for lk in looks:
@@ -156,18 +139,19 @@ class Tracks:
                 self.first_step.append(k)
                 self.last_seen.append(k)
                 self.history.append([])
-                self.x = np.vstack([self.x, [z[0], 0.0, z[1], 0.0]])
-                self.P = np.concatenate([self.P, np.diag([lk.var, self.v0, lk.var, self.v0])[None]])
+                x0, P0 = self.filter.start(z, lk.var, self.v0)
+                self.x = np.vstack([self.x, x0])
+                self.P = np.concatenate([self.P, P0[None]])
                 self.looks_before = np.append(self.looks_before, 0)
                 before = np.append(before, 0)
                 new.append(lk.n)
             else:
-                self._update(j, z, lk.var)
+                self.x[j], self.P[j] = self.filter.update(self.x[j], self.P[j], z, lk.var)
                 self.last_seen[j] = k
             self.looks_before[j] += 1
             self.observations += 1
         if self.count:
-            tr = np.trace(np.linalg.inv(self.P), axis1=1, axis2=2)
+            tr = self.filter.information_trace(self.P)
             alpha = np.ones(self.count) if self.importance == "constant" else self.eta ** before
             self.phi[k] = float(tr.sum())
             self.g += float(self.time_factor * np.sum(alpha * tr))
