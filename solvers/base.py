@@ -22,7 +22,7 @@ import numpy as np
 from trajopt_sat.evaluation import G1_OBJECTIVE, Objective, score_batch
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Plan, check_plan
+from trajopt_sat.paths import Plan, check_plan
 
 
 class Status(str, enum.Enum):

@@ -20,9 +20,9 @@ and reused (cached per scenario object), so repeated repairs in a PSO loop or
 receding-horizon re-plans only re-solve.
 
 Every returned path is re-integrated exactly from its headings with
-:func:`trajopt_sat.vehicles.integrate_headings` (turns clipped to the limit
+:func:`trajopt_sat.paths.integrate_headings` (turns clipped to the limit
 if rounding exceeded it) and checked with
-:func:`trajopt_sat.vehicles.check_plan` at tolerance 1e-6.
+:func:`trajopt_sat.paths.check_plan` at tolerance 1e-6.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ import numpy as np
 from trajopt_sat.evaluation import Objective, kill_steps
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
+from trajopt_sat.paths import Plan, Path, check_plan, integrate_headings
+from trajopt_sat.steering import steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative_int, positive_int, register
 from .nlp_model import OBJECTIVES, TeamNLP, default_footprint_order, check_solver, starts_of, target_columns
@@ -139,7 +140,7 @@ def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generato
 
     Each UAV pursues ``waypoints`` random points scattered around a random
     centre with a random spread (5-50 % of the region's width), flown by
-    :func:`trajopt_sat.vehicles.steer_to_waypoints` from its start state.
+    :func:`trajopt_sat.steering.steer_to_waypoints` from its start state.
     """
     B, U, K, J = positive_int("n", n), len(scenario.vehicles), scenario.n_steps, waypoints
     steps = np.linspace(K / J, K - 1, J).astype(int)
@@ -163,7 +164,7 @@ def perturbed_flyable_positions(scenario: Scenario, plan: Plan, n: int, scale: f
     smooth random field (independent Gaussian offsets smoothed along the
     path with a Gaussian kernel of ``correlation`` waypoints, rescaled to an
     RMS displacement of ``scale`` metres per UAV) and flown from the start
-    state by :func:`trajopt_sat.vehicles.steer_to_waypoints`.
+    state by :func:`trajopt_sat.steering.steer_to_waypoints`.
     """
     from .pso import repair_geometric, waypoint_steps
 
@@ -230,7 +231,7 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
     candidate is flyable (check_plan at 1e-6) from the vehicles' start states.
     Every NLP is started from the pursuit path of
-    :func:`trajopt_sat.vehicles.steer_to_waypoints`. The NLP is separable
+    :func:`trajopt_sat.steering.steer_to_waypoints`. The NLP is separable
     over the UAVs, so the choice is made per UAV: if its solve fails (a
     failed ``"uav"`` solve is retried once with a larger initial barrier
     parameter), its re-integrated path is not flyable or meets a threat, or it
@@ -330,7 +331,7 @@ def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, sol
     waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
     position per step of the scenario's grid (e.g. a rough or hand-drawn
     path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
-    ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
+    ignored). Returns a :class:`~trajopt_sat.paths.Plan` that passes
     check_plan at 1e-6. solver, options, method : as :func:`repair_positions`.
     """
     w = np.asarray(waypoints, dtype=float)

@@ -8,7 +8,7 @@ scenario's K samples. The constraints are
 * the start state: :math:`p_{u,0} = s_u`, :math:`\psi_{u,0} = \psi^0_u`
   (parameters, so a receding-horizon mission or a PSO loop re-solves without
   rebuilding);
-* the exact arc step (:mod:`trajopt_sat.vehicles`)
+* the exact arc step (:mod:`trajopt_sat.paths`)
   :math:`p_{k+1} = p_k + v\,\Delta t\,\mathrm{sinc}(\Delta\psi/2)
   (\cos(\psi_k + \Delta\psi/2), \sin(\psi_k + \Delta\psi/2))`, the sinc
   written with a guarded branch (a Taylor polynomial for

@@ -10,7 +10,7 @@ the box is the weighted 5-95 % quantile box of the prior density (where it
 puts most targets: the mountain region on the Chapter 3 map); without it,
 the whole region.
 
-Every pattern is flown by :func:`trajopt_sat.vehicles.follow_route`, so it
+Every pattern is flown by :func:`trajopt_sat.steering.follow_route`, so it
 obeys the turn-rate limit and stays in the region.
 """
 
@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.vehicles import Plan, follow_route
+from trajopt_sat.paths import Plan
+from trajopt_sat.steering import follow_route
 
 from .base import Planner, PlanningProblem, PlanResult, Status, register
 

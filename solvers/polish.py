@@ -15,7 +15,7 @@ smooth raised-cosine perturbation over a window of steps of one UAV:
   the point one window later moves by about ``A`` metres.
 
 Every candidate is re-integrated exactly from the start state
-(:func:`trajopt_sat.vehicles.integrate_headings`, constant-speed arcs);
+(:func:`trajopt_sat.paths.integrate_headings`, constant-speed arcs);
 candidates that leave the region or enter a threat's kill radius (while it
 is active) are discarded before scoring.
 
@@ -45,7 +45,7 @@ import numpy as np
 from trajopt_sat.evaluation import kill_steps, score_batch
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
+from trajopt_sat.paths import Path, Plan, check_plan, integrate_headings
 
 from .base import Planner, PlanningProblem, PlanResult, Status, get_planner, register
 from .nlp_model import starts_of

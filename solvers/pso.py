@@ -65,7 +65,7 @@ should not pull a UAV into a threat.
 Repair
 ------
 Before scoring, each particle's waypoints are flown by
-:func:`trajopt_sat.vehicles.steer_to_waypoints` (constant speed, turn rate
+:func:`trajopt_sat.steering.steer_to_waypoints` (constant speed, turn rate
 clipped, kept inside the region) and the waypoints are replaced by the
 flown positions at the waypoint steps, so particles stay on flyable paths
 (``repair="geometric"``). ``repair="nlp"`` calls
@@ -102,7 +102,8 @@ from typing import Callable
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.vehicles import Path, Plan, steer_to_waypoints
+from trajopt_sat.paths import Path, Plan
+from trajopt_sat.steering import steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, nonnegative, positive_int, register
 

@@ -22,7 +22,7 @@ network instead of sharing it:
   sensor's footprint radius of it, so a trail seen from a parallel one is
   not flown again.
 
-Each UAV's route is flown with :func:`trajopt_sat.vehicles.follow_route`
+Each UAV's route is flown with :func:`trajopt_sat.steering.follow_route`
 (constant speed, turn rate limited, inside the region). The planner builds
 routes for a few sweep fractions, scores each flown plan with the evaluator
 on the problem's score sets and returns the best; the history lists the
@@ -40,7 +40,8 @@ from scipy.spatial import cKDTree
 
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import ROAD
-from trajopt_sat.vehicles import Plan, follow_route
+from trajopt_sat.paths import Plan
+from trajopt_sat.steering import follow_route
 from trajopt_sat.world import World
 
 from .base import Planner, PlanningProblem, PlanResult, Status, register

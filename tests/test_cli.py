@@ -10,7 +10,7 @@ import pytest
 
 from solvers.patterns import ladder_plan
 from trajopt_sat.cli import main
-from trajopt_sat.vehicles import read_plan
+from trajopt_sat.planfile import read_plan
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from trajopt_sat.evaluation import (
 from trajopt_sat.looks import look_uniforms
 from trajopt_sat.scenario import Threat
 from trajopt_sat.tracking import information_traces
-from trajopt_sat.vehicles import Plan, check_plan
+from trajopt_sat.paths import Plan, check_plan
 
 
 def brute_force(plan: Plan, sc, ts, seed: int, lam=None):
@@ -155,7 +155,7 @@ def test_bad_inputs(small, ch3):
         evaluate(ladder_plan(ch3), sc, ts)
     bad = plan.positions.copy()
     bad[0, 3] += 5_000.0
-    from trajopt_sat.vehicles import Path
+    from trajopt_sat.paths import Path
 
     broken = Plan((Path(plan.times, bad[0], plan.paths[0].headings), plan.paths[1]), plan.names)
     assert not check_plan(broken, sc.vehicles, sc.bounds).ok
@@ -221,7 +221,7 @@ def test_property_adding_any_look_never_lowers_g_in_the_scenario_regime(seed, k_
 
 def test_many_plan_search_equals_single_plan_search(small):
     """Batches of >= 8 plans take the sorted (ragged) candidate search; it must find the same looks."""
-    from trajopt_sat.vehicles import steer_to_waypoints
+    from trajopt_sat.steering import steer_to_waypoints
 
     sc, ts, plan = small
     rng = np.random.default_rng(3)

@@ -13,7 +13,8 @@ from trajopt_sat import cli, mission
 from trajopt_sat.horizon import detection_event_rate, optimal_horizon_factor
 from trajopt_sat.mission.belief import Belief
 from trajopt_sat.mission.setup import mission_scenario
-from trajopt_sat.vehicles import check_plan, read_plan
+from trajopt_sat.paths import check_plan
+from trajopt_sat.planfile import read_plan
 
 SHORT_CH3 = """\
 [mission]

@@ -16,7 +16,9 @@ from solvers.patterns import ladder_plan
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE
 from trajopt_sat.scenario import Threat, builtin_scenario
-from trajopt_sat.vehicles import Plan, Vehicle, check_plan, steer_to_waypoints
+from trajopt_sat.paths import Plan, check_plan
+from trajopt_sat.steering import steer_to_waypoints
+from trajopt_sat.vehicles import Vehicle
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from solvers.nlp_repair import UavRepairNLP, compiler_available
 from solvers.pso import initial_swarm, repair_geometric, waypoint_steps
 from trajopt_sat import units
 from trajopt_sat.scenario import Threat, builtin_scenario
-from trajopt_sat.vehicles import Plan, check_plan
+from trajopt_sat.paths import Plan, check_plan
 
 
 @pytest.fixture(scope="module")

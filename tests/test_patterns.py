@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from solvers.patterns import ladder_plan, prior_box
-from trajopt_sat.vehicles import check_plan
+from trajopt_sat.paths import check_plan
 
 
 @pytest.mark.parametrize("name,rate", [("ch3", 360), ("ch3", 120), ("ch3-threats", 360), ("park", 360)])

@@ -14,7 +14,7 @@ from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, score_batch
 from trajopt_sat.scenario import Threat, builtin_scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Plan, check_plan
+from trajopt_sat.paths import Plan, check_plan
 
 
 @pytest.fixture(scope="module")

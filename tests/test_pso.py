@@ -15,7 +15,8 @@ from solvers.pso import (attraction_field, attraction_step, initial_swarm, repai
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import Vehicle, check_plan
+from trajopt_sat.paths import check_plan
+from trajopt_sat.vehicles import Vehicle
 
 TINY = {
     "ladder": {}, "ladder-noprior": {},
@@ -370,7 +371,7 @@ def test_nlp_elites_repair_only_the_best_particles_by_the_nlp():
     from solvers.base import PlanningProblem, get_planner
     from trajopt_sat.evaluation import CDP_OBJECTIVE
     from trajopt_sat.scenario import builtin_scenario
-    from trajopt_sat.vehicles import check_plan
+    from trajopt_sat.paths import check_plan
 
     sc = builtin_scenario("park").with_rate(60)
     pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=1)

@@ -11,7 +11,8 @@ import pytest
 from studies.ch3_table34 import study
 from trajopt_sat.evaluation import evaluate, kill_steps
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan, read_plan, resample_plan
+from trajopt_sat.paths import check_plan, resample_plan
+from trajopt_sat.planfile import read_plan
 
 SEED_KEYS = ("mpso-alpha1", "mpso-decaying", "mpso-threats", "ladder-prior", "ladder-noprior")
 COLUMNS = ("G1", "G2", "detections", "observations", "obs_per_target")

@@ -6,7 +6,8 @@ import json
 
 from studies.ch5_hiker import main
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan, read_plan
+from trajopt_sat.paths import check_plan
+from trajopt_sat.planfile import read_plan
 
 
 def test_quick_study(tmp_path) -> None:

@@ -8,7 +8,8 @@ import pytest
 
 from studies.solver_comparison.run import quick_config, run
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan, read_plan
+from trajopt_sat.paths import check_plan
+from trajopt_sat.planfile import read_plan
 
 
 @pytest.mark.slow

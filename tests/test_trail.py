@@ -11,7 +11,7 @@ from solvers.base import PlanningProblem, get_planner
 from solvers.trail import trail_graph, trail_plan
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan
+from trajopt_sat.paths import check_plan
 from trajopt_sat.world import World
 
 

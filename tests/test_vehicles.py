@@ -11,17 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from trajopt_sat import units
-from trajopt_sat.vehicles import (
-    Path,
-    Plan,
-    Vehicle,
-    check_path,
-    follow_route,
-    integrate_headings,
-    read_plan,
-    resample_path,
-    steer_to_waypoints,
-)
+from trajopt_sat.paths import Path, Plan, check_path, integrate_headings, resample_path
+from trajopt_sat.planfile import read_plan
+from trajopt_sat.steering import follow_route, steer_to_waypoints
+from trajopt_sat.vehicles import Vehicle
 
 BOUNDS = (0.0, 100_000.0, 0.0, 100_000.0)
 

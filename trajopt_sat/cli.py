@@ -112,7 +112,7 @@ def _scenario_for_plan(plan, scenario):
 
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
-    from .vehicles import read_plan
+    from .planfile import read_plan
 
     plan = read_plan(args.plan)
     sc = _scenario_for_plan(plan, _scenario(args.scenario))
@@ -133,7 +133,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
     from solvers.base import PlanningProblem, get_planner
 
     from .evaluation import G1_OBJECTIVE
-    from .vehicles import resample_plan
+    from .paths import resample_plan
 
     full = _scenario(scenario_name)
     coarse = full.with_rate(rate) if rate else full

@@ -38,7 +38,7 @@ from . import tracking
 from .looks import find_looks
 from .scenario import Scenario
 from .targets import TargetSet
-from .vehicles import Plan
+from .paths import Plan
 
 ETA_DEFAULT = 0.01 ** 0.1
 
@@ -321,7 +321,7 @@ def evaluate(
     seed : the common-random-number seed of the detection draws.
     check : refuse a plan that is not flyable for the scenario's vehicles.
     """
-    from .vehicles import check_plan
+    from .paths import check_plan
 
     objective = objective or G1_OBJECTIVE
     if check:

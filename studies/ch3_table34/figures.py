@@ -10,7 +10,7 @@ import numpy as np
 
 from trajopt_sat import units
 from trajopt_sat.plotting import plot_altitude, plot_density, plot_world, save_figure
-from trajopt_sat.vehicles import Plan
+from trajopt_sat.paths import Plan
 
 
 def _plt():

@@ -18,7 +18,7 @@ Path sets (seed Section 3.6.7, Figures 3.11-3.15):
 Protocol (the seed's): optimise at 120 samples/h on six 500-target sets
 (:meth:`solvers.base.PlanningProblem.sample` with three guide and three
 score sets), 256 particles; upsample the best plan to 360 samples/h with
-:func:`trajopt_sat.vehicles.resample_plan` (exact arcs); evaluate at 360
+:func:`trajopt_sat.paths.resample_plan` (exact arcs); evaluate at 360
 samples/h with :func:`trajopt_sat.evaluation.evaluate` on 100 runs x 1,000
 targets drawn from a seed stream never used in optimisation. Every path set
 sees the same evaluation targets and the same detection draws (common random
@@ -62,7 +62,8 @@ import numpy as np
 from trajopt_sat.evaluation import G1_OBJECTIVE, G2_OBJECTIVE, evaluate, kill_steps
 from trajopt_sat.executor import Executor, RunStore, Task, derive_seed, json_clean, make_executor, run_tasks
 from trajopt_sat.scenario import Scenario, Threat, builtin_scenario
-from trajopt_sat.vehicles import Plan, check_plan, plan_from_dict, resample_plan
+from trajopt_sat.paths import Plan, check_plan, resample_plan
+from trajopt_sat.planfile import plan_from_dict
 
 DEFAULT_OUT = Path("out/ch3_table34")
 

@@ -28,7 +28,7 @@ sets after each iteration.
 
 Outputs in ``--out DIR``: ``results.json``, one plan file per (seed,
 variant) (``plan_seed{S}_{variant}.json``, the plan format of
-:meth:`trajopt_sat.vehicles.Plan.save`), ``runs/seed{S}_{variant}.json``
+:meth:`trajopt_sat.paths.Plan.save`), ``runs/seed{S}_{variant}.json``
 (the finished runs: re-running with the same DIR and configuration skips
 them) and the figures ``fig5_1_map.png`` .. ``fig5_5_cdp_vs_iteration.png``.
 """
@@ -48,7 +48,8 @@ from solvers.base import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import read_plan, resample_plan
+from trajopt_sat.paths import resample_plan
+from trajopt_sat.planfile import read_plan
 
 #: CDP reported by the seed (Sections 5.4-5.5, Figure 5.5).
 SEED_REPORTED: dict[str, float] = {

@@ -26,7 +26,7 @@ def run(scenario: str, seeds, n_targets: int, max_evaluations: int, fresh: int) 
     from solvers.polish import polish
     from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, evaluate
     from trajopt_sat.scenario import builtin_scenario
-    from trajopt_sat.vehicles import resample_plan
+    from trajopt_sat.paths import resample_plan
 
     park = scenario == "park"
     objective = CDP_OBJECTIVE if park else G1_OBJECTIVE

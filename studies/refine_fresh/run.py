@@ -62,7 +62,7 @@ def run_row(scenario: str, label: str, seed: int, *, max_iter: int = 100, n_fres
     from solvers.base import PlanningProblem, get_planner
     from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, evaluate
     from trajopt_sat.scenario import builtin_scenario
-    from trajopt_sat.vehicles import resample_plan
+    from trajopt_sat.paths import resample_plan
 
     cfg = CONFIGS[label]
     park = scenario == "park"

@@ -39,7 +39,8 @@ from solvers.base import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import read_plan, resample_plan
+from trajopt_sat.paths import resample_plan
+from trajopt_sat.planfile import read_plan
 
 OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
 

@@ -24,7 +24,7 @@ from solvers.patterns import ladder_plan
 from solvers.pso import initial_swarm, waypoint_steps
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import Plan, check_plan
+from trajopt_sat.paths import Plan, check_plan
 
 pytestmark = pytest.mark.benchmark
 

@@ -16,7 +16,7 @@ from solvers.base import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan
+from trajopt_sat.paths import check_plan
 
 
 def _both(problem: PlanningProblem, particles: int, iterations: int) -> list:

@@ -68,7 +68,9 @@ from .setup import mission_objective, mission_scenario
 from .truth import Tracks, Truth
 from ..scenario import Scenario, Threat
 from ..targets import TargetSet, sample_targets
-from ..vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
+from ..paths import Path, Plan, check_plan, resample_plan
+from ..steering import follow_route, steer_to_waypoints
+from ..vehicles import Vehicle
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
@@ -257,7 +259,7 @@ class _Run:
         Between two samples of a coarse plan the vehicle flies a constant-rate
         arc, which can bulge out of the region even when both samples are
         inside; the plan is then flown by
-        :func:`trajopt_sat.vehicles.steer_to_waypoints` through the coarse
+        :func:`trajopt_sat.steering.steer_to_waypoints` through the coarse
         samples on the fine grid (flyable and inside by construction).
         """
         if m == 1:

@@ -7,7 +7,7 @@ Files in the output folder:
   status and score), ``detection``, ``threat_appears``, ``uav_lost``,
   ``window_end``, ``end``. No wall-clock times: the same mission and seed give
   the same file byte for byte.
-* ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.vehicles.Plan.save`,
+* ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.paths.Plan.save`,
   the format ``trajopt-sat evaluate`` reads), in the scenario's length unit.
 * ``metrics.json`` -- G, G_s, detections, observations, losses accumulated as
   flown; the evaluator's scores of the flown paths against the true targets;

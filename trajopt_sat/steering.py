@@ -1,0 +1,163 @@
+"""Steering: the fast geometric controllers that fly waypoints flyably (used by patterns, PSO and missions).
+
+:func:`steer_to_waypoints` flies a batch of vehicles through time-stamped
+waypoints (a pursuit controller); :func:`follow_route` flies one vehicle
+along an ordered route. Both clip the turn to the vehicle's limit, fly exact
+constant-speed arcs and turn back inward near the region's edge, so what they
+return is flyable by construction (:func:`trajopt_sat.paths.check_plan`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .paths import Path, wrap_angle
+from .vehicles import Vehicle
+
+
+def _steer_step(x, y, psi, desired, *, v, R, dmax, dt, bounds):
+    """One flyable step toward heading ``desired``: the turn clipped to ``dmax``,
+    an exact arc of length ``v*dt``, and a turn back toward the region's
+    centre instead when the look-ahead point (one turn radius and one step
+    ahead) is within a turn radius of the edge. Works on scalars and arrays.
+    Returns the new ``x, y, psi``.
+    """
+    xmin, xmax, ymin, ymax = bounds
+    lx = x + (R + v * dt) * np.cos(psi)
+    ly = y + (R + v * dt) * np.sin(psi)
+    near = (lx < xmin + R) | (lx > xmax - R) | (ly < ymin + R) | (ly > ymax - R)
+    if np.any(near):
+        desired = np.where(near, np.arctan2(0.5 * (ymin + ymax) - y, 0.5 * (xmin + xmax) - x), desired)
+    turn = np.clip(wrap_angle(desired - psi), -dmax, dmax)
+    mid = psi + 0.5 * turn
+    s = v * dt * np.sinc(turn / (2 * np.pi))
+    return x + s * np.cos(mid), y + s * np.sin(mid), psi + turn
+
+
+def steer_to_waypoints(
+    start: np.ndarray,
+    heading0: np.ndarray,
+    waypoints: np.ndarray,
+    wp_steps: np.ndarray,
+    n_steps: int,
+    *,
+    speed: np.ndarray | float,
+    max_turn_rate: np.ndarray | float,
+    dt: float,
+    bounds: tuple[float, float, float, float],
+    margin: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fly a batch of vehicles through time-stamped waypoints, flyably.
+
+    A vectorised pursuit controller: at every step each vehicle turns toward
+    the waypoint it is due at next (``waypoints[..., j, :]`` is due at step
+    ``wp_steps[j]``), with the turn clipped to ``max_turn_rate*dt``; near the
+    region's edge it turns back inward, so every sample stays inside
+    ``bounds``. The result is flyable by construction.
+
+    start : (B, 2) m; heading0 : (B,) rad; waypoints : (B, J, 2) m;
+    wp_steps : (J,) increasing step indices in 1..n_steps-1;
+    speed, max_turn_rate : scalar or (B,). Returns headings (B, n_steps) and
+    positions (B, n_steps, 2).
+    """
+    start = np.asarray(start, dtype=float)
+    B = start.shape[0]
+    wps = np.asarray(waypoints, dtype=float)
+    steps = np.asarray(wp_steps, dtype=np.int64)
+    v = np.broadcast_to(np.asarray(speed, dtype=float), (B,))
+    wmax = np.broadcast_to(np.asarray(max_turn_rate, dtype=float), (B,))
+    dmax = wmax * dt
+    R = v / wmax
+    if margin is None:
+        margin_b = 1.05 * R + v * dt
+    else:
+        margin_b = np.broadcast_to(np.asarray(margin, dtype=float), (B,))
+    xmin, xmax, ymin, ymax = bounds
+    # index of the waypoint due at or after each step
+    due = np.searchsorted(steps, np.arange(n_steps), side="left")
+    due = np.minimum(due, len(steps) - 1)
+    H = np.empty((B, n_steps))
+    P = np.empty((B, n_steps, 2))
+    psi = np.asarray(heading0, dtype=float).copy()
+    x = start[:, 0].copy()
+    y = start[:, 1].copy()
+    H[:, 0] = psi
+    P[:, 0, 0] = x
+    P[:, 0, 1] = y
+    ar = np.arange(B)
+    for k in range(1, n_steps):
+        j = due[k]
+        tx = wps[ar, j, 0]
+        ty = wps[ar, j, 1]
+        # keep waypoints inside the safe box so pursuit never aims outside
+        tx = np.clip(tx, xmin + margin_b, xmax - margin_b)
+        ty = np.clip(ty, ymin + margin_b, ymax - margin_b)
+        desired = np.arctan2(ty - y, tx - x)
+        x, y, psi = _steer_step(x, y, psi, desired, v=v, R=R, dmax=dmax, dt=dt, bounds=bounds)
+        H[:, k] = psi
+        P[:, k, 0] = x
+        P[:, k, 1] = y
+    return H, P
+
+
+def follow_route(
+    vehicle: Vehicle,
+    route: np.ndarray,
+    n_steps: int,
+    dt: float,
+    bounds: tuple[float, float, float, float],
+    *,
+    start: Sequence[float] | None = None,
+    heading: float | None = None,
+    t0: float = 0.0,
+    capture: float | None = None,
+    cycle: bool = True,
+) -> Path:
+    """Fly waypoints in order (not time-stamped), flyably, for ``n_steps`` samples.
+
+    The vehicle turns toward the current waypoint at up to its turn rate and
+    moves on to the next one when within ``capture`` metres (default
+    ``0.6 * turn radius + v*dt``) or when the waypoint falls behind it within
+    1.2 turn radii (it cannot be reached without circling). At the end of the
+    route it flies the route backwards (``cycle``) or holds the last heading.
+    Near the region's edge it turns inward, so the path stays inside.
+    """
+    route = np.asarray(route, dtype=float)
+    if route.ndim != 2 or route.shape[1] != 2 or len(route) < 1:
+        raise ValueError(f"route must have shape (M, 2), got {route.shape}")
+    v, wmax = vehicle.speed, vehicle.max_turn_rate
+    R = v / wmax
+    cap = 0.6 * R + v * dt if capture is None else float(capture)
+    xmin, xmax, ymin, ymax = bounds
+    x, y = (vehicle.start if start is None else start)
+    psi = vehicle.heading if heading is None else heading
+    H = np.empty(n_steps)
+    P = np.empty((n_steps, 2))
+    H[0], P[0] = psi, (x, y)
+    order = list(range(len(route)))
+    idx = 0
+    direction = 1
+    for k in range(1, n_steps):
+        tx, ty = route[order[idx]]
+        dx, dy = tx - x, ty - y
+        dist = math.hypot(dx, dy)
+        behind = dist < 1.2 * R and abs(float(wrap_angle(math.atan2(dy, dx) - psi))) > math.pi / 2
+        if dist < cap or behind:
+            nxt = idx + direction
+            if 0 <= nxt < len(order):
+                idx = nxt
+            elif cycle and len(order) > 1:
+                direction = -direction
+                idx = idx + direction
+            tx, ty = route[order[idx]]
+        desired = math.atan2(ty - y, tx - x)
+        x, y, psi = (float(a) for a in _steer_step(x, y, psi, desired, v=v, R=R, dmax=wmax * dt, dt=dt,
+                                                   bounds=bounds))
+        H[k], P[k] = psi, (x, y)
+    return Path(t0 + dt * np.arange(n_steps), P, H)
+
+
+__all__ = ["follow_route", "steer_to_waypoints"]
