@@ -120,15 +120,16 @@ def effort_model(scenario: Scenario, *, pd: str = "one_pass") -> EffortModel:
     dens = scenario.density().ravel()
     sensor = scenario.sensor
     alt = w.altitude.ravel()
-    r = np.max(np.stack([sensor.detection_range(v.altitude - alt) for v in scenario.vehicles]), axis=0)
+    team = scenario.team
+    r = np.max(sensor.detection_range(team.altitudes[:, None] - alt), axis=0)
     terrain = w.terrain.ravel().astype(np.int64)
     road = w.road_mask.ravel()
     pdv = np.asarray(sensor.detection_probability(terrain, road), dtype=float)
-    step = min(v.speed for v in scenario.vehicles) * scenario.dt
+    step = float(team.speeds.min()) * scenario.dt
     n_looks = np.maximum(1, np.ceil(2 * r / step))
     q = np.ones_like(pdv) if pd == "certain" else 1 - (1 - pdv) ** n_looks
     keep = (dens > 0) & (r > 0) & (pdv > 0)
-    length = float(sum(v.speed for v in scenario.vehicles) * (scenario.n_steps - 1) * scenario.dt)
+    length = float(sum(team.speeds) * (scenario.n_steps - 1) * scenario.dt)
     r_max = float(r.max()) if r.size else 0.0
     caps = len(scenario.vehicles) * math.pi * r_max / 2
     area = np.full(int(keep.sum()), w.cell_size ** 2)

@@ -150,8 +150,8 @@ def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generato
     wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
     st = starts_of(scenario)
     _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps, K,
-                              speed=np.tile([v.speed for v in scenario.vehicles], B),
-                              max_turn_rate=np.tile([v.max_turn_rate for v in scenario.vehicles], B),
+                              speed=np.tile(scenario.team.speeds, B),
+                              max_turn_rate=np.tile(scenario.team.turn_rates, B),
                               dt=scenario.dt, bounds=scenario.bounds)
     return P.reshape(B, U, K, 2)
 
@@ -202,7 +202,7 @@ def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
 def _plan(scenario: Scenario, positions: np.ndarray, headings: np.ndarray) -> Plan:
     t = scenario.times
     return Plan(tuple(Path(t, positions[u], headings[u]) for u in range(len(scenario.vehicles))),
-                tuple(v.name for v in scenario.vehicles))
+                scenario.team.names)
 
 
 # ---------------------------------------------------------------------------
@@ -267,8 +267,8 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     check_start_feasible(scenario)
     B, K = wps.shape[0], scenario.n_steps
     st = starts_of(scenario)
-    speed = np.array([v.speed for v in scenario.vehicles])
-    wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
+    speed = scenario.team.speeds
+    wmax = scenario.team.turn_rates
     H, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, -1, 2),
                               np.asarray(steps), K, speed=np.tile(speed, B), max_turn_rate=np.tile(wmax, B),
                               dt=scenario.dt, bounds=scenario.bounds)

@@ -333,7 +333,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     pd = sensor.detection_probability(targets.terrain, targets.on_road_steps)  # (K, N)
     inv_r2 = np.empty((U, K, N))
     wgt = np.empty((U, K, N))
-    dalts = np.stack([v.altitude - alt for v in scenario.vehicles])  # (U, K, N)
+    dalts = scenario.team.altitudes[:, None, None] - alt  # (U, K, N)
     sig_ref = float(np.median(sensor.sigma(np.maximum(dalts, 0.0))))
     for u, v in enumerate(scenario.vehicles):
         dalt = dalts[u]
@@ -776,7 +776,7 @@ class TeamNLP:
 
 def starts_of(scenario: Scenario) -> np.ndarray:
     """(U, 3) start states (x m, y m, heading rad) of the scenario's vehicles."""
-    return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
+    return scenario.team.states
 
 
 __all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "canonical_status", "check_solver",

@@ -48,7 +48,7 @@ def mean_footprint_radius(scenario: Scenario, box) -> float:
     j0, j1 = int(x0 // w.cell_size), int(math.ceil(x1 / w.cell_size))
     i0, i1 = int(y0 // w.cell_size), int(math.ceil(y1 / w.cell_size))
     alt = w.altitude[i0:i1, j0:j1]
-    h = float(np.mean([v.altitude for v in scenario.vehicles]))
+    h = float(np.mean(scenario.team.altitudes))
     return float(np.mean(scenario.sensor.detection_range(h - alt)))
 
 
@@ -58,7 +58,7 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
     x0, x1, y0, y1 = box
     r = mean_footprint_radius(scenario, box)
     # strips side by side along x, assigned west to east by the UAVs' start x
-    order = np.argsort([v.start[0] for v in scenario.vehicles])
+    order = np.argsort(scenario.team.starts[:, 0])
     strips = np.linspace(x0, x1, U + 1)
     out: list[np.ndarray] = [np.empty((0, 2))] * U
     for slot, u in enumerate(order):
@@ -103,7 +103,7 @@ def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | 
         follow_route(v, route, scenario.n_steps, scenario.dt, scenario.bounds)
         for v, route in zip(scenario.vehicles, routes)
     )
-    return Plan(paths, tuple(v.name for v in scenario.vehicles))
+    return Plan(paths, scenario.team.names)
 
 
 @register

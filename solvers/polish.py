@@ -212,7 +212,7 @@ def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Gener
 
 def _turn_limits(scenario: Scenario) -> np.ndarray:
     """(U,) largest heading change per step, rad (a hair inside the limit)."""
-    return np.array([v.max_turn_rate * scenario.dt * (1 - 1e-9) for v in scenario.vehicles])
+    return scenario.team.turn_rates * scenario.dt * (1 - 1e-9)
 
 
 def _integrate(scenario: Scenario, incr: np.ndarray, starts: np.ndarray, lim: np.ndarray
@@ -221,7 +221,7 @@ def _integrate(scenario: Scenario, incr: np.ndarray, starts: np.ndarray, lim: np
     d = np.clip(incr, -lim[:, None], lim[:, None])
     h0 = np.broadcast_to(starts[:, 2, None], d.shape[:-1] + (1,))
     h = np.concatenate([h0, h0 + np.cumsum(d, axis=-1)], axis=-1)
-    speed = np.broadcast_to(np.array([v.speed for v in scenario.vehicles]), h.shape[:-1])
+    speed = np.broadcast_to(scenario.team.speeds, h.shape[:-1])
     xy = np.broadcast_to(starts[:, :2], h.shape[:-1] + (2,))
     return integrate_headings(xy, h, speed, scenario.dt), h
 
@@ -336,7 +336,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 
     starts = starts_of(sc)
     lim = _turn_limits(sc)
-    speeds = np.array([v.speed for v in sc.vehicles])
+    speeds = sc.team.speeds
     inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)
     init_score = float(score(plan.positions[None])[0])
     best_score = init_score
@@ -427,7 +427,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                f"stopped: {stop.value}; the input plan is returned")
     else:
         t = sc.times
-        out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), tuple(v.name for v in sc.vehicles))
+        out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), sc.team.names)
         feas = check_plan(out_plan, sc.vehicles, sc.bounds, tol=1e-6)
         if not feas.ok or _threat_hit(sc, best_pos):  # pragma: no cover - guarded by construction
             raise AssertionError(f"polished plan is not flyable: {feas.summary()} {_threat_hit(sc, best_pos) or ''}")

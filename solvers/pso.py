@@ -130,7 +130,7 @@ def waypoint_steps(n_steps: int, every: int) -> np.ndarray:
 
 def waypoint_spacing(scenario: Scenario, every: int) -> np.ndarray:
     """(U,) metres each UAV flies between two waypoints (speed x every x dt)."""
-    return np.array([v.speed * every * scenario.dt for v in scenario.vehicles])
+    return scenario.team.speeds * every * scenario.dt
 
 
 def softening_length(scenario: Scenario) -> float:
@@ -141,7 +141,7 @@ def softening_length(scenario: Scenario) -> float:
 def typical_footprint(scenario: Scenario) -> float:
     """Prior-weighted mean footprint radius of the team's sensor, m."""
     d = scenario.density()
-    h = float(np.mean([v.altitude for v in scenario.vehicles]))
+    h = float(np.mean(scenario.team.altitudes))
     r = scenario.sensor.detection_range(h - scenario.world.altitude)
     return float((d * r).sum())
 
@@ -166,13 +166,13 @@ def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.nda
     """
     wps = np.asarray(waypoints, dtype=float)
     B, U, J, _ = wps.shape
-    veh = scenario.vehicles
-    if U != len(veh):
-        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(veh)}")
-    start = np.tile(np.array([v.start for v in veh], dtype=float), (B, 1))
-    head = np.tile(np.array([v.heading for v in veh], dtype=float), B)
-    speed = np.tile(np.array([v.speed for v in veh], dtype=float), B)
-    rate = np.tile(np.array([v.max_turn_rate for v in veh], dtype=float), B)
+    team = scenario.team
+    if U != len(team):
+        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(team)}")
+    start = np.tile(team.starts, (B, 1))
+    head = np.tile(team.headings, B)
+    speed = np.tile(team.speeds, B)
+    rate = np.tile(team.turn_rates, B)
     H, P = steer_to_waypoints(start, head, wps.reshape(B * U, J, 2), wp_steps, scenario.n_steps,
                               speed=speed, max_turn_rate=rate, dt=scenario.dt, bounds=scenario.bounds)
     return P.reshape(B, U, scenario.n_steps, 2), H.reshape(B, U, scenario.n_steps)
@@ -328,7 +328,7 @@ def path_field_stride(scenario: Scenario, softening: float, every: int) -> int:
     least two samples per waypoint leg: ``max(1, min(every // 2,
     round(eps / (speed dt))))``.
     """
-    fly = max(v.speed for v in scenario.vehicles) * scenario.dt
+    fly = float(scenario.team.speeds.max()) * scenario.dt
     return max(1, min(int(every) // 2, int(round(float(softening) / fly))))
 
 
@@ -452,10 +452,10 @@ def initial_swarm(problem: PlanningProblem | Scenario, n_particles: int, rng: np
     U = len(scenario.vehicles)
     for v in scenario.vehicles:
         v.check_start(scenario.bounds)
-    ell = np.array([v.speed * scenario.dt for v in scenario.vehicles])[None, :] * np.diff(np.r_[0, steps])[:, None, None]
+    ell = (scenario.team.speeds * scenario.dt)[None, :] * np.diff(np.r_[0, steps])[:, None, None]
     xmin, xmax, ymin, ymax = scenario.bounds
-    pos = np.broadcast_to(np.array([v.start for v in scenario.vehicles], dtype=float), (n, U, 2)).copy()
-    head = np.broadcast_to(np.array([v.heading for v in scenario.vehicles], dtype=float), (n, U)).copy()
+    pos = np.broadcast_to(scenario.team.starts, (n, U, 2)).copy()
+    head = np.broadcast_to(scenario.team.headings, (n, U)).copy()
     lo, hi = (float(t) for t in turn_sigma)
     if not (0 <= lo <= hi and math.isfinite(hi)):
         raise ValueError(f"turn_sigma must be (lo, hi) with 0 <= lo <= hi (rad), got {tuple(turn_sigma)!r}")

@@ -215,7 +215,7 @@ def trail_plan(scenario: Scenario, *, sweep_fraction: float = 0.8, jump_power: f
     routes = trail_routes(scenario, g, sweep_fraction=sweep_fraction, jump_power=jump_power, rng=rng)
     paths = tuple(follow_route(v, r, scenario.n_steps, scenario.dt, scenario.bounds, cycle=True)
                   for v, r in zip(scenario.vehicles, routes))
-    return Plan(paths, tuple(v.name for v in scenario.vehicles))
+    return Plan(paths, scenario.team.names)
 
 
 @register

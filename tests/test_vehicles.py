@@ -14,7 +14,7 @@ from trajopt_sat import units
 from trajopt_sat.paths import Path, Plan, check_path, integrate_headings, resample_path
 from trajopt_sat.planfile import read_plan
 from trajopt_sat.steering import follow_route, steer_to_waypoints
-from trajopt_sat.vehicles import Vehicle
+from trajopt_sat.vehicles import Team, Vehicle
 
 BOUNDS = (0.0, 100_000.0, 0.0, 100_000.0)
 
@@ -172,3 +172,16 @@ def test_integrate_headings_batched_matches_single():
     for i in range(3):
         for j in range(4):
             assert np.allclose(P[i, j], integrate_headings(s[i, j], h[i, j], 20.0, 5.0))
+
+
+def test_team_arrays_follow_the_vehicles():
+    a = uav(name="a", speed=40.0, start=(1.0, 2.0), heading=0.5)
+    b = uav(name="b", speed=60.0, max_turn_rate=0.1, altitude=900.0, start=(3.0, 4.0))
+    t = Team((a, b))
+    assert len(t) == 2 and t[1] is b and t.names == ("a", "b")
+    np.testing.assert_array_equal(t.speeds, [40.0, 60.0])
+    np.testing.assert_array_equal(t.turn_rates, [a.max_turn_rate, 0.1])
+    np.testing.assert_array_equal(t.altitudes, [3000.0, 900.0])
+    np.testing.assert_array_equal(t.starts, [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(t.states, [[1.0, 2.0, 0.5], [3.0, 4.0, b.heading]])
+    assert t.speeds is not t.speeds  # fresh arrays: nothing shared to corrupt

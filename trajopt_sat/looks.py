@@ -101,7 +101,7 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     world = scenario.world
     sensor = scenario.sensor
     tpos = targets.positions
-    alts = np.array([v.altitude for v in scenario.vehicles], dtype=float)
+    alts = scenario.team.altitudes
     r_max = scenario.max_detection_range()
     # per-target slack: how far a target can move in one block
     dt = scenario.dt

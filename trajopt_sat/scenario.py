@@ -24,7 +24,7 @@ import numpy as np
 from . import units
 from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
-from .vehicles import Vehicle
+from .vehicles import Team, Vehicle
 from .world import World
 
 
@@ -112,6 +112,11 @@ class Scenario:
     def bounds(self) -> tuple[float, float, float, float]:
         return self.world.bounds
 
+    @property
+    def team(self) -> Team:
+        """The vehicles as arrays (speeds, turn rates, altitudes, starts, headings)."""
+        return Team(self.vehicles)
+
     def with_rate(self, samples_per_hour: float) -> "Scenario":
         """The same scenario sampled at ``samples_per_hour`` (e.g. 120 while optimising)."""
         if not (samples_per_hour > 0 and math.isfinite(samples_per_hour)):
@@ -144,7 +149,7 @@ class Scenario:
         return self.sample_targets(runs * n, np.random.default_rng(seed))
 
     def max_detection_range(self) -> float:
-        alt = max(v.altitude for v in self.vehicles)
+        alt = float(self.team.altitudes.max())
         return self.sensor.max_range(alt, float(self.world.altitude.min()))
 
     def length_factor(self) -> float:

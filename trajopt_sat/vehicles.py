@@ -1,4 +1,4 @@
-"""Vehicles: fixed-wing UAVs (constant speed and altitude, bounded turn rate).
+"""Vehicles: fixed-wing UAVs (constant speed and altitude, bounded turn rate) and a team view of them.
 
 Paths and plans are in :mod:`trajopt_sat.paths`, steering in
 :mod:`trajopt_sat.steering`, plan files in :mod:`trajopt_sat.planfile`.
@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
 
 
 def _finite_positive(name: str, value: float) -> float:
@@ -59,4 +62,61 @@ class Vehicle:
             )
 
 
-__all__ = ["Vehicle"]
+
+class Team:
+    """A read-only view of a team's vehicles as arrays, in team order (U vehicles).
+
+    Every property is a fresh array: ``speeds`` (U,) m/s, ``turn_rates`` (U,)
+    rad/s, ``altitudes`` (U,) m above sea level, ``starts`` (U, 2) m,
+    ``headings`` (U,) rad at the start, ``states`` (U, 3) ``(x, y,
+    heading)``, and ``names``. ``Scenario.team`` is the scenario's team.
+    """
+
+    __slots__ = ("vehicles",)
+
+    def __init__(self, vehicles: Sequence[Vehicle]) -> None:
+        self.vehicles = tuple(vehicles)
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    def __iter__(self):
+        return iter(self.vehicles)
+
+    def __getitem__(self, i: int) -> Vehicle:
+        return self.vehicles[i]
+
+    def __repr__(self) -> str:
+        return f"Team({', '.join(v.name for v in self.vehicles)})"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.vehicles)
+
+    @property
+    def speeds(self) -> np.ndarray:
+        return np.array([v.speed for v in self.vehicles], dtype=float)
+
+    @property
+    def turn_rates(self) -> np.ndarray:
+        return np.array([v.max_turn_rate for v in self.vehicles], dtype=float)
+
+    @property
+    def altitudes(self) -> np.ndarray:
+        return np.array([v.altitude for v in self.vehicles], dtype=float)
+
+    @property
+    def starts(self) -> np.ndarray:
+        return np.array([v.start for v in self.vehicles], dtype=float).reshape(len(self.vehicles), 2)
+
+    @property
+    def headings(self) -> np.ndarray:
+        return np.array([v.heading for v in self.vehicles], dtype=float)
+
+    @property
+    def states(self) -> np.ndarray:
+        return np.array([[v.start[0], v.start[1], v.heading] for v in self.vehicles], dtype=float).reshape(
+            len(self.vehicles), 3)
+
+
+__all__ = ["Team", "Vehicle"]

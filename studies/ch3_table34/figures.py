@@ -26,7 +26,7 @@ def _plt():
 def sigma_figure(scenario, path: Path) -> Path:
     """Figure 3.10: sigma_v per axis vs the height above the target (``CameraSensor.sigma``), in feet."""
     plt = _plt()
-    alt = max(v.altitude for v in scenario.vehicles)
+    alt = float(scenario.team.altitudes.max())
     terrain = scenario.world.altitude
     lo, hi = alt - float(terrain.max()), alt - float(terrain.min())
     dalt = np.linspace(0.0, max(hi * 1.1, 1.0), 200)

@@ -70,7 +70,7 @@ from ..scenario import Scenario, Threat
 from ..targets import TargetSet, sample_targets
 from ..paths import Path, Plan, check_plan, resample_plan
 from ..steering import follow_route, steer_to_waypoints
-from ..vehicles import Vehicle
+from ..vehicles import Team, Vehicle
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
@@ -173,7 +173,7 @@ class _Run:
             self.belief.diffuse(sc.dt)
         looks = self.truth.looks(j, self.pos[:, j], self.alive)
         new = self.tracks.step(j, looks)
-        alts = np.array([v.altitude for v in sc.vehicles])
+        alts = sc.team.altitudes
         self.belief.look(self.pos[self.alive, j], alts[self.alive], detected_so_far=self.tracks.count,
                          n_fixed=self.n_fixed)
         for lk in looks:
@@ -245,13 +245,11 @@ class _Run:
         idx = np.arange(m, m * W + 1, m)
         take = np.minimum(idx, rem.shape[1] - 1)
         wps = rem[:, take]
-        start = np.array([v.start for v in vehicles])
-        head0 = np.array([v.heading for v in vehicles])
-        H, P = steer_to_waypoints(start, head0, wps, np.arange(1, W + 1), W + 1,
-                                  speed=np.array([v.speed for v in vehicles]),
-                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=dt_p, bounds=bounds)
+        team = Team(vehicles)
+        H, P = steer_to_waypoints(team.starts, team.headings, wps, np.arange(1, W + 1), W + 1,
+                                  speed=team.speeds, max_turn_rate=team.turn_rates, dt=dt_p, bounds=bounds)
         tw = dt_p * np.arange(W + 1)
-        return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), tuple(v.name for v in vehicles))
+        return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), team.names)
 
     def fine_plan(self, plan: Plan, vehicles: tuple[Vehicle, ...], m: int) -> tuple[Plan, bool]:
         """The plan on the mission grid: exact upsampling, or re-steered through its samples if that leaves the region.
@@ -268,11 +266,10 @@ class _Run:
         if check_plan(fine, vehicles, self.sc.bounds).ok:
             return fine, False
         W = len(plan.times) - 1
-        start = np.array([v.start for v in vehicles])
-        H, P = steer_to_waypoints(start, np.array([v.heading for v in vehicles]), plan.positions[:, 1:],
-                                  m * np.arange(1, W + 1), m * W + 1, speed=np.array([v.speed for v in vehicles]),
-                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=self.sc.dt,
-                                  bounds=self.sc.bounds)
+        team = Team(vehicles)
+        H, P = steer_to_waypoints(team.starts, team.headings, plan.positions[:, 1:],
+                                  m * np.arange(1, W + 1), m * W + 1, speed=team.speeds,
+                                  max_turn_rate=team.turn_rates, dt=self.sc.dt, bounds=self.sc.bounds)
         tf = plan.times[0] + self.sc.dt * np.arange(m * W + 1)
         return Plan(tuple(Path(tf, P[i], H[i]) for i in range(len(vehicles))), plan.names), True
 
@@ -370,7 +367,7 @@ class _Run:
     def finish(self, wall: float) -> MissionResult:
         sc, s = self.sc, self.spec
         flown = Plan(tuple(Path(self.times, self.pos[u], self.head[u]) for u in range(len(sc.vehicles))),
-                     tuple(v.name for v in sc.vehicles))
+                     sc.team.names)
         feas = check_plan(flown, sc.vehicles, sc.bounds)
         if not feas.ok:
             raise RuntimeError(f"the flown paths are not flyable: {feas.summary()}")

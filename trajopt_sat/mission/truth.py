@@ -66,7 +66,7 @@ class Truth:
         self.look_seed = int(look_seed)
         self.rng = noise_rng
         self.r_max = scenario.max_detection_range()
-        self._alt = np.array([v.altitude for v in scenario.vehicles], dtype=float)
+        self._alt = scenario.team.altitudes
 
     @property
     def n(self) -> int:
