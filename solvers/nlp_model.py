@@ -566,7 +566,7 @@ class TeamNLP:
             ub_turn.append(np.full(K - 1, lim))
             reg = reg + ca.sumsqr(dpsi / lim)
             for th in sc.threats:
-                act = np.flatnonzero(sc.times >= th.appears_at - 1e-9)
+                act = np.flatnonzero(th.active(sc.times))
                 if act.size == 0:
                     continue
                 cx, cy = th.position[0] / SCALE, th.position[1] / SCALE

@@ -164,7 +164,7 @@ class UavRepairNLP:
                             [ca.vertcat(Xs[0] + arc * ca.cos(mid), Xs[1] + arc * ca.sin(mid), Xs[2] + ds),
                              self.smoothing * (ds / prs[1]) ** 2])
         thr = [(th.position[0] / SCALE, th.position[1] / SCALE, (th.radius / SCALE + m_km) ** 2,
-                sc.times >= th.appears_at - 1e-9) for th in sc.threats]
+                th.active(sc.times)) for th in sc.threats]
         thr = [t for t in thr if t[3].any()]
         nT = len(thr)
         # the whole horizon in MX: the stage functions mapped over the K-1 steps

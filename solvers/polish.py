@@ -239,9 +239,7 @@ def _valid(scenario: Scenario, pos: np.ndarray) -> np.ndarray:
 def _threat_hit(scenario: Scenario, positions: np.ndarray) -> str | None:
     times = scenario.times
     for i, th in enumerate(scenario.threats):
-        act = times >= th.appears_at - 1e-9
-        d2 = (positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2
-        inside = (d2 < th.radius ** 2) & act
+        inside = th.inside(positions, times)
         if inside.any():
             u, k = np.argwhere(inside)[0]
             return f"UAV {int(u)} is inside threat {i}'s kill radius at sample {int(k)}"

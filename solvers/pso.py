@@ -196,7 +196,7 @@ def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | N
     """(S, T) mask of guide target positions outside every active threat's kill radius (None: no threats).
 
     guide_xy : (S, T, 2) m, positions at the steps ``steps`` (default 0..S-1);
-    a threat is active at step k when ``t_k >= appears_at``. A target inside
+    a threat is active at step k when :meth:`~trajopt_sat.scenario.Threat.active` at ``t_k``. A target inside
     a kill radius cannot be looked at safely, so it attracts nothing (the
     seed's "modifying the weights to improve the safety of the searcher",
     Section 5.6).
@@ -209,7 +209,7 @@ def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | N
     ok = np.ones(y.shape[:2], dtype=bool)
     for th in scenario.threats:
         d2 = (y[..., 0] - th.position[0]) ** 2 + (y[..., 1] - th.position[1]) ** 2
-        ok &= ~((d2 <= th.radius ** 2) & (t[:, None] >= th.appears_at))
+        ok &= ~((d2 <= th.radius ** 2) & th.active(t)[:, None])
     return ok
 
 

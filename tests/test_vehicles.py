@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from trajopt_sat import units
 from trajopt_sat.paths import Path, Plan, check_path, integrate_headings, resample_path
 from trajopt_sat.planfile import read_plan
+from trajopt_sat.scenario import Threat
 from trajopt_sat.steering import follow_route, steer_to_waypoints
 from trajopt_sat.vehicles import Team, Vehicle
 
@@ -185,3 +186,12 @@ def test_team_arrays_follow_the_vehicles():
     np.testing.assert_array_equal(t.starts, [[1.0, 2.0], [3.0, 4.0]])
     np.testing.assert_array_equal(t.states, [[1.0, 2.0, 0.5], [3.0, 4.0, b.heading]])
     assert t.speeds is not t.speeds  # fresh arrays: nothing shared to corrupt
+
+
+def test_threat_active_and_inside():
+    th = Threat((0.0, 0.0), radius=10.0, appears_at=100.0)
+    np.testing.assert_array_equal(th.active(np.array([0.0, 100.0 - 1e-10, 100.0, 200.0])), [False, True, True, True])
+    pts = np.array([[[3.0, 4.0], [10.0, 0.0], [3.0, 4.0]]])  # (1, 3, 2)
+    np.testing.assert_array_equal(th.inside(pts), [[True, False, True]])
+    np.testing.assert_array_equal(th.inside(pts, np.array([50.0, 150.0, 150.0])), [[False, False, True]])
+    assert not th.inside(np.array([3.0, 4.0]), 99.0) and th.inside(np.array([3.0, 4.0]), 101.0)

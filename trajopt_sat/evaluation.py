@@ -146,9 +146,7 @@ def kill_steps(positions: np.ndarray, scenario: Scenario, times: np.ndarray) -> 
     ks = np.full((B, U), K, dtype=np.int64)
     cost = np.zeros((B, U))
     for th in scenario.threats:
-        active = times >= th.appears_at - 1e-9
-        d2 = ((positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2)
-        inside = (d2 < th.radius ** 2) & active
+        inside = th.inside(positions, times)
         hit = inside.any(axis=-1)
         first = np.where(hit, inside.argmax(axis=-1), K)
         better = first < ks

@@ -47,6 +47,21 @@ class Threat:
             raise ValueError(f"threat cost must be >= 0, got {self.cost!r}")
         object.__setattr__(self, "position", p)
 
+    def active(self, times) -> np.ndarray:
+        """Whether the threat is active at ``times`` (s, any shape): ``t >= appears_at`` (to 1e-9 s)."""
+        return np.asarray(times) >= self.appears_at - 1e-9
+
+    def inside(self, points, times=None) -> np.ndarray:
+        """Whether ``points`` (..., 2) m are strictly inside the kill radius (and, given ``times``, the threat active).
+
+        ``times`` (s) broadcasts against ``points[..., 0]``, e.g. (K,) for
+        positions (B, U, K, 2). This is the evaluator's loss test.
+        """
+        p = np.asarray(points, dtype=float)
+        d2 = (p[..., 0] - self.position[0]) ** 2 + (p[..., 1] - self.position[1]) ** 2
+        inside = d2 < self.radius ** 2
+        return inside if times is None else inside & self.active(times)
+
 
 @dataclass(frozen=True, eq=False)
 class Scenario:

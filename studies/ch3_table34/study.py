@@ -230,7 +230,7 @@ def threat_clearance(plan: Plan, scenario: Scenario, *, refine: int = 10) -> dic
     for u, name in enumerate(fine.names):
         m_u = math.inf
         for i, th in enumerate(scenario.threats):
-            active = fine.times >= th.appears_at - 1e-9
+            active = th.active(fine.times)
             if not active.any():
                 continue
             d = np.hypot(pos[u, active, 0] - th.position[0], pos[u, active, 1] - th.position[1])

@@ -156,13 +156,13 @@ class _Run:
         t = float(self.times[j])
         events: list[dict] = []
         for i, th in enumerate(sc.threats):
-            if not self.known[i] and t >= th.appears_at - 1e-9:
+            if not self.known[i] and th.active(t):
                 self.known[i] = True
                 events.append({"t": _r(t), "step": j, "type": "threat_appears", "threat": i,
                                "position": [_r(c) for c in th.position], "radius": _r(th.radius)})
         for u in np.flatnonzero(self.alive):
             for i, th in enumerate(sc.threats):
-                if t >= th.appears_at - 1e-9 and float(np.sum((self.pos[u, j] - th.position) ** 2)) < th.radius ** 2:
+                if th.inside(self.pos[u, j], t):
                     self.alive[u] = False
                     self.lost.append({"uav": sc.vehicles[u].name, "t": t, "threat": i, "cost": th.cost})
                     events.append({"t": _r(t), "step": j, "type": "uav_lost", "uav": sc.vehicles[u].name,
