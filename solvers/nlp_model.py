@@ -83,6 +83,7 @@ import numpy as np
 
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
+from trajopt_sat.tracking import ETA_DEFAULT
 
 from .base import Status, UnknownOptionError
 
@@ -500,7 +501,7 @@ class TeamNLP:
     hessian: str | None = None
     margin: float = 5.0
     footprint_order: int | None = None
-    eta: float = 0.01 ** 0.1
+    eta: float = ETA_DEFAULT
     smoothing: float = 1e-4
     parallel: str = "serial"
     lifted: bool = False

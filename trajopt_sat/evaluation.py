@@ -36,11 +36,11 @@ import numpy as np
 
 from . import tracking
 from .looks import find_looks
+from .tracking import ETA_DEFAULT
 from .scenario import Scenario
 from .targets import TargetSet
 from .paths import Plan
 
-ETA_DEFAULT = 0.01 ** 0.1
 
 # ---------------------------------------------------------------------------
 # objective
@@ -54,7 +54,7 @@ class Objective:
         eta^d, eq. in Section 3.6.7) or a callable ``f(obs_before, t) ->
         alpha`` taking an int array of observations so far (per target) and
         the time in s.
-    eta : decay per observation (default ``0.01**0.1``).
+    eta : decay per observation (default :data:`trajopt_sat.tracking.ETA_DEFAULT`, ``0.01**0.1``).
     time_factor : None (lambda = 1), a number, or a callable ``f(times) ->
         (K,)`` array of lambda_k.
     metric : the score planners maximise: ``"G"`` (G or G_s when threats are

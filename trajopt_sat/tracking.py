@@ -81,7 +81,8 @@ __all__ = [
     "information_traces",
 ]
 
-#: Importance decay per observation of the seed (Section 3.6.7): η^10 = 0.01.
+#: Importance decay per observation of the seed (Section 3.6.7): η^10 = 0.01 -- the one default of η
+#: (the objective, the mission tracks and files, the NLP surrogate).
 ETA_DEFAULT: float = 0.01 ** (1.0 / 10.0)
 
 ImportanceFn = Callable[[NDArray[np.int64], float], ArrayLike]

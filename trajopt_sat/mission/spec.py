@@ -26,6 +26,7 @@ from typing import Any
 
 from .. import units
 from ..sensors import CameraSensor, DiskSensor
+from ..tracking import ETA_DEFAULT
 
 # --------------------------------------------------------------------------- errors
 
@@ -378,7 +379,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     importance = ob.get("importance", "constant")
     if importance not in ("constant", "decaying"):
         raise r.fail("objective", "importance", f"must be 'constant' or 'decaying', got {importance!r}")
-    eta = float(ob.get("eta", 0.01 ** 0.1))
+    eta = float(ob.get("eta", ETA_DEFAULT))
     if not (0 < eta <= 1):
         raise r.fail("objective", "eta", f"must lie in (0, 1], got {eta!r}")
     tf = _positive(r, "objective", "time_factor", ob.get("time_factor", 1.0))

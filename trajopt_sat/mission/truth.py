@@ -43,7 +43,7 @@ import numpy as np
 from ..looks import detect
 from ..scenario import Scenario
 from ..targets import TargetSet
-from ..tracking import CVFilter
+from ..tracking import ETA_DEFAULT, CVFilter
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,7 @@ class Tracks:
     scenario: Scenario
     n_steps: int
     importance: str = "constant"
-    eta: float = 0.01 ** 0.1
+    eta: float = ETA_DEFAULT
     time_factor: float = 1.0
     ids: list[int] = field(default_factory=list)  # truth index of each track
     x: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
