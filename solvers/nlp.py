@@ -22,9 +22,9 @@ re-solve. Each planner owns its cache (``planner.models``); the functions
 take one as ``models=`` and otherwise use :data:`DEFAULT_MODELS`.
 
 Every returned path is re-integrated exactly from its headings with
-:func:`trajopt_sat.vehicles.integrate_headings` (turns clipped to the limit
+:func:`trajopt_sat.paths.integrate_headings` (turns clipped to the limit
 if rounding exceeded it) and checked with
-:func:`trajopt_sat.vehicles.check_plan` at tolerance 1e-6.
+:func:`trajopt_sat.paths.check_plan` at tolerance 1e-6.
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ import numpy as np
 from trajopt_sat.evaluation import Objective, kill_steps
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Plan, Path, check_plan, integrate_headings, steer_to_waypoints
+from trajopt_sat.paths import Plan, Path, check_plan, integrate_headings
+from trajopt_sat.steering import steer_to_waypoints
 
 from trajopt_sat.planning import (Planner, PlanningProblem, PlanResult, Status, Termination, available_planners,
                                   get_planner, nonnegative_int, planner_class, positive_int)
@@ -131,7 +132,7 @@ def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generato
 
     Each UAV pursues ``waypoints`` random points scattered around a random
     centre with a random spread (5-50 % of the region's width), flown by
-    :func:`trajopt_sat.vehicles.steer_to_waypoints` from its start state.
+    :func:`trajopt_sat.steering.steer_to_waypoints` from its start state.
     """
     B, U, K, J = positive_int("n", n), len(scenario.vehicles), scenario.n_steps, waypoints
     steps = np.linspace(K / J, K - 1, J).astype(int)
@@ -141,8 +142,8 @@ def random_flyable_positions(scenario: Scenario, n: int, rng: np.random.Generato
     wps = np.clip(c + s * rng.uniform(-1, 1, size=(B, U, J, 2)), xmin, xmax)
     st = starts_of(scenario)
     _, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, J, 2), steps, K,
-                              speed=np.tile([v.speed for v in scenario.vehicles], B),
-                              max_turn_rate=np.tile([v.max_turn_rate for v in scenario.vehicles], B),
+                              speed=np.tile(scenario.team.speeds, B),
+                              max_turn_rate=np.tile(scenario.team.turn_rates, B),
                               dt=scenario.dt, bounds=scenario.bounds)
     return P.reshape(B, U, K, 2)
 
@@ -155,7 +156,7 @@ def perturbed_flyable_positions(scenario: Scenario, plan: Plan, n: int, scale: f
     smooth random field (independent Gaussian offsets smoothed along the
     path with a Gaussian kernel of ``correlation`` waypoints, rescaled to an
     RMS displacement of ``scale`` metres per UAV) and flown from the start
-    state by :func:`trajopt_sat.vehicles.steer_to_waypoints`.
+    state by :func:`trajopt_sat.steering.steer_to_waypoints`.
     """
     from .waypoints import repair_geometric, waypoint_steps
 
@@ -193,7 +194,7 @@ def _clear_of_threats(scenario: Scenario, positions: np.ndarray) -> bool:
 def _plan(scenario: Scenario, positions: np.ndarray, headings: np.ndarray) -> Plan:
     t = scenario.times
     return Plan(tuple(Path(t, positions[u], headings[u]) for u in range(len(scenario.vehicles))),
-                tuple(v.name for v in scenario.vehicles))
+                scenario.team.names)
 
 
 # ---------------------------------------------------------------------------
@@ -222,7 +223,7 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     Returns positions (B, U, K, 2) m and headings (B, U, K) rad; every
     candidate is flyable (check_plan at 1e-6) from the vehicles' start states.
     Every NLP is started from the pursuit path of
-    :func:`trajopt_sat.vehicles.steer_to_waypoints`. The NLP is separable
+    :func:`trajopt_sat.steering.steer_to_waypoints`. The NLP is separable
     over the UAVs, so the choice is made per UAV: if its solve fails (a
     failed ``"uav"`` solve is retried once with a larger initial barrier
     parameter), its re-integrated path is not flyable or meets a threat, or it
@@ -261,8 +262,8 @@ def repair_positions(scenario: Scenario, waypoints: np.ndarray, wp_steps, *, sol
     B, K = wps.shape[0], scenario.n_steps
     models = DEFAULT_MODELS if models is None else models
     st = starts_of(scenario)
-    speed = np.array([v.speed for v in scenario.vehicles])
-    wmax = np.array([v.max_turn_rate for v in scenario.vehicles])
+    speed = scenario.team.speeds
+    wmax = scenario.team.turn_rates
     H, P = steer_to_waypoints(np.tile(st[:, :2], (B, 1)), np.tile(st[:, 2], B), wps.reshape(B * U, -1, 2),
                               np.asarray(steps), K, speed=np.tile(speed, B), max_turn_rate=np.tile(wmax, B),
                               dt=scenario.dt, bounds=scenario.bounds)
@@ -323,7 +324,7 @@ def repair_plan(scenario: Scenario, waypoints: np.ndarray, wp_steps=None, *, sol
     waypoints : (U, J, 2) m at ``wp_steps`` (J,), or (U, K, 2) m -- a
     position per step of the scenario's grid (e.g. a rough or hand-drawn
     path) -- when ``wp_steps`` is None (the fixed start, step 0, is then
-    ignored). Returns a :class:`~trajopt_sat.vehicles.Plan` that passes
+    ignored). Returns a :class:`~trajopt_sat.paths.Plan` that passes
     check_plan at 1e-6. solver, options, method, models : as :func:`repair_positions`.
     """
     w = np.asarray(waypoints, dtype=float)

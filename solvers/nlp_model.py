@@ -8,7 +8,7 @@ scenario's K samples. The constraints are
 * the start state: :math:`p_{u,0} = s_u`, :math:`\psi_{u,0} = \psi^0_u`
   (parameters, so a receding-horizon mission or a PSO loop re-solves without
   rebuilding);
-* the exact arc step (:mod:`trajopt_sat.vehicles`)
+* the exact arc step (:mod:`trajopt_sat.paths`)
   :math:`p_{k+1} = p_k + v\,\Delta t\,\mathrm{sinc}(\Delta\psi/2)
   (\cos(\psi_k + \Delta\psi/2), \sin(\psi_k + \Delta\psi/2))`, the sinc
   written with a guarded branch (a Taylor polynomial for
@@ -97,6 +97,7 @@ import numpy as np
 
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
+from trajopt_sat.tracking import ETA_DEFAULT
 
 from trajopt_sat.planning import Status, UnknownOptionError
 
@@ -421,7 +422,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     pd = sensor.detection_probability(targets.terrain, targets.on_road_steps)  # (K, N)
     inv_r2 = np.empty((U, K, N))
     wgt = np.empty((U, K, N))
-    dalts = np.stack([v.altitude - alt for v in scenario.vehicles])  # (U, K, N)
+    dalts = scenario.team.altitudes[:, None, None] - alt  # (U, K, N)
     sig_ref = float(np.median(sensor.sigma(np.maximum(dalts, 0.0))))
     for u, v in enumerate(scenario.vehicles):
         dalt = dalts[u]
@@ -735,7 +736,7 @@ class TeamNLP:
     hessian: str | None = None
     margin: float = 5.0
     footprint_order: int | None = None
-    eta: float = 0.01 ** 0.1
+    eta: float = ETA_DEFAULT
     smoothing: float = 1e-4
     parallel: str = "serial"
     lifted: bool = False
@@ -843,7 +844,7 @@ class TeamNLP:
         for u in range(len(sc.vehicles)):
             _, x, y = b.path_of(u)
             for th in sc.threats:
-                act = np.flatnonzero(sc.times >= th.appears_at - 1e-9)
+                act = np.flatnonzero(th.active(sc.times))
                 if act.size == 0:
                     continue
                 cx, cy = th.position[0] / SCALE, th.position[1] / SCALE
@@ -1070,7 +1071,7 @@ class ModelCache:
 
 def starts_of(scenario: Scenario) -> np.ndarray:
     """(U, 3) start states (x m, y m, heading rad) of the scenario's vehicles."""
-    return np.array([[v.start[0], v.start[1], v.heading] for v in scenario.vehicles], dtype=float)
+    return scenario.team.states
 
 
 __all__ = ["SCALE", "DEFAULT_FOOTPRINT_ORDER", "SOFT_FOOTPRINT_ORDER", "default_footprint_order", "OBJECTIVES", "TeamNLP", "Solution", "Layout", "NamedBlocks", "ModelCache", "canonical_status", "check_solver",

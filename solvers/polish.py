@@ -15,7 +15,7 @@ smooth raised-cosine perturbation over a window of steps of one UAV:
   the point one window later moves by about ``A`` metres.
 
 Every candidate is re-integrated exactly from the start state
-(:func:`trajopt_sat.vehicles.integrate_headings`, constant-speed arcs);
+(:func:`trajopt_sat.paths.integrate_headings`, constant-speed arcs);
 candidates that leave the region or enter a threat's kill radius (while it
 is active) are discarded before scoring.
 
@@ -45,7 +45,7 @@ import numpy as np
 from trajopt_sat.evaluation import kill_steps, score_batch
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
+from trajopt_sat.paths import Path, Plan, check_plan, integrate_headings
 
 from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, Termination, get_planner
 from .nlp_model import starts_of
@@ -212,7 +212,7 @@ def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Gener
 
 def _turn_limits(scenario: Scenario) -> np.ndarray:
     """(U,) largest heading change per step, rad (a hair inside the limit)."""
-    return np.array([v.max_turn_rate * scenario.dt * (1 - 1e-9) for v in scenario.vehicles])
+    return scenario.team.turn_rates * scenario.dt * (1 - 1e-9)
 
 
 def _integrate(scenario: Scenario, incr: np.ndarray, starts: np.ndarray, lim: np.ndarray
@@ -221,7 +221,7 @@ def _integrate(scenario: Scenario, incr: np.ndarray, starts: np.ndarray, lim: np
     d = np.clip(incr, -lim[:, None], lim[:, None])
     h0 = np.broadcast_to(starts[:, 2, None], d.shape[:-1] + (1,))
     h = np.concatenate([h0, h0 + np.cumsum(d, axis=-1)], axis=-1)
-    speed = np.broadcast_to(np.array([v.speed for v in scenario.vehicles]), h.shape[:-1])
+    speed = np.broadcast_to(scenario.team.speeds, h.shape[:-1])
     xy = np.broadcast_to(starts[:, :2], h.shape[:-1] + (2,))
     return integrate_headings(xy, h, speed, scenario.dt), h
 
@@ -239,9 +239,7 @@ def _valid(scenario: Scenario, pos: np.ndarray) -> np.ndarray:
 def _threat_hit(scenario: Scenario, positions: np.ndarray) -> str | None:
     times = scenario.times
     for i, th in enumerate(scenario.threats):
-        act = times >= th.appears_at - 1e-9
-        d2 = (positions[..., 0] - th.position[0]) ** 2 + (positions[..., 1] - th.position[1]) ** 2
-        inside = (d2 < th.radius ** 2) & act
+        inside = th.inside(positions, times)
         if inside.any():
             u, k = np.argwhere(inside)[0]
             return f"UAV {int(u)} is inside threat {i}'s kill radius at sample {int(k)}"
@@ -342,7 +340,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 
     starts = starts_of(sc)
     lim = _turn_limits(sc)
-    speeds = np.array([v.speed for v in sc.vehicles])
+    speeds = sc.team.speeds
     inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)
     init_score = float(score(plan.positions[None])[0])
     best_score = init_score
@@ -436,7 +434,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                f"stopped: {stop.value}; the input plan is returned")
     else:
         t = sc.times
-        out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), tuple(v.name for v in sc.vehicles))
+        out_plan = Plan(tuple(Path(t, best_pos[u], best_h[u]) for u in range(U)), sc.team.names)
         feas = check_plan(out_plan, sc.vehicles, sc.bounds, tol=1e-6)
         if not feas.ok or _threat_hit(sc, best_pos):  # pragma: no cover - guarded by construction
             raise AssertionError(f"polished plan is not flyable: {feas.summary()} {_threat_hit(sc, best_pos) or ''}")

@@ -65,7 +65,7 @@ should not pull a UAV into a threat.
 Repair
 ------
 Before scoring, each particle's waypoints are flown by
-:func:`trajopt_sat.vehicles.steer_to_waypoints` (constant speed, turn rate
+:func:`trajopt_sat.steering.steer_to_waypoints` (constant speed, turn rate
 clipped, kept inside the region) and the waypoints are replaced by the
 flown positions at the waypoint steps, so particles stay on flyable paths
 (``repair="geometric"``). ``repair="nlp"`` calls
@@ -105,7 +105,7 @@ from typing import Callable
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.vehicles import Path, Plan
+from trajopt_sat.paths import Path, Plan
 
 from trajopt_sat.planning import (Planner, PlanningProblem, PlanResult, Status, Termination, nonnegative,
                                   positive_int)
@@ -125,7 +125,7 @@ CONSTRICTION_ACCEL = 1.49618
 
 def waypoint_spacing(scenario: Scenario, every: int) -> np.ndarray:
     """(U,) metres each UAV flies between two waypoints (speed x every x dt)."""
-    return np.array([v.speed * every * scenario.dt for v in scenario.vehicles])
+    return scenario.team.speeds * every * scenario.dt
 
 
 def softening_length(scenario: Scenario) -> float:
@@ -136,7 +136,7 @@ def softening_length(scenario: Scenario) -> float:
 def typical_footprint(scenario: Scenario) -> float:
     """Prior-weighted mean footprint radius of the team's sensor, m."""
     d = scenario.density()
-    h = float(np.mean([v.altitude for v in scenario.vehicles]))
+    h = float(np.mean(scenario.team.altitudes))
     r = scenario.sensor.detection_range(h - scenario.world.altitude)
     return float((d * r).sum())
 
@@ -172,7 +172,7 @@ def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | N
     """(S, T) mask of guide target positions outside every active threat's kill radius (None: no threats).
 
     guide_xy : (S, T, 2) m, positions at the steps ``steps`` (default 0..S-1);
-    a threat is active at step k when ``t_k >= appears_at``. A target inside
+    a threat is active at step k when :meth:`~trajopt_sat.scenario.Threat.active` at ``t_k``. A target inside
     a kill radius cannot be looked at safely, so it attracts nothing (the
     seed's "modifying the weights to improve the safety of the searcher",
     Section 5.6).
@@ -185,7 +185,7 @@ def safe_targets(scenario: Scenario, guide_xy: np.ndarray, steps: np.ndarray | N
     ok = np.ones(y.shape[:2], dtype=bool)
     for th in scenario.threats:
         d2 = (y[..., 0] - th.position[0]) ** 2 + (y[..., 1] - th.position[1]) ** 2
-        ok &= ~((d2 <= th.radius ** 2) & (t[:, None] >= th.appears_at))
+        ok &= ~((d2 <= th.radius ** 2) & th.active(t)[:, None])
     return ok
 
 
@@ -304,7 +304,7 @@ def path_field_stride(scenario: Scenario, softening: float, every: int) -> int:
     least two samples per waypoint leg: ``max(1, min(every // 2,
     round(eps / (speed dt))))``.
     """
-    fly = max(v.speed for v in scenario.vehicles) * scenario.dt
+    fly = float(scenario.team.speeds.max()) * scenario.dt
     return max(1, min(int(every) // 2, int(round(float(softening) / fly))))
 
 
@@ -428,10 +428,10 @@ def initial_swarm(problem: PlanningProblem | Scenario, n_particles: int, rng: np
     U = len(scenario.vehicles)
     for v in scenario.vehicles:
         v.check_start(scenario.bounds)
-    ell = np.array([v.speed * scenario.dt for v in scenario.vehicles])[None, :] * np.diff(np.r_[0, steps])[:, None, None]
+    ell = (scenario.team.speeds * scenario.dt)[None, :] * np.diff(np.r_[0, steps])[:, None, None]
     xmin, xmax, ymin, ymax = scenario.bounds
-    pos = np.broadcast_to(np.array([v.start for v in scenario.vehicles], dtype=float), (n, U, 2)).copy()
-    head = np.broadcast_to(np.array([v.heading for v in scenario.vehicles], dtype=float), (n, U)).copy()
+    pos = np.broadcast_to(scenario.team.starts, (n, U, 2)).copy()
+    head = np.broadcast_to(scenario.team.headings, (n, U)).copy()
     lo, hi = (float(t) for t in turn_sigma)
     if not (0 <= lo <= hi and math.isfinite(hi)):
         raise ValueError(f"turn_sigma must be (lo, hi) with 0 <= lo <= hi (rad), got {tuple(turn_sigma)!r}")

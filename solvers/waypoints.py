@@ -11,7 +11,7 @@ import numpy as np
 
 from trajopt_sat.planning import positive_int
 from trajopt_sat.scenario import Scenario
-from trajopt_sat.vehicles import steer_to_waypoints
+from trajopt_sat.steering import steer_to_waypoints
 
 
 def waypoint_steps(n_steps: int, every: int) -> np.ndarray:
@@ -32,13 +32,13 @@ def repair_geometric(scenario: Scenario, waypoints: np.ndarray, wp_steps: np.nda
     """
     wps = np.asarray(waypoints, dtype=float)
     B, U, J, _ = wps.shape
-    veh = scenario.vehicles
-    if U != len(veh):
-        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(veh)}")
-    start = np.tile(np.array([v.start for v in veh], dtype=float), (B, 1))
-    head = np.tile(np.array([v.heading for v in veh], dtype=float), B)
-    speed = np.tile(np.array([v.speed for v in veh], dtype=float), B)
-    rate = np.tile(np.array([v.max_turn_rate for v in veh], dtype=float), B)
+    team = scenario.team
+    if U != len(team):
+        raise ValueError(f"waypoints hold {U} UAVs, scenario {scenario.name!r} has {len(team)}")
+    start = np.tile(team.starts, (B, 1))
+    head = np.tile(team.headings, B)
+    speed = np.tile(team.speeds, B)
+    rate = np.tile(team.turn_rates, B)
     H, P = steer_to_waypoints(start, head, wps.reshape(B * U, J, 2), wp_steps, scenario.n_steps,
                               speed=speed, max_turn_rate=rate, dt=scenario.dt, bounds=scenario.bounds)
     return P.reshape(B, U, scenario.n_steps, 2), H.reshape(B, U, scenario.n_steps)

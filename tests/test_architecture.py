@@ -149,7 +149,8 @@ import numpy as np
 
 from trajopt_sat.planning import Planner, PlanResult, Status
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import Plan, follow_route
+from trajopt_sat.paths import Plan
+from trajopt_sat.steering import follow_route
 
 
 class RandomTour(Planner):
@@ -222,7 +223,8 @@ def test_plugin_planner_and_scenario_through_a_study_and_a_mission(plugin, tmp_p
     from trajopt_sat.mission import load_mission, run_mission
     from trajopt_sat.planning import Budget, PlanningProblem, available_planners, get_planner
     from trajopt_sat.scenario import available_scenarios, get_scenario
-    from trajopt_sat.vehicles import check_plan, read_plan
+    from trajopt_sat.paths import check_plan
+    from trajopt_sat.planfile import read_plan
 
     assert "tp-tour" in available_planners() and "tp-park" in available_scenarios()
     sc = get_scenario("tp-park")

@@ -10,13 +10,14 @@ import pytest
 
 from solvers.patterns import ladder_plan
 from trajopt_sat.cli import main
-from trajopt_sat.vehicles import read_plan
+from trajopt_sat.planfile import read_plan
+from trajopt_sat.planfile import plan_to_dict, save_plan
 
 
 @pytest.fixture(scope="module")
 def ladder_file(tmp_path_factory, ch3):
     p = tmp_path_factory.mktemp("plans") / "ladder.json"
-    ladder_plan(ch3, use_prior=True).save(p, length_unit="nmi")
+    save_plan(ladder_plan(ch3, use_prior=True), p, length_unit="nmi")
     return p
 
 
@@ -32,7 +33,7 @@ def test_evaluate_prints_table(ladder_file, capsys, tmp_path):
 
 
 def test_evaluate_csv_plan(ch3, tmp_path, capsys):
-    p = ladder_plan(ch3, use_prior=False).save(tmp_path / "l.csv", length_unit="km")
+    p = save_plan(ladder_plan(ch3, use_prior=False), tmp_path / "l.csv", length_unit="km")
     assert main(["evaluate", str(p), "--targets", "100", "--runs", "1"]) == 0
     assert "l.csv" in capsys.readouterr().out
 
@@ -53,7 +54,7 @@ def test_missing_plan_file_exit_2(tmp_path, capsys):
 
 def test_unflyable_plan_exit_2(ch3, tmp_path, capsys):
     plan = ladder_plan(ch3)
-    d = plan.to_dict()
+    d = plan_to_dict(plan)
     d["uavs"][0]["x"][100] += 3000.0
     f = tmp_path / "jump.json"
     f.write_text(json.dumps(d))

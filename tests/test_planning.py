@@ -10,7 +10,7 @@ import pytest
 from trajopt_sat.planning import (Budget, Planner, PlanningProblem, Status, Termination, available_planners,
                                   get_planner, planner_class, register, unregister)
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan
+from trajopt_sat.paths import check_plan
 
 
 @pytest.fixture(scope="module")

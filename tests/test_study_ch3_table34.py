@@ -11,7 +11,9 @@ import pytest
 from studies.ch3_table34 import study
 from trajopt_sat.evaluation import evaluate, kill_steps
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import check_plan, read_plan, resample_plan
+from trajopt_sat.paths import check_plan, resample_plan
+from trajopt_sat.planfile import read_plan
+from trajopt_sat.planfile import plan_to_dict
 
 SEED_KEYS = ("mpso-alpha1", "mpso-decaying", "mpso-threats", "ladder-prior", "ladder-noprior")
 COLUMNS = ("G1", "G2", "detections", "observations", "obs_per_target")
@@ -117,14 +119,14 @@ def test_eval_task_is_the_evaluator_on_the_chunk_targets():
     plan = ladder_plan(sc, use_prior=True)
     kw = dict(scenario="ch3", rate=360.0, duration_h=2.0, runs=2, targets_per_run=150, target_seed=123,
               crn_seed=9)
-    got = study.eval_task(plan=plan.to_dict(), chunk=1, **kw)
+    got = study.eval_task(plan=plan_to_dict(plan), chunk=1, **kw)
     targets = sc.sample_targets(300, np.random.default_rng(123), id_offset=300)
     e = evaluate(plan, sc, targets, runs=2, seed=9)
     assert got["G1"] == e.per_run["G1"].tolist()
     assert got["G2"] == e.per_run["G2"].tolist()
     assert got["detections"] == e.per_run["detections"].tolist()
     # another chunk draws other targets
-    other = study.eval_task(plan=plan.to_dict(), chunk=2, **kw)
+    other = study.eval_task(plan=plan_to_dict(plan), chunk=2, **kw)
     assert other["G1"] != got["G1"]
     agg = study.aggregate([other, got])
     assert agg["runs"] == 4

@@ -11,17 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from trajopt_sat import units
-from trajopt_sat.vehicles import (
-    Path,
-    Plan,
-    Vehicle,
-    check_path,
-    follow_route,
-    integrate_headings,
-    read_plan,
-    resample_path,
-    steer_to_waypoints,
-)
+from trajopt_sat.paths import Path, Plan, check_path, integrate_headings, resample_path
+from trajopt_sat.planfile import read_plan
+from trajopt_sat.scenario import Threat
+from trajopt_sat.steering import follow_route, steer_to_waypoints
+from trajopt_sat.vehicles import Team, Vehicle
+from trajopt_sat.planfile import save_plan
 
 BOUNDS = (0.0, 100_000.0, 0.0, 100_000.0)
 
@@ -139,7 +134,7 @@ def test_plan_files_round_trip(tmp_path):
     h += np.array([[0.0], [1.0]])
     plan = Plan.from_headings(vs, h, 10.0)
     for name, unit in (("p.json", "m"), ("p.csv", "nmi"), ("q.json", "km")):
-        path = plan.save(tmp_path / name, length_unit=unit)
+        path = save_plan(plan, tmp_path / name, length_unit=unit)
         back = read_plan(path)
         assert back.names == plan.names
         assert np.allclose(back.positions, plan.positions, atol=1e-6)
@@ -179,3 +174,25 @@ def test_integrate_headings_batched_matches_single():
     for i in range(3):
         for j in range(4):
             assert np.allclose(P[i, j], integrate_headings(s[i, j], h[i, j], 20.0, 5.0))
+
+
+def test_team_arrays_follow_the_vehicles():
+    a = uav(name="a", speed=40.0, start=(1.0, 2.0), heading=0.5)
+    b = uav(name="b", speed=60.0, max_turn_rate=0.1, altitude=900.0, start=(3.0, 4.0))
+    t = Team((a, b))
+    assert len(t) == 2 and t[1] is b and t.names == ("a", "b")
+    np.testing.assert_array_equal(t.speeds, [40.0, 60.0])
+    np.testing.assert_array_equal(t.turn_rates, [a.max_turn_rate, 0.1])
+    np.testing.assert_array_equal(t.altitudes, [3000.0, 900.0])
+    np.testing.assert_array_equal(t.starts, [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(t.states, [[1.0, 2.0, 0.5], [3.0, 4.0, b.heading]])
+    assert t.speeds is not t.speeds  # fresh arrays: nothing shared to corrupt
+
+
+def test_threat_active_and_inside():
+    th = Threat((0.0, 0.0), radius=10.0, appears_at=100.0)
+    np.testing.assert_array_equal(th.active(np.array([0.0, 100.0 - 1e-10, 100.0, 200.0])), [False, True, True, True])
+    pts = np.array([[[3.0, 4.0], [10.0, 0.0], [3.0, 4.0]]])  # (1, 3, 2)
+    np.testing.assert_array_equal(th.inside(pts), [[True, False, True]])
+    np.testing.assert_array_equal(th.inside(pts, np.array([50.0, 150.0, 150.0])), [[False, False, True]])
+    assert not th.inside(np.array([3.0, 4.0]), 99.0) and th.inside(np.array([3.0, 4.0]), 101.0)

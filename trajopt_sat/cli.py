@@ -140,7 +140,7 @@ def _scenario_for_plan(plan, scenario):
 
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
-    from .vehicles import read_plan
+    from .planfile import read_plan
 
     from .files import check_memory, check_output
 
@@ -168,7 +168,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
     from .planning import PlanningProblem, get_planner
 
     from .evaluation import G1_OBJECTIVE
-    from .vehicles import resample_plan
+    from .paths import resample_plan
 
     full = _scenario(scenario_name)
     coarse = full.with_rate(rate) if rate else full
@@ -196,10 +196,11 @@ def cmd_plan(args) -> int:
     if args.particles is not None:
         opts["particles"] = args.particles
     from .files import check_output
+    from .planfile import save_plan
 
     out = check_output(args.out, option="--out")
     res, plan, full = _plan_with(args.planner, args.scenario, rate=args.rate, seed=args.seed, options=opts)
-    plan.save(out)
+    save_plan(plan, out)
     print(f"{args.planner}: status {res.status.value}, score {res.score:.6g} (evaluator, planning targets), "
           f"{res.stats.wall_time:.2f} s, {res.stats.evaluations} evaluations -> {out}")
     return 0
@@ -244,6 +245,7 @@ def cmd_run(args) -> int:
 
     from .evaluation import evaluate, metrics_table
     from .files import atomic_write_text, check_output
+    from .planfile import save_plan
     from .planning import available_planners, planner_class
     from .plotting import plot_world, save_figure
 
@@ -269,7 +271,7 @@ def cmd_run(args) -> int:
     rows = []
     for name, plan in plans:
         rows.append((name, evaluate(plan, sc, ts, runs=runs, seed=args.seed + 1)))
-        plan.save(out / (name.replace(" ", "_") + ".json"))
+        save_plan(plan, out / (name.replace(" ", "_") + ".json"))
     table = metrics_table(rows)
     print(f"scenario {sc.name}: {runs} runs x {n} targets, evaluated in {time.perf_counter() - t0:.1f} s")
     print(table)

@@ -45,7 +45,7 @@ import numpy as np
 from .evaluation import G1_OBJECTIVE, Objective, score_batch
 from .scenario import Scenario
 from .targets import TargetSet
-from .vehicles import Plan, check_plan
+from .paths import Plan, check_plan
 
 #: the entry-point group planners register under
 ENTRY_POINT_GROUP = "trajopt_sat.planners"

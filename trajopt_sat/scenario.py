@@ -22,9 +22,9 @@ from typing import Sequence
 import numpy as np
 
 from . import units
-from .sensors import CameraSensor, DiskSensor
+from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
-from .vehicles import Vehicle
+from .vehicles import Team, Vehicle
 from .world import World
 
 
@@ -47,6 +47,21 @@ class Threat:
             raise ValueError(f"threat cost must be >= 0, got {self.cost!r}")
         object.__setattr__(self, "position", p)
 
+    def active(self, times) -> np.ndarray:
+        """Whether the threat is active at ``times`` (s, any shape): ``t >= appears_at`` (to 1e-9 s)."""
+        return np.asarray(times) >= self.appears_at - 1e-9
+
+    def inside(self, points, times=None) -> np.ndarray:
+        """Whether ``points`` (..., 2) m are strictly inside the kill radius (and, given ``times``, the threat active).
+
+        ``times`` (s) broadcasts against ``points[..., 0]``, e.g. (K,) for
+        positions (B, U, K, 2). This is the evaluator's loss test.
+        """
+        p = np.asarray(points, dtype=float)
+        d2 = (p[..., 0] - self.position[0]) ** 2 + (p[..., 1] - self.position[1]) ** 2
+        inside = d2 < self.radius ** 2
+        return inside if times is None else inside & self.active(times)
+
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
@@ -63,7 +78,7 @@ class Scenario:
     name: str
     world: World
     vehicles: tuple[Vehicle, ...]
-    sensor: CameraSensor | DiskSensor
+    sensor: Sensor
     prior: Prior
     motion: Motion
     duration: float
@@ -83,6 +98,10 @@ class Scenario:
         ratio = self.duration / self.dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
             raise ValueError(f"scenario duration {self.duration!r} s must be a whole number (>= 2) of dt = {self.dt!r} s")
+        if not isinstance(self.sensor, Sensor):
+            missing = [m for m in dir(Sensor) if not m.startswith("_") and not hasattr(self.sensor, m)]
+            raise TypeError(f"scenario sensor {self.sensor!r} does not implement trajopt_sat.sensors.Sensor "
+                            f"(missing {', '.join(missing)})")
         for v in self.vehicles:
             v.check_start(self.world.bounds)
         names = [v.name for v in self.vehicles]
@@ -107,6 +126,11 @@ class Scenario:
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         return self.world.bounds
+
+    @property
+    def team(self) -> Team:
+        """The vehicles as arrays (speeds, turn rates, altitudes, starts, headings)."""
+        return Team(self.vehicles)
 
     def with_rate(self, samples_per_hour: float) -> "Scenario":
         """The same scenario sampled at ``samples_per_hour`` (e.g. 120 while optimising)."""
@@ -140,7 +164,7 @@ class Scenario:
         return self.sample_targets(runs * n, np.random.default_rng(seed))
 
     def max_detection_range(self) -> float:
-        alt = max(v.altitude for v in self.vehicles)
+        alt = float(self.team.altitudes.max())
         return self.sensor.max_range(alt, float(self.world.altitude.min()))
 
     def length_factor(self) -> float:

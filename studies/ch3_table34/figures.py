@@ -10,8 +10,8 @@ import numpy as np
 
 from trajopt_sat import units
 from trajopt_sat.plotting import plot_altitude, plot_density, plot_world, save_figure
+from trajopt_sat.paths import Plan
 from trajopt_sat.scenario import builtin_scenario
-from trajopt_sat.vehicles import Plan
 
 
 def _plt():
@@ -27,7 +27,7 @@ def _plt():
 def sigma_figure(scenario, path: Path) -> Path:
     """Figure 3.10: sigma_v per axis vs the height above the target (``CameraSensor.sigma``), in feet."""
     plt = _plt()
-    alt = max(v.altitude for v in scenario.vehicles)
+    alt = float(scenario.team.altitudes.max())
     terrain = scenario.world.altitude
     lo, hi = alt - float(terrain.max()), alt - float(terrain.min())
     dalt = np.linspace(0.0, max(hi * 1.1, 1.0), 200)

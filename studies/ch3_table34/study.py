@@ -18,7 +18,7 @@ Path sets (seed Section 3.6.7, Figures 3.11-3.15):
 Protocol (the seed's): optimise at 120 samples/h on six 500-target sets
 (:meth:`trajopt_sat.planning.PlanningProblem.sample` with three guide and three
 score sets), 256 particles; upsample the best plan to 360 samples/h with
-:func:`trajopt_sat.vehicles.resample_plan` (exact arcs); evaluate at 360
+:func:`trajopt_sat.paths.resample_plan` (exact arcs); evaluate at 360
 samples/h with :func:`trajopt_sat.evaluation.evaluate` on 100 runs x 1,000
 targets drawn from a seed stream never used in optimisation. Every path set
 sees the same evaluation targets and the same detection draws (common random
@@ -62,7 +62,9 @@ from trajopt_sat.evaluation import G1_OBJECTIVE, G2_OBJECTIVE, evaluate, kill_st
 from trajopt_sat.executor import (Executor, RunStore, StaleResultsError, Task, derive_seed, json_clean, make_executor,
                                   run_tasks)
 from trajopt_sat.scenario import Scenario, Threat, builtin_scenario
-from trajopt_sat.vehicles import Plan, check_plan, plan_from_dict, resample_plan
+from trajopt_sat.paths import Plan, check_plan, resample_plan
+from trajopt_sat.planfile import plan_from_dict
+from trajopt_sat.planfile import plan_to_dict, save_plan
 
 DEFAULT_OUT = Path("out/ch3_table34")
 
@@ -229,7 +231,7 @@ def threat_clearance(plan: Plan, scenario: Scenario, *, refine: int = 10) -> dic
     for u, name in enumerate(fine.names):
         m_u = math.inf
         for i, th in enumerate(scenario.threats):
-            active = fine.times >= th.appears_at - 1e-9
+            active = th.active(fine.times)
             if not active.any():
                 continue
             d = np.hypot(pos[u, active, 0] - th.position[0], pos[u, active, 1] - th.position[1])
@@ -266,7 +268,7 @@ def plan_task(*, planner: str, options: dict, scenario: str, objective: str, thr
         from solvers.patterns import ladder_plan
 
         plan = ladder_plan(sc, use_prior=(planner == "ladder"))
-        return {"plan": plan.to_dict(), "status": "success", "planning_score": None, "history": [],
+        return {"plan": plan_to_dict(plan), "status": "success", "planning_score": None, "history": [],
                 "iterations": 0, "evaluations": 0, "message": ""}
     from trajopt_sat.planning import PlanningProblem, get_planner
 
@@ -282,7 +284,7 @@ def plan_task(*, planner: str, options: dict, scenario: str, objective: str, thr
         extra["initial"] = screened_swarm(problem, pl.options, derive_seed(planner_seed, "initial-swarm"))
     res = pl.plan(problem, rng=planner_seed, **extra)
     return json_clean({
-        "plan": res.plan.to_dict(), "status": res.status.value, "planning_score": res.score,
+        "plan": plan_to_dict(res.plan), "status": res.status.value, "planning_score": res.score,
         "history": list(res.history), "iterations": res.stats.iterations, "evaluations": res.stats.evaluations,
         "message": res.message,
     })
@@ -511,7 +513,7 @@ def build_eval_tasks(plans: dict[str, tuple[PathSet, Plan]], cfg: StudyConfig) -
         target_seed = derive_seed(cfg.seed, f"evaluation-targets/{c}")
         for key, (ps, plan) in plans.items():
             tasks.append(Task(f"eval/{key}/c{c:03d}", eval_task, dict(
-                plan=plan.to_dict(), scenario=ps.scenario, rate=cfg.eval_rate, duration_h=cfg.duration_h,
+                plan=plan_to_dict(plan), scenario=ps.scenario, rate=cfg.eval_rate, duration_h=cfg.duration_h,
                 chunk=c, runs=cfg.runs_per_chunk, targets_per_run=cfg.targets_per_run, target_seed=target_seed,
                 crn_seed=crn_seed)))
     return tasks
@@ -577,7 +579,7 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, f
         plan, info = select_plan(ps, plan_results, cfg)
         plans[ps.key] = (ps, plan)
         plan_info[ps.key] = info
-        plan.save(plan_dir / f"{ps.key}.json")
+        save_plan(plan, plan_dir / f"{ps.key}.json")
 
     t0 = time.perf_counter()
     ev = run_tasks(build_eval_tasks(plans, cfg), store, executor, progress=_progress("eval"),

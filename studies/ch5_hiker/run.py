@@ -28,7 +28,7 @@ sets after each iteration.
 
 Outputs in ``--out DIR``: ``results.json``, one plan file per (seed,
 variant) (``plan_seed{S}_{variant}.json``, the plan format of
-:meth:`trajopt_sat.vehicles.Plan.save`), ``runs/seed{S}_{variant}.json``
+:meth:`trajopt_sat.paths.Plan.save`), ``runs/seed{S}_{variant}.json``
 (the finished runs: re-running with the same DIR and configuration skips
 them) and the figures ``fig5_1_map.png`` .. ``fig5_5_cdp_vs_iteration.png``.
 """
@@ -49,7 +49,9 @@ from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE, evaluate
 from trajopt_sat.scenario import Scenario, builtin_scenario
-from trajopt_sat.vehicles import read_plan, resample_plan
+from trajopt_sat.paths import resample_plan
+from trajopt_sat.planfile import read_plan
+from trajopt_sat.planfile import save_plan
 
 #: CDP reported by the seed (Sections 5.4-5.5, Figure 5.5).
 SEED_REPORTED: dict[str, float] = {
@@ -138,7 +140,7 @@ def _run_one(cfg: HikerConfig, seed: int, variant: str, plan_sc: Scenario, eval_
     plan = resample_plan(res.plan, eval_sc.vehicles, factor) if factor > 1 else res.plan
     ev = evaluate(plan, eval_sc, eval_set, objective=CDP_OBJECTIVE, runs=cfg.eval_runs)
     fname = f"plan_seed{seed}_{variant}.json"
-    plan.save(out / fname, length_unit="mi")
+    save_plan(plan, out / fname, length_unit="mi")
     return {"seed": int(seed), "variant": variant, "cdp": ev.cdp, "cdp_se": ev.se["cdp"],
             "planning_score": res.score, "history": list(res.history), "status": res.status.value,
             "wall_time": wall, "evaluations": res.stats.evaluations, "plan_file": fname,

@@ -39,8 +39,10 @@ import numpy as np
 from trajopt_sat.planning import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
+from trajopt_sat.paths import resample_plan
+from trajopt_sat.planfile import read_plan
 from trajopt_sat.scenario import Scenario, get_scenario
-from trajopt_sat.vehicles import read_plan, resample_plan
+from trajopt_sat.planfile import save_plan
 
 OBJECTIVES: dict[str, Objective] = {"park": CDP_OBJECTIVE, "ch3": G1_OBJECTIVE}
 
@@ -118,7 +120,7 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     plan_eval = resample_plan(res.plan, sc.vehicles, factor) if factor > 1 else res.plan
     key = _key(name, planner, budget, seed)
     (out / "plans").mkdir(parents=True, exist_ok=True)
-    res.plan.save(out / "plans" / f"{key}.json", sc.length_unit)
+    save_plan(res.plan, out / "plans" / f"{key}.json", sc.length_unit)
     obj = objective_of(name)
     ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
     bound = cache[("bound", name)]

@@ -65,7 +65,9 @@ from ..horizon import combined_rate
 from ..planning import Planner, PlanningProblem, get_planner
 from ..scenario import Scenario, Threat
 from ..targets import TargetSet, sample_targets
-from ..vehicles import Path, Plan, Vehicle, check_plan, follow_route, resample_plan, steer_to_waypoints
+from ..paths import Path, Plan, check_plan, resample_plan
+from ..steering import follow_route, steer_to_waypoints
+from ..vehicles import Team, Vehicle
 from .belief import Belief, moving_targets
 from .policies import POLICIES, HorizonPolicy, clamp_window
 from .spec import EVENT_TYPES, MissionSpec
@@ -195,13 +197,13 @@ class _Run:
         t = float(self.times[j])
         events: list[dict] = []
         for i, th in enumerate(sc.threats):
-            if not self.known[i] and t >= th.appears_at - 1e-9:
+            if not self.known[i] and th.active(t):
                 self.known[i] = True
                 events.append({"t": _r(t), "step": j, "type": "threat_appears", "threat": i,
                                "position": [_r(c) for c in th.position], "radius": _r(th.radius)})
         for u in np.flatnonzero(self.alive):
             for i, th in enumerate(sc.threats):
-                if t >= th.appears_at - 1e-9 and float(np.sum((self.pos[u, j] - th.position) ** 2)) < th.radius ** 2:
+                if th.inside(self.pos[u, j], t):
                     self.alive[u] = False
                     self.lost.append({"uav": sc.vehicles[u].name, "t": t, "threat": i, "cost": th.cost})
                     events.append({"t": _r(t), "step": j, "type": "uav_lost", "uav": sc.vehicles[u].name,
@@ -212,7 +214,7 @@ class _Run:
             self.belief.diffuse(sc.dt)
         looks = self.truth.looks(j, self.pos[:, j], self.alive)
         new = self.tracks.step(j, looks)
-        alts = np.array([v.altitude for v in sc.vehicles])
+        alts = sc.team.altitudes
         self.belief.look(self.pos[self.alive, j], alts[self.alive], detected_so_far=self.tracks.count,
                          n_fixed=self.n_fixed)
         for lk in looks:
@@ -266,13 +268,11 @@ class _Run:
         idx = np.arange(m, m * W + 1, m)
         take = np.minimum(idx, rem.shape[1] - 1)
         wps = rem[:, take]
-        start = np.array([v.start for v in vehicles])
-        head0 = np.array([v.heading for v in vehicles])
-        H, P = steer_to_waypoints(start, head0, wps, np.arange(1, W + 1), W + 1,
-                                  speed=np.array([v.speed for v in vehicles]),
-                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=dt_p, bounds=bounds)
+        team = Team(vehicles)
+        H, P = steer_to_waypoints(team.starts, team.headings, wps, np.arange(1, W + 1), W + 1,
+                                  speed=team.speeds, max_turn_rate=team.turn_rates, dt=dt_p, bounds=bounds)
         tw = dt_p * np.arange(W + 1)
-        return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), tuple(v.name for v in vehicles))
+        return Plan(tuple(Path(tw, P[i], H[i]) for i in range(len(vehicles))), team.names)
 
     def fine_plan(self, plan: Plan, vehicles: tuple[Vehicle, ...], m: int) -> tuple[Plan, bool]:
         """The plan on the mission grid: exact upsampling, or re-steered through its samples if that leaves the region.
@@ -280,7 +280,7 @@ class _Run:
         Between two samples of a coarse plan the vehicle flies a constant-rate
         arc, which can bulge out of the region even when both samples are
         inside; the plan is then flown by
-        :func:`trajopt_sat.vehicles.steer_to_waypoints` through the coarse
+        :func:`trajopt_sat.steering.steer_to_waypoints` through the coarse
         samples on the fine grid (flyable and inside by construction).
         """
         if m == 1:
@@ -289,11 +289,10 @@ class _Run:
         if check_plan(fine, vehicles, self.sc.bounds).ok:
             return fine, False
         W = len(plan.times) - 1
-        start = np.array([v.start for v in vehicles])
-        H, P = steer_to_waypoints(start, np.array([v.heading for v in vehicles]), plan.positions[:, 1:],
-                                  m * np.arange(1, W + 1), m * W + 1, speed=np.array([v.speed for v in vehicles]),
-                                  max_turn_rate=np.array([v.max_turn_rate for v in vehicles]), dt=self.sc.dt,
-                                  bounds=self.sc.bounds)
+        team = Team(vehicles)
+        H, P = steer_to_waypoints(team.starts, team.headings, plan.positions[:, 1:],
+                                  m * np.arange(1, W + 1), m * W + 1, speed=team.speeds,
+                                  max_turn_rate=team.turn_rates, dt=self.sc.dt, bounds=self.sc.bounds)
         tf = plan.times[0] + self.sc.dt * np.arange(m * W + 1)
         return Plan(tuple(Path(tf, P[i], H[i]) for i in range(len(vehicles))), plan.names), True
 
@@ -390,7 +389,7 @@ class _Run:
     def finish(self, wall: float) -> MissionResult:
         sc = self.sc
         flown = Plan(tuple(Path(self.times, self.pos[u], self.head[u]) for u in range(len(sc.vehicles))),
-                     tuple(v.name for v in sc.vehicles))
+                     sc.team.names)
         feas = check_plan(flown, sc.vehicles, sc.bounds)
         if not feas.ok:
             raise RuntimeError(f"the flown paths are not flyable: {feas.summary()}")

@@ -7,7 +7,7 @@ Files in the output folder:
   status and score), ``detection``, ``threat_appears``, ``uav_lost``,
   ``window_end``, ``end``. No wall-clock times: the same mission and seed give
   the same file byte for byte.
-* ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.vehicles.Plan.save`,
+* ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.paths.Plan.save`,
   the format ``trajopt-sat evaluate`` reads), in the scenario's length unit.
 * ``metrics.json`` -- G, G_s, detections, observations, losses accumulated as
   flown; the evaluator's scores of the flown paths against the true targets;
@@ -28,6 +28,7 @@ import numpy as np
 from .loop import MissionResult
 from ..plotting import _pyplot, plot_world, save_figure
 from ..units import length_factor
+from ..planfile import save_plan
 
 _COLOURS = ("#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf", "#e377c2")
 
@@ -131,7 +132,7 @@ def write_outputs(result: MissionResult, out: Path, *, frames: int = 60) -> dict
     out.mkdir(parents=True, exist_ok=True)
     paths = {
         "events": write_log(result, out / "events.jsonl"),
-        "plan": result.flown.save(out / "flown_plan.json", length_unit=result.scenario.length_unit),
+        "plan": save_plan(result.flown, out / "flown_plan.json", length_unit=result.scenario.length_unit),
     }
     (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2, sort_keys=True))
     paths["metrics"] = out / "metrics.json"

@@ -22,9 +22,12 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 from .. import units
+from ..sensors import CameraSensor, DiskSensor
+from ..tracking import ETA_DEFAULT
 from .policies import POLICIES
 
 # --------------------------------------------------------------------------- errors
@@ -138,7 +141,7 @@ class ObjectiveTable:
     """``[objective]``: G's importance (``constant`` or ``decaying``), η and the time factor λ."""
 
     importance: str = "constant"
-    eta: float = 0.01 ** 0.1
+    eta: float = ETA_DEFAULT
     time_factor: float = 1.0
 
 
@@ -201,7 +204,7 @@ class MissionSpec:
     mission: MissionTable
     scenario: ScenarioTable
     vehicles: tuple[VehicleSpec, ...]
-    sensor: dict
+    sensor: dict  # the file's [sensor] parameters, or (from Python) a Sensor object replacing the scenario's
     threats: tuple[ThreatSpec, ...]
     objective: ObjectiveTable
     planner: PlannerTable
@@ -233,8 +236,11 @@ class MissionSpec:
 
         new = {}
         for key, value in changes.items():
-            if key in ("vehicles", "threats", "sensor"):
-                new[key] = tuple(value) if key != "sensor" else dict(value)
+            if key in ("vehicles", "threats"):
+                new[key] = tuple(value)
+                continue
+            if key == "sensor":  # the [sensor] parameters, or a Sensor object replacing the scenario's
+                new[key] = dict(value) if isinstance(value, Mapping) else value
                 continue
             if key not in TABLES:
                 raise ValueError(f"unknown mission table {key!r}; tables: {sorted(TABLES) + ['sensor', 'threats', 'vehicles']}")
@@ -444,10 +450,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             _positive(r, "sensor", k, val)
         if k == "half_angle" and not float(val) < 90:
             raise r.fail("sensor", k, f"must be below 90 degrees, got {val!r}")
-    camera_keys = {"half_angle", "sigma0", "sigma_slope"}
-    disk_keys = {"radius", "pd", "sigma"}
     is_disk = sc["name"] == "park"
-    wrong = (set(sensor) & camera_keys) if is_disk else (set(sensor) & disk_keys)
+    wrong = set(sensor) - set((DiskSensor if is_disk else CameraSensor).FILE_PARAMETERS)
     if wrong:
         k = sorted(wrong)[0]
         kind = "definite-range (disk)" if is_disk else "camera"
@@ -468,7 +472,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     importance = ob.get("importance", "constant")
     if importance not in ("constant", "decaying"):
         raise r.fail("objective", "importance", f"must be 'constant' or 'decaying', got {importance!r}")
-    eta = float(ob.get("eta", 0.01 ** 0.1))
+    eta = float(ob.get("eta", ETA_DEFAULT))
     if not (0 < eta <= 1):
         raise r.fail("objective", "eta", f"must lie in (0, 1], got {eta!r}")
     tf = _positive(r, "objective", "time_factor", ob.get("time_factor", 1.0))
