@@ -141,7 +141,7 @@ def test_builtin_planners_come_from_entry_points_with_declared_abilities():
 # a plug-in distribution, installed by putting it on the path
 
 PLUGIN = '''
-"""A plug-in: a planner and a scenario defined outside trajopt_sat."""
+"""A plug-in: a planner, a sensor and a scenario defined outside trajopt_sat."""
 from dataclasses import dataclass
 import time
 
@@ -191,11 +191,44 @@ class RandomTour(Planner):
         return self._finish(self.name, problem, best, status, hist, t0, len(hist), len(hist))
 
 
+@dataclass(frozen=True)
+class FadingSensor:
+    """A sensor of the plug-in's own (subclassing nothing): P_D 0.6 on every terrain within ``radius`` m,
+    position noise ``sigma0`` m."""
+
+    radius: float = 2500.0
+    sigma0: float = 20.0
+
+    def visible(self, d, dalt):
+        return np.asarray(d, dtype=float) < self.radius
+
+    def detection_probability(self, terrain, on_road):
+        return np.full(np.shape(terrain), 0.6)
+
+    def sigma(self, dalt):
+        return np.full(np.shape(dalt), self.sigma0)
+
+    def detection_range(self, dalt):
+        return np.full(np.shape(dalt), self.radius)
+
+    def max_range(self, uav_altitude, min_terrain_altitude):
+        return float(self.radius)
+
+    def with_parameters(self, values, *, length_factor=1.0):
+        from dataclasses import replace
+        bad = sorted(set(values) - {"radius", "sigma0"})
+        if bad:
+            raise ValueError(f"FadingSensor has no parameter(s) {bad}")
+        v = dict(values)
+        if "radius" in v:
+            v["radius"] = float(v["radius"]) * length_factor
+        return replace(self, **v)
+
+
 def small_park(*, samples_per_hour=120.0, duration_h=1.0):
-    """The park, one hour, the helicopters' sensor range halved (a different sensor)."""
-    from dataclasses import replace
+    """The park, one hour, with the plug-in's own sensor."""
     sc = builtin_scenario("park", samples_per_hour=samples_per_hour, duration_h=duration_h)
-    return sc.replace(name="tp-park", sensor=replace(sc.sensor, radius=0.5 * sc.sensor.radius))
+    return sc.replace(name="tp-park", sensor=FadingSensor())
 '''
 
 
@@ -229,6 +262,7 @@ def test_plugin_planner_and_scenario_through_a_study_and_a_mission(plugin, tmp_p
     assert "tp-tour" in available_planners() and "tp-park" in available_scenarios()
     sc = get_scenario("tp-park")
     assert sc.name == "tp-park" and sc.n_steps == 121
+    assert type(sc.sensor).__name__ == "FadingSensor" and type(sc.sensor).__mro__[1] is object
 
     # the budget reaches the plug-in like any planner
     pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, seed=0)
@@ -271,5 +305,15 @@ def test_plugin_planner_and_scenario_through_a_study_and_a_mission(plugin, tmp_p
         count = 4
         """))
     res = run_mission(load_mission(mf))
-    assert any(e["type"] == "replan" for e in res.log)
+    assert any(e["type"] == "replan" and e["planner"] == "tp-tour" for e in res.log)
+    assert type(res.scenario.sensor).__name__ == "FadingSensor"
     assert check_plan(res.flown, res.scenario.vehicles, res.scenario.bounds, tol=1e-6).ok
+    # the truth simulator looked with the plug-in's sensor exactly as the evaluator does
+    ev = res.evaluation
+    assert res.metrics["detections"] == ev.detections and res.metrics["observations"] == ev.observations
+
+    # and the same from Python, with the sensor's mission-file parameters changed
+    sc2 = get_scenario("tp-park", samples_per_hour=120.0, duration_h=0.5)
+    sc2 = sc2.replace(sensor=sc2.sensor.with_parameters({"radius": 3.0}, length_factor=1000.0))
+    m2 = run_mission(sc2, get_planner("tp-tour", legs=2, tries=2), "greedy", targets=3, seed=4)
+    assert m2.scenario.sensor.radius == 3000.0 and m2.metrics["replans"] >= 1
