@@ -154,8 +154,8 @@ def test_plan_file_without_headings(tmp_path):
 @pytest.mark.parametrize(
     "content,match",
     [("not json", "not valid JSON"), ('{"uavs": [{"t": [0, 1]}]}', "lacks the field 'x'"),
-     ('{"uavs": [{"t": [0, 1], "x": [0, "a"], "y": [0, 1]}]}', "non-numeric"),
-     ('{"uavs": [{"t": [0, 1], "x": [0, NaN], "y": [0, 1]}]}', "non-finite")],
+     ('{"uavs": [{"t": [0, 1], "x": [0, "a"], "y": [0, 1]}]}', r"uavs\[0\]\.x\[1\] must be a number, got 'a'"),
+     ('{"uavs": [{"t": [0, 1], "x": [0, NaN], "y": [0, 1]}]}', r"uavs\[0\]\.x\[1\] is nan: values must be finite")],
 )
 def test_unreadable_plan_file(tmp_path, content, match):
     f = tmp_path / "bad.json"

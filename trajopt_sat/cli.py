@@ -123,19 +123,59 @@ def _scenario(name: str, rate: float | None = None):
     return builtin_scenario(name, **kw)
 
 
-def _scenario_for_plan(plan, scenario):
-    """The scenario on the plan's grid, with the plan's start states."""
-    from .vehicles import Vehicle
+def _plan_on_scenario(plan, scenario):
+    """``(plan, scenario)`` ready to score: the plan on the scenario's look grid, checked against its team.
 
-    if len(plan.paths) != len(scenario.vehicles):
-        raise CliError(f"plan has {len(plan.paths)} UAVs, scenario {scenario.name!r} has {len(scenario.vehicles)}")
-    vs = tuple(
-        Vehicle(name=n, speed=v.speed, max_turn_rate=v.max_turn_rate, altitude=v.altitude,
-                start=tuple(p.positions[0]), heading=float(p.headings[0]))
-        for n, p, v in zip(plan.names, plan.paths, scenario.vehicles)
-    )
+    The scenario's samples are its sensor's looks (``scenario.dt``). A plan
+    sampled every ``m`` look periods is upsampled exactly along its arcs; one
+    sampled ``m`` times per look period is scored at every ``m``-th sample
+    (its own positions at the look times); any other step is refused -- a
+    plan is never scored sample by sample at a rate the sensor does not
+    look at. The plan must start at the scenario's start states at time 0;
+    the scenario is cut to the plan's duration.
+    """
+    from dataclasses import replace as _replace
+
+    from . import units
+    from .paths import Path as _Path
+    from .paths import Plan as _Plan
+    from .paths import check_plan, resample_plan
+
+    team = scenario.vehicles
+    if len(plan.paths) != len(team):
+        raise CliError(f"plan has {len(plan.paths)} UAVs, scenario {scenario.name!r} has {len(team)}")
+    if abs(float(plan.times[0])) > 1e-6:
+        raise CliError(f"plan starts at t = {float(plan.times[0]):g} s; the scenario's clock starts at 0 s "
+                       "(shift the plan's times to start at 0)")
+    f = units.length_factor(scenario.length_unit)
+    for name, p, v in zip(plan.names, plan.paths, team):
+        d = float(np.hypot(*(p.positions[0] - np.asarray(v.start))))
+        if d > 1.0:
+            raise CliError(f"plan's {name} starts {d / f:.3g} {scenario.length_unit} from vehicle {v.name!r}'s "
+                           f"start in scenario {scenario.name!r}; plan on this scenario, or pick the scenario the "
+                           "plan was made for (--scenario)")
+    vs = tuple(_replace(v, heading=float(p.headings[0])) for p, v in zip(plan.paths, team))
+    feas = check_plan(plan, vs, scenario.bounds)
+    if not feas.ok:
+        raise CliError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary()}")
+    look, step = scenario.dt, plan.dt
+    up, down = step / look, look / step
+    if abs(up - round(up)) < 1e-9 and round(up) >= 1:
+        m = int(round(up))
+        if m > 1:
+            plan = resample_plan(plan, vs, m)
+    elif abs(down - round(down)) < 1e-9:
+        m = int(round(down))
+        n = len(plan.times) - 1
+        if n % m:
+            raise CliError(f"plan has {n} steps of {step:g} s; scored at the sensor's looks every {look:g} s it "
+                           f"needs a whole number of looks (a multiple of {m} steps)")
+        plan = _Plan(tuple(_Path(p.times[::m], p.positions[::m], p.headings[::m]) for p in plan.paths), plan.names)
+    else:
+        raise CliError(f"plan samples every {step:g} s and scenario {scenario.name!r} looks every {look:g} s: the "
+                       "plan's step must be a whole multiple or a whole fraction of the look period")
     dur = plan.dt * (len(plan.times) - 1)
-    return scenario.replace(vehicles=vs, dt=plan.dt, duration=dur)
+    return plan, scenario.replace(vehicles=vs, duration=dur)
 
 
 def cmd_evaluate(args) -> int:
@@ -146,14 +186,15 @@ def cmd_evaluate(args) -> int:
 
     if args.json:
         check_output(args.json, option="--json", inputs=[args.plan])
-    plan = read_plan(args.plan)
-    sc = _scenario_for_plan(plan, _scenario(args.scenario))
+    base = _scenario(args.scenario)
+    plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
+    plan, sc = _plan_on_scenario(plan, base)
     n = args.targets * args.runs
     check_memory(10.0 * sc.n_steps * n, f"evaluating {n:,} targets ({args.runs} runs x {args.targets}) over "
                  f"{sc.n_steps} samples")
     t0 = time.perf_counter()
     ts = sc.sample_targets(args.targets * args.runs, np.random.default_rng(args.seed))
-    e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE)
+    e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE, check=False)
     print(metrics_table([(Path(args.plan).name, e)]))
     print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}, {time.perf_counter() - t0:.2f} s)")
     if args.json:

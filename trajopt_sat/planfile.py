@@ -48,49 +48,142 @@ def save_plan(plan: Plan, path: str | FsPath, length_unit: str = "m") -> FsPath:
     return path
 
 
-def _heading_from_xy(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    if x.size < 2:
-        return np.zeros_like(x)
-    d = np.arctan2(np.diff(y), np.diff(x))
-    return np.unwrap(np.concatenate([d[:1], d]))
+def headings_from_positions(xy: np.ndarray, start_heading: float | None = None) -> np.ndarray:
+    """Headings (rad) of a constant-speed path flown as constant-rate arcs through the samples ``xy`` (K, 2).
+
+    On such an arc the chord from sample k to k+1 points along the mean of
+    the two headings, :math:`c_k = (\\psi_k + \\psi_{k+1})/2`, so
+    :math:`\\psi_{k+1} = 2 c_k - \\psi_k` is exact once :math:`\\psi_0` is
+    known: ``start_heading`` (the vehicle's, when the caller knows it), else
+    the median over consecutive steps of the :math:`\\psi_0` for which the
+    two steps turn at the same rate (exact when most consecutive steps do:
+    straight legs and steady turns; a wrong :math:`\\psi_0` would make every
+    other step turn the other way). A path of one step is straight.
+    """
+    xy = np.asarray(xy, dtype=float)
+    K = xy.shape[0]
+    if K < 2:
+        return np.zeros(K) if start_heading is None else np.full(K, float(start_heading))
+    d = np.diff(xy, axis=0)
+    c = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    if start_heading is not None:
+        psi0 = float(start_heading)
+        psi0 = c[0] + (psi0 - c[0] + np.pi) % (2 * np.pi) - np.pi  # the branch nearest the first chord
+    elif K == 2:
+        psi0 = c[0]
+    else:
+        g = np.empty(K)  # the headings for psi_0 = 0: psi_k = (-1)^k psi_0 + g_k
+        g[0] = 0.0
+        for k in range(K - 1):
+            g[k + 1] = 2.0 * c[k] - g[k]
+        dg = np.diff(g)
+        sign = np.where(np.arange(K - 2) % 2 == 0, 1.0, -1.0)
+        psi0 = float(np.median(sign * (dg[:-1] - dg[1:]) / 4.0))
+    h = np.empty(K)
+    h[0] = psi0
+    for k in range(K - 1):
+        h[k + 1] = 2.0 * c[k] - h[k]
+    return h
 
 
-def plan_from_dict(data: dict, source: str = "<plan>") -> Plan:
-    """Build a plan from the JSON structure written by :meth:`Plan.to_dict`."""
-    if not isinstance(data, dict) or "uavs" not in data:
-        raise ValueError(f"plan {source}: expected an object with a 'uavs' list")
-    u = data.get("units", {}) or {}
+_UNIT_KEYS = {"length": units.LENGTH_UNITS, "time": units.TIME_UNITS, "angle": {"rad": 1.0, "deg": units.DEG}}
+
+
+def _numbers(entry: dict, key: str, i: int, source: str) -> np.ndarray:
+    v = entry[key]
+    if not isinstance(v, (list, tuple)) or not v:
+        raise ValueError(f"plan {source}: uavs[{i}].{key} must be a non-empty list of numbers, "
+                         f"got {type(v).__name__}")
+    for j, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ValueError(f"plan {source}: uavs[{i}].{key}[{j}] must be a number, got {x!r}")
+    a = np.asarray(v, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise ValueError(f"plan {source}: uavs[{i}].{key}[{int(bad[0])}] is {float(a[bad[0]])!r}: values must be finite")
+    return a
+
+
+def plan_from_dict(data: dict, source: str = "<plan>", *, start_headings=None) -> Plan:
+    """Build a plan from the JSON structure written by :func:`plan_to_dict`, checking every field.
+
+    ``format`` (optional) must be ``trajopt_sat.plan/1``; ``units``
+    (optional) a table of ``length`` (m, km, nmi, mi, ft), ``time`` (s, min,
+    h), ``angle`` (rad, deg); ``uavs`` a non-empty list of objects with
+    ``t``, ``x``, ``y`` (equal-length lists of finite numbers), optional
+    ``heading`` (same length; missing: :func:`headings_from_positions`, from
+    ``start_headings[i]`` when given) and ``name``. Any other problem raises
+    ValueError naming the field and the value.
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"plan {source}: expected a JSON object with a 'uavs' list, got {type(data).__name__}")
+    fmt = data.get("format", PLAN_FORMAT)
+    if fmt != PLAN_FORMAT:
+        raise ValueError(f"plan {source}: format {fmt!r} is not {PLAN_FORMAT!r}")
+    u = data.get("units", {})
+    if u is None:
+        u = {}
+    if not isinstance(u, dict):
+        raise ValueError(f"plan {source}: units must be an object like {{\"length\": \"m\", \"time\": \"s\", "
+                         f"\"angle\": \"rad\"}}, got {u!r}")
+    for k, v in u.items():
+        if k not in _UNIT_KEYS:
+            raise ValueError(f"plan {source}: units.{k}: unknown unit kind; known: {sorted(_UNIT_KEYS)}")
+        if v not in _UNIT_KEYS[k]:
+            raise ValueError(f"plan {source}: units.{k} = {v!r}; one of {sorted(_UNIT_KEYS[k])}")
     f = units.length_factor(u.get("length", "m"))
     tf = units.time_factor(u.get("time", "s"))
+    af = _UNIT_KEYS["angle"][u.get("angle", "rad")]
+    uavs = data.get("uavs")
+    if not isinstance(uavs, list) or not uavs:
+        raise ValueError(f"plan {source}: uavs must be a non-empty list of objects, got {uavs!r}"[:300])
+    if start_headings is not None and len(start_headings) != len(uavs):
+        start_headings = None
     paths, names = [], []
-    for i, entry in enumerate(data["uavs"]):
+    for i, entry in enumerate(uavs):
+        if not isinstance(entry, dict):
+            raise ValueError(f"plan {source}: uavs[{i}] must be an object with t, x, y, got {entry!r}"[:300])
         for key in ("t", "x", "y"):
             if key not in entry:
                 raise ValueError(f"plan {source}: uavs[{i}] lacks the field {key!r}")
+        t = _numbers(entry, "t", i, source) * tf
+        x = _numbers(entry, "x", i, source) * f
+        y = _numbers(entry, "y", i, source) * f
+        if not (t.size == x.size == y.size):
+            raise ValueError(f"plan {source}: uavs[{i}] has {t.size} times, {x.size} x and {y.size} y: "
+                             "they must match")
+        xy = np.stack([x, y], axis=1)
+        if "heading" in entry and entry["heading"] is not None:
+            h = _numbers(entry, "heading", i, source) * af
+            if h.size != t.size:
+                raise ValueError(f"plan {source}: uavs[{i}] has {h.size} headings for {t.size} samples")
+        else:
+            h = headings_from_positions(xy, None if start_headings is None else start_headings[i])
+        name = entry.get("name", f"uav{i + 1}")
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"plan {source}: uavs[{i}].name must be a non-empty string, got {name!r}")
         try:
-            t = np.asarray(entry["t"], dtype=float) * tf
-            x = np.asarray(entry["x"], dtype=float) * f
-            y = np.asarray(entry["y"], dtype=float) * f
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"plan {source}: uavs[{i}] has non-numeric samples: {exc}") from None
-        h = np.asarray(entry["heading"], dtype=float) if "heading" in entry else _heading_from_xy(x, y)
-        try:
-            paths.append(Path(t, np.stack([x, y], axis=1), h))
+            paths.append(Path(t, xy, h))
         except ValueError as exc:
             raise ValueError(f"plan {source}: uavs[{i}]: {exc}") from None
-        names.append(str(entry.get("name", f"uav{i + 1}")))
-    return Plan(tuple(paths), tuple(names))
+        names.append(name)
+    try:
+        return Plan(tuple(paths), tuple(names))
+    except ValueError as exc:
+        raise ValueError(f"plan {source}: {exc}") from None
 
 
-def read_plan(path: str | FsPath) -> Plan:
+def read_plan(path: str | FsPath, *, start_headings=None) -> Plan:
     """Read a plan file.
 
     JSON: ``{"format": "trajopt_sat.plan/1", "units": {"length": "m"|"km"|"nmi"|"mi"|"ft",
     "time": "s"|"min"|"h"}, "uavs": [{"name", "t", "x", "y", "heading"?}, ...]}``.
     CSV: header ``uav,t,x,y[,heading]`` (one row per UAV per sample), optional
-    first comment line ``# trajopt_sat.plan/1 length=nmi time=s``. Missing
-    headings are taken from the direction of travel. Raises ValueError naming
-    the problem for an unreadable file.
+    first comment line ``# trajopt_sat.plan/1 length=nmi time=s angle=rad``.
+    Missing headings are reconstructed from the arcs between the samples
+    (:func:`headings_from_positions`; ``start_headings``: the vehicles' start
+    headings, which make it exact). Raises ValueError naming the file, the
+    field and the value for anything else.
     """
     path = FsPath(path)
     try:
@@ -98,16 +191,16 @@ def read_plan(path: str | FsPath) -> Plan:
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"plan file {str(path)!r} cannot be read: {exc}") from None
     if path.suffix.lower() == ".csv":
-        return _read_plan_csv(text, str(path))
+        return _read_plan_csv(text, str(path), start_headings)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"plan file {str(path)!r} is not valid JSON: {exc}") from None
-    return plan_from_dict(data, repr(str(path)))
+    return plan_from_dict(data, repr(str(path)), start_headings=start_headings)
 
 
-def _read_plan_csv(text: str, source: str) -> Plan:
-    length_unit, time_unit = "m", "s"
+def _read_plan_csv(text: str, source: str, start_headings=None) -> Plan:
+    length_unit, time_unit, angle_unit = "m", "s", "rad"
     rows = []
     header = None
     for ln, line in enumerate(text.splitlines(), 1):
@@ -120,6 +213,8 @@ def _read_plan_csv(text: str, source: str) -> Plan:
                     length_unit = tok.split("=", 1)[1]
                 elif tok.startswith("time="):
                     time_unit = tok.split("=", 1)[1]
+                elif tok.startswith("angle="):
+                    angle_unit = tok.split("=", 1)[1]
             continue
         cells = [c.strip() for c in s.split(",")]
         if header is None:
@@ -147,9 +242,13 @@ def _read_plan_csv(text: str, source: str) -> Plan:
     for name, d in by_uav.items():
         e = {"name": name, "t": d["t"], "x": d["x"], "y": d["y"]}
         if d["heading"]:
+            if len(d["heading"]) != len(d["t"]):
+                raise ValueError(f"plan file {source!r}: uav {name!r} has a heading on {len(d['heading'])} of its "
+                                 f"{len(d['t'])} rows: give it on every row or on none")
             e["heading"] = d["heading"]
         uavs.append(e)
-    return plan_from_dict({"units": {"length": length_unit, "time": time_unit}, "uavs": uavs}, repr(source))
+    return plan_from_dict({"units": {"length": length_unit, "time": time_unit, "angle": angle_unit}, "uavs": uavs},
+                          repr(source), start_headings=start_headings)
 
 
-__all__ = ["PLAN_FORMAT", "plan_from_dict", "plan_to_dict", "read_plan", "save_plan"]
+__all__ = ["PLAN_FORMAT", "headings_from_positions", "plan_from_dict", "plan_to_dict", "read_plan", "save_plan"]
