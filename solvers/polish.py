@@ -12,12 +12,25 @@ smooth raised-cosine perturbation over a window of steps of one UAV:
 * ``"swing"`` -- a heading bump over the window: the rest of the track is
   shifted sideways by about ``A`` metres;
 * ``"turn"`` -- a turn-rate bump: the rest of the track is rotated so that
-  the point one window later moves by about ``A`` metres.
+  the point one window later moves by about ``A`` metres;
+* ``"waypoint"`` (not in the default selection) -- the track's own
+  positions every ``waypoint_every`` steps are its waypoints; one run of
+  them (as many as the window holds, raised-cosine weights) is moved by
+  ``A`` metres in a random direction, and the UAV is flown from the waypoint
+  before the run through the moved and the remaining waypoints by the
+  pursuit steering of :func:`trajopt_sat.vehicles.steer_to_waypoints`
+  (the track before that waypoint is kept).
 
 Every candidate is re-integrated exactly from the start state
 (:func:`trajopt_sat.vehicles.integrate_headings`, constant-speed arcs);
 candidates that leave the region or enter a threat's kill radius (while it
 is active) are discarded before scoring.
+
+Optional guards against fitting the polish sample's noise: ``min_z`` accepts
+a gain only beyond that many standard errors of the paired difference to the
+incumbent (estimated from 100 groups of the sample's targets), and
+``check_targets`` draws a second fresh sample on which the best improving
+candidates (``check_top``) must also beat the incumbent.
 
 The scheme is a (1+lambda) evolution strategy with a success rule on the
 step length ``A``: each round scores ``batch_size`` candidates around the
@@ -45,12 +58,16 @@ import numpy as np
 from trajopt_sat.evaluation import kill_steps, score_batch
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
-from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings
+from trajopt_sat.vehicles import Path, Plan, check_plan, integrate_headings, steer_to_waypoints
 
 from .base import Planner, PlanningProblem, PlanResult, Status, get_planner, register
 from .nlp_model import starts_of
 
-MOVES = ("shift", "swing", "turn")
+MOVES = ("shift", "swing", "turn", "waypoint")
+#: the move kinds used unless the settings say otherwise
+DEFAULT_MOVES = ("shift", "swing", "turn")
+#: target groups of the paired standard error behind ``min_z``
+Z_GROUPS = 100
 
 
 def _check_positive_int(name: str, value) -> int:
@@ -100,6 +117,16 @@ class PolishSettings:
         into extra candidates (top 2, top 3, ...); 1 disables combining.
     min_gain : a candidate is accepted only if it beats the incumbent by more
         than this (in the objective's units; 0: any strict improvement).
+    waypoint_every : spacing in steps of the waypoints of the ``"waypoint"``
+        move (its run covers ``round(window / waypoint_every)`` waypoints, at
+        least one).
+    check_targets : size of a second fresh sample (ids above the polish
+        sample's) on which a round's best improving candidates must also
+        beat the incumbent to be accepted (0: no check).
+    check_top : how many of a round's best improving candidates are tried on
+        the check sample, best first; the first that passes is accepted.
+    min_z : accept a gain only when it exceeds ``min_z`` standard errors of
+        the paired difference to the incumbent on the polish sample (0: off).
     """
 
     n_targets: int = 5000
@@ -112,14 +139,21 @@ class PolishSettings:
     grow: float = 1.5
     shrink: float = 0.6
     widths: tuple[float, ...] = (300.0, 600.0, 1200.0, 2400.0)
-    moves: tuple[str, ...] = MOVES
+    moves: tuple[str, ...] = DEFAULT_MOVES
+    waypoint_every: int = 6
     combine: int = 6
     min_gain: float = 0.0
     restarts: int = 2
+    check_targets: int = 0
+    check_top: int = 3
+    min_z: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("n_targets", "batch_size", "max_evaluations", "combine"):
+        for name in ("n_targets", "batch_size", "max_evaluations", "combine", "waypoint_every", "check_top"):
             _check_positive_int(name, getattr(self, name))
+        c = self.check_targets
+        if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 0:
+            raise ValueError(f"polish setting check_targets must be a non-negative integer, got {c!r}")
         r = self.restarts
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise ValueError(f"polish setting restarts must be a non-negative integer, got {r!r}")
@@ -144,6 +178,10 @@ class PolishSettings:
         if not mv or any(m not in MOVES for m in mv):
             raise ValueError(f"polish setting moves must be a non-empty selection of {MOVES}, got {self.moves!r}")
         object.__setattr__(self, "moves", mv)
+        z = self.min_z
+        if isinstance(z, bool) or not isinstance(z, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(float(z)) and float(z) >= 0):
+            raise ValueError(f"polish setting min_z must be a non-negative number, got {z!r}")
         g = self.min_gain
         if isinstance(g, bool) or not isinstance(g, (int, float, np.integer, np.floating)) or not (
                 math.isfinite(float(g)) and float(g) >= 0):
@@ -202,9 +240,11 @@ class PolishResult:
 # helpers
 
 
-def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Generator) -> TargetSet:
-    """A fresh sample of ``n_targets`` targets on the problem's grid, ids above all of the problem's ids."""
-    sets = problem.guide_sets + problem.score_sets
+def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Generator,
+                  above: Sequence[TargetSet] = ()) -> TargetSet:
+    """A fresh sample of ``n_targets`` targets on the problem's grid, ids above all of the problem's ids
+    (and above those of the sets ``above``)."""
+    sets = problem.guide_sets + problem.score_sets + tuple(above)
     top = max((int(s.ids.max()) for s in sets if s.n), default=-1) + 1
     offset = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
     return problem.scenario.sample_targets(int(n_targets), rng, id_offset=offset)
@@ -269,6 +309,30 @@ def _bump_increments(kind: str, amp: float, width: int, speed: float, dt: float)
     return theta * w
 
 
+def _waypoint_increments(scenario: Scenario, u: int, pos: np.ndarray, head: np.ndarray, wp_steps: np.ndarray,
+                         j: int, m: int, offset: np.ndarray, lim: float) -> np.ndarray:
+    """Heading increments (K-1,) rad of UAV ``u`` re-steered through moved waypoints.
+
+    The waypoints are the track's own positions ``pos`` (K, 2) m at the steps
+    ``wp_steps``; waypoints ``j .. j+m-1`` are displaced by ``offset`` (2,) m
+    (raised-cosine weights over the ``m`` waypoints). The track is kept up to
+    the waypoint before ``j`` and flown from there through the remaining
+    waypoints by :func:`trajopt_sat.vehicles.steer_to_waypoints` (pursuit,
+    turn clipped to the limit, turning inward at the region's edge).
+    """
+    K = pos.shape[0]
+    v = scenario.vehicles[u]
+    k0 = int(wp_steps[j - 1]) if j > 0 else 0
+    wps = pos[wp_steps[j:]].copy()
+    wt = np.sin(np.pi * (np.arange(m) + 1) / (m + 1)) if m > 1 else np.ones(1)
+    n = min(m, wps.shape[0])
+    wps[:n] += wt[:n, None] * offset[None]
+    H, _ = steer_to_waypoints(pos[k0][None], np.array([head[k0]]), wps[None], wp_steps[j:] - k0, K - k0,
+                              speed=v.speed, max_turn_rate=v.max_turn_rate, dt=scenario.dt, bounds=scenario.bounds)
+    h = np.concatenate([head[:k0 + 1], H[0, 1:]])
+    return np.clip(np.diff(h), -lim, lim)
+
+
 # ---------------------------------------------------------------------------
 # the search
 
@@ -326,19 +390,35 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                 raise ValueError(f"targets[{i}] have {ts.n_steps} steps, the problem's grid has {K}")
     n_targets = int(sum(ts.n for ts in sets))
     need_info = problem.objective.metric != "CDP"
+    check_sets: tuple[TargetSet, ...] = ()
+    if s.check_targets:
+        check_sets = (polish_sample(problem, s.check_targets, gen.spawn(1)[0], above=sets),)
 
-    def score(pos: np.ndarray) -> np.ndarray:
+    n_groups = max(2, min(Z_GROUPS, min(ts.n for ts in sets))) if s.min_z > 0 else 1
+
+    def scores(pos: np.ndarray, sets=sets) -> tuple[np.ndarray, np.ndarray]:
+        """(B,) scores and (B, n_groups) the part of each score due to each group of targets (target i in
+        group i mod n_groups); the losses of UAVs to threats are in the score, not in the groups."""
         tot = np.zeros(pos.shape[0])
+        grp = np.zeros((pos.shape[0], n_groups))
         for ts in sets:
-            tot += score_batch(pos, sc, ts, objective=problem.objective, seed=problem.seed,
-                               information=need_info).score(problem.objective)
-        return tot / len(sets)
+            g = np.arange(ts.n) % n_groups
+            r = score_batch(pos, sc, ts, objective=problem.objective, seed=problem.seed, information=need_info,
+                            groups=g, n_groups=n_groups)
+            tot += r.score(problem.objective)
+            grp += r.detections / r.n_targets.sum() if problem.objective.metric == "CDP" else r.g
+        return tot / len(sets), grp / len(sets)
+
+    def score(pos: np.ndarray, sets=sets) -> np.ndarray:
+        return scores(pos, sets)[0]
 
     starts = starts_of(sc)
     lim = _turn_limits(sc)
     speeds = np.array([v.speed for v in sc.vehicles])
     inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)
-    init_score = float(score(plan.positions[None])[0])
+    init_all, init_grp = scores(plan.positions[None])
+    init_score, best_grp = float(init_all[0]), init_grp[0]
+    best_check = float(score(plan.positions[None], check_sets)[0]) if check_sets else 0.0
     best_score = init_score
     evaluations, accepted, rounds, rejected = 1, 0, 0, 0
     history = [init_score]
@@ -349,6 +429,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
     step0 = float(np.clip(step0, min_step, max_step))
     step = step0
     widths = sorted({max(2, min(K - 1, int(round(w / sc.dt)))) for w in s.widths})
+    wp_steps = np.unique(np.minimum(np.arange(s.waypoint_every, K - 1 + s.waypoint_every, s.waypoint_every), K - 1))
     stop = Status.MAX_ITERATIONS
     min_gain = float(s.min_gain)
     best_inc, best_pos, best_h = None, None, None
@@ -369,12 +450,24 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
             break
         lam = min(s.batch_size, s.max_evaluations - evaluations)
         base = inc if best_inc is None else best_inc
+        if best_inc is None:
+            base_pos, base_h = plan.positions, plan.headings
+        else:
+            base_pos, base_h = best_pos, best_h
         deltas = np.zeros((lam, U, K - 1))
         for j in range(lam):
             u = int(move_rng.integers(U))
             kind = s.moves[int(move_rng.integers(len(s.moves)))]
             w = widths[int(move_rng.integers(len(widths)))]
             amp = step * float(move_rng.standard_normal())
+            if kind == "waypoint":
+                jw = int(move_rng.integers(wp_steps.size))
+                ang = float(move_rng.uniform(0.0, 2 * np.pi))
+                m = max(1, int(round(w / s.waypoint_every)))
+                off = amp * np.array([math.cos(ang), math.sin(ang)])
+                deltas[j, u] = _waypoint_increments(sc, u, base_pos[u], base_h[u], wp_steps, jw, m, off, lim[u]) \
+                    - base[u]
+                continue
             c0 = int(move_rng.integers(0, K - 1))
             d = _bump_increments(kind, amp, w, float(speeds[u]), sc.dt)
             n = min(d.size, K - 1 - c0)
@@ -384,9 +477,10 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         rejected += int((~ok).sum())
         idx = np.flatnonzero(ok)
         rounds += 1
-        cand_pos, cand_h, cand_inc, cand_sc = [], [], [], []
+        cand_pos, cand_h, cand_inc, cand_sc, cand_grp = [], [], [], [], []
         if idx.size:
-            sc_ok = score(pos[idx])
+            sc_ok, g_ok = scores(pos[idx])
+            cand_grp.append(g_ok)
             evaluations += idx.size
             cand_pos.append(pos[idx])
             cand_h.append(hd[idx])
@@ -401,7 +495,8 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                 cok = _valid(sc, cpos)
                 rejected += int((~cok).sum())
                 if cok.any():
-                    csc = score(cpos[cok])
+                    csc, cgrp = scores(cpos[cok])
+                    cand_grp.append(cgrp)
                     evaluations += int(cok.sum())
                     cand_pos.append(cpos[cok])
                     cand_h.append(ch[cok])
@@ -410,12 +505,29 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         improved = False
         if cand_sc:
             allsc = np.concatenate(cand_sc)
+            if s.min_z > 0:
+                # a gain counts only beyond min_z standard errors of the paired difference to the incumbent
+                dg = np.concatenate(cand_grp) - best_grp[None]
+                se = np.sqrt(n_groups) * dg.std(axis=1, ddof=1)
+                allsc = np.where(allsc - best_score > s.min_z * se, allsc, -np.inf)
             j = int(np.argmax(allsc))
-            if allsc[j] > best_score + min_gain:
+            if check_sets and allsc[j] > best_score + min_gain:
+                # the best improving candidates must also beat the incumbent on the check sample
+                top = np.argsort(-allsc, kind="stable")[:s.check_top]
+                top = top[allsc[top] > best_score + min_gain]
+                chk = score(np.concatenate(cand_pos)[top], check_sets)
+                passed = np.flatnonzero(chk > best_check)
+                if passed.size:
+                    j = int(top[passed[0]])
+                    best_check = float(chk[passed[0]])
+                else:
+                    j = -1
+            if j >= 0 and allsc[j] > best_score + min_gain:
                 best_score = float(allsc[j])
                 best_pos = np.concatenate(cand_pos)[j]
                 best_h = np.concatenate(cand_h)[j]
                 best_inc = np.concatenate(cand_inc)[j]
+                best_grp = np.concatenate(cand_grp)[j]
                 accepted += 1
                 improved = True
         step = min(step * s.grow, max_step) if improved else step * s.shrink

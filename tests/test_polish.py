@@ -134,6 +134,61 @@ def test_ch3_threats_g1():
     assert _clear_of_threats(sc, res.plan.positions)
 
 
+def test_waypoint_moves_reach_a_missed_cluster(tiny_park):
+    sc = tiny_park
+    plan = straight_plan(sc)
+    pb = cdp_problem(sc)
+    ts = cluster(pb.score_sets[0], beside_track(sc, plan, 0, sc.n_steps // 2, 1.4 * sc.sensor.radius))
+    res = polish(pb, plan, targets=ts, rng=1, max_evaluations=400, moves=("waypoint",), waypoint_every=4)
+    assert res.initial_score == 0.0 and res.score > 0.5
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    after = score_batch(res.plan.positions[None], sc, ts, objective=CDP_OBJECTIVE, seed=pb.seed).cdp[0]
+    assert after == pytest.approx(res.score)
+
+
+def test_waypoint_moves_never_worse_deterministic_and_clear_of_threats(tiny_park):
+    sc0 = tiny_park
+    plan = straight_plan(sc0)
+    centre = beside_track(sc0, plan, 0, sc0.n_steps // 2, 4000.0)
+    sc = sc0.with_threats([Threat(tuple(centre), radius=2500.0, cost=0.0)])
+    pb = cdp_problem(sc, seed=2)
+    ts = cluster(pb.score_sets[0], centre, spread=1500.0)
+    kw = dict(targets=ts, max_evaluations=300, moves=("shift", "waypoint"), waypoint_every=3)
+    a = polish(pb, plan, rng=4, **kw)
+    b = polish(pb, plan, rng=np.random.default_rng(4), **kw)
+    assert np.array_equal(a.plan.positions, b.plan.positions) and a.history == b.history
+    assert a.score >= a.initial_score
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert _clear_of_threats(sc, a.plan.positions)
+
+
+def test_check_sample_gates_acceptance(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc, seed=3)
+    plan = straight_plan(sc)
+    kw = dict(n_targets=1500, max_evaluations=160, check_targets=1500)
+    a = polish(pb, plan, rng=5, **kw)
+    b = polish(pb, plan, rng=5, **kw)
+    assert np.array_equal(a.plan.positions, b.plan.positions) and a.history == b.history
+    assert a.score >= a.initial_score
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    # without the check the polish sample and the moves are the same streams: same input score
+    c = polish(pb, plan, rng=5, n_targets=1500, max_evaluations=160)
+    assert c.initial_score == a.initial_score
+
+
+def test_min_z_gates_acceptance(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc, seed=3)
+    plan = straight_plan(sc)
+    a = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=5, min_z=2.0)
+    assert a.score >= a.initial_score and check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    loose = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=5)
+    assert a.initial_score == loose.initial_score  # the same polish sample
+    none = polish(pb, plan, n_targets=1500, max_evaluations=160, rng=5, min_z=1e9)
+    assert none.status is Status.NOT_IMPROVED and none.plan is plan
+
+
 def test_polish_sample_ids_are_apart(tiny_park):
     pb = cdp_problem(tiny_park)
     ts = polish_sample(pb, 300, np.random.default_rng(0))
@@ -158,7 +213,8 @@ def test_planner(tiny_park):
     ("max_seconds", 0.0), ("max_seconds", float("nan")), ("initial_step", float("inf")),
     ("min_step", -1.0), ("max_step", "big"), ("grow", 1.0), ("shrink", 1.5), ("shrink", 0.0),
     ("widths", ()), ("widths", (300.0, -1.0)), ("moves", ("wiggle",)), ("moves", ()),
-    ("combine", 0), ("min_gain", -0.1), ("restarts", -1),
+    ("combine", 0), ("min_gain", -0.1), ("restarts", -1), ("waypoint_every", 0), ("waypoint_every", 1.5),
+    ("check_targets", -1), ("check_targets", 2.0), ("check_top", 0), ("min_z", -1.0), ("min_z", float("nan")),
 ])
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
