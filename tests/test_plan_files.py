@@ -67,11 +67,10 @@ def test_headings_are_rebuilt_from_the_arcs_of_a_turning_path(tmp_path):
     exact = read_plan(f, start_headings=[v.heading for v in sc.vehicles])
     assert np.allclose(exact.headings, plan.headings, atol=1e-9)
     assert check_plan(exact, sc.vehicles, sc.bounds).ok  # flyable at the speed and turn limits
-    # without the start headings: exact where the first two steps turn alike (a straight start here)
+    # without the start headings: exact too, since most consecutive steps turn alike (legs and steady turns)
     guess = read_plan(f)
     assert np.allclose(guess.headings, plan.headings, atol=1e-9)
     # a single arc
-    t = np.arange(6) * 10.0
     psi = 0.3 + 0.02 * np.arange(6)
     r = 50.0 / 0.002
     xy = np.stack([r * np.sin(psi), -r * np.cos(psi)], axis=1)
