@@ -95,3 +95,17 @@ def test_mission_out_is_checked_before_running(tmp_path, capsys):
 def test_run_quick_passes_only_the_options_a_planner_has(tmp_path, capsys):
     assert main(["run", "--quick", "--scenario", "park", "--planner", "trail", "--out", str(tmp_path)]) == 0
     assert "trail" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("module", ["studies.ch4_horizon.run", "studies.solver_comparison.run",
+                                    "studies.refine_fresh.run", "studies.ch5_hiker.run"])
+def test_study_out_that_is_a_file_is_refused_at_once(tmp_path, capsys, module):
+    import importlib
+
+    f = tmp_path / "taken.txt"
+    f.write_text("keep me")
+    main_ = importlib.import_module(module).main
+    with pytest.raises(SystemExit) as exc:
+        main_(["--quick", "--out", str(f)])
+    assert exc.value.code == 2 and "is an existing file, not a folder" in _err(capsys)
+    assert f.read_text() == "keep me"

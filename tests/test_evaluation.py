@@ -151,8 +151,10 @@ def test_pop_up_threat_only_after_it_appears(small):
 
 def test_bad_inputs(small, ch3):
     sc, ts, plan = small
-    with pytest.raises(ValueError, match="steps"):
-        evaluate(ladder_plan(ch3), sc, ts)
+    with pytest.raises(ValueError, match="plan samples every 10 s and the scenario looks every 30 s"):
+        evaluate(ladder_plan(ch3), sc, ts)  # a plan is never scored sample by sample off the look grid
+    with pytest.raises(ValueError, match="targets are on a grid of"):
+        evaluate(ladder_plan(ch3), ch3, ts)
     bad = plan.positions.copy()
     bad[0, 3] += 5_000.0
     from trajopt_sat.paths import Path

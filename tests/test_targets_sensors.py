@@ -136,3 +136,16 @@ def test_road_targets_reverse_at_the_edge(ch3):
     assert np.all((dots < 0).any(axis=0))
     # count is constant and all stay inside
     assert np.all(sc.world.contains(P))
+
+
+def test_sampling_beyond_memory_is_refused_before_allocating(monkeypatch):
+    import time
+
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("ch3")
+    monkeypatch.setenv("TRAJOPT_SAT_MAX_MEMORY", "1e9")
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=r"sampling 1,000,000,000 targets over 721 samples needs about 7.2 TB"):
+        sc.sample_targets(10**9, np.random.default_rng(0))
+    assert time.perf_counter() - t0 < 2.0

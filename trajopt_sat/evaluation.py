@@ -328,6 +328,10 @@ def evaluate(
             raise ValueError(f"plan is not flyable: {feas.summary()}")
     if len(plan.paths) != len(scenario.vehicles):
         raise ValueError(f"plan has {len(plan.paths)} paths, scenario has {len(scenario.vehicles)} vehicles")
+    if abs(plan.dt - scenario.dt) > 1e-9 * scenario.dt:
+        raise ValueError(f"plan samples every {plan.dt:g} s and the scenario looks every {scenario.dt:g} s: every "
+                         "sample is a look, so the plan must be on the scenario's grid (resample it exactly with "
+                         "trajopt_sat.paths.resample_plan, or plan on this grid)")
     sets = [targets] if isinstance(targets, TargetSet) else list(targets)
     if not sets:
         raise ValueError("targets: need at least one target set")

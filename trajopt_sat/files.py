@@ -71,6 +71,16 @@ def check_output(path: str | os.PathLike, *, option: str = "--out", inputs: Iter
     return p
 
 
+def output_folder(text: str) -> Path:
+    """An argparse ``type`` for ``--out DIR`` options: the folder checked by :func:`check_output` (exit 2 if bad)."""
+    import argparse
+
+    try:
+        return check_output(text, option="folder", folder=True)
+    except OutputPathError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("folder ")) from None
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
     final = Path(path)
@@ -132,5 +142,5 @@ def check_memory(need: float, what: str, *, fraction: float = 0.8) -> None:
                          f"(set TRAJOPT_SAT_MAX_MEMORY to change the cap)")
 
 
-__all__ = ["OutputPathError", "check_output", "atomic_write_bytes", "atomic_write_text", "available_memory",
+__all__ = ["OutputPathError", "check_output", "output_folder", "atomic_write_bytes", "atomic_write_text", "available_memory",
            "format_bytes", "check_memory"]

@@ -207,6 +207,10 @@ def sample_targets(
     times = np.asarray(times, dtype=float)
     if times.ndim != 1 or times.size < 1:
         raise ValueError(f"times must be a 1-D array, got shape {times.shape}")
+    from .files import check_memory
+
+    # positions (float32, K x n x 2) plus the sampling's own work arrays, measured at ~10 bytes per target-step
+    check_memory(10.0 * n * times.size, f"sampling {n:,} targets over {times.size} samples")
     dt = float(times[1] - times[0]) if times.size > 1 else 0.0
     shares = prior.effective_shares(world)
     classes = tuple(shares)

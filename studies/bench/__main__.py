@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
+
 
 def bench_evaluator(n_targets: int, repeat: int) -> dict:
     from solvers.patterns import ladder_plan
@@ -59,7 +61,7 @@ def main(argv=None) -> int:
     p.add_argument("name", choices=["evaluator"])
     p.add_argument("--targets", type=int, default=100_000)
     p.add_argument("--repeat", type=int, default=5)
-    p.add_argument("--out", default="out/bench")
+    p.add_argument("--out", type=output_folder, default="out/bench")
     a = p.parse_args(argv)
     res = bench_evaluator(a.targets, a.repeat)
     out = Path(a.out)

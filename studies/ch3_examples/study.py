@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.tracking import ETA_DEFAULT, information_traces
 
 #: G reported by the seed for Figure 3.1.
@@ -308,7 +309,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m studies.ch3_examples", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out/ch3_examples", help="output folder (default: out/ch3_examples)")
+    parser.add_argument("--out", type=output_folder, default="out/ch3_examples",
+                        help="output folder (default: out/ch3_examples)")
     parser.add_argument("--no-figures", action="store_true", help="write results.json only")
     args = parser.parse_args(argv)
     results = run(args.out, figures=not args.no_figures)

@@ -58,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.evaluation import G1_OBJECTIVE, G2_OBJECTIVE, evaluate, kill_steps
 from trajopt_sat.executor import (Executor, RunStore, StaleResultsError, Task, derive_seed, json_clean, make_executor,
                                   run_tasks)
@@ -651,7 +652,7 @@ def run_study(cfg: StudyConfig, out: Path, executor: Executor, *, quick: bool, f
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m studies.ch3_table34", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="small budget (CI): few particles, small evaluation")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, e.g. tcp://HOST:8786")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")

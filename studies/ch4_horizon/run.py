@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.horizon import (
     derivative_numerator,
     expected_planning_error,
@@ -146,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m studies.ch4_horizon", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help=f"{QUICK_SAMPLES} Monte Carlo samples per point (CI)")
     p.add_argument("--samples", type=int, default=None, help=f"samples per point (default {FULL_SAMPLES})")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--no-plots", action="store_true", help="write results.json only")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local)")

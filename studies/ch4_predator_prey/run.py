@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.horizon import optimal_horizon_factor
 
 from .simulation import PreyHistories, PursuitModel, simulate_block
@@ -214,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m studies.ch4_predator_prey", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help=f"{QUICK_RUNS} runs per point (CI)")
     p.add_argument("--runs", type=int, default=None, help=f"runs per (distance, ρ) point (default {FULL_RUNS})")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
     p.add_argument("--plan-rule", choices=("intercept", "endpoint"), default="intercept",

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.planning import PlanningProblem, get_planner
 from solvers.pso import initial_swarm
 from trajopt_sat.evaluation import CDP_OBJECTIVE, evaluate
@@ -288,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``[--quick] [--out DIR] [--seed S] [--seeds N] [--no-figures]``."""
     ap = argparse.ArgumentParser(prog="python -m studies.ch5_hiker", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a small configuration (CI)")
-    ap.add_argument("--out", default="results/ch5_hiker", help="output directory")
+    ap.add_argument("--out", type=output_folder, default="results/ch5_hiker", help="output directory")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
     ap.add_argument("--seeds", type=int, default=5, help="number of seeds")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, json_clean, run_tasks
 from trajopt_sat.mission import load_mission, run_mission
 
@@ -121,7 +122,7 @@ def table(summary: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m studies.horizon_policies", description=__doc__.split("\n")[1])
     ap.add_argument("--quick", action="store_true", help="short missions, 2 seeds, tiny budget (smoke test)")
-    ap.add_argument("--out", default=None, help=f"output folder (default {DEFAULT_OUT}, or …_quick)")
+    ap.add_argument("--out", type=output_folder, default=None, help=f"output folder (default {DEFAULT_OUT}, or …_quick)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per policy (default 20; 2 with --quick)")
     ap.add_argument("--workers", type=int, default=None, help="processes (default: one per CPU)")
     ap.add_argument("--recompute", action="store_true", help="recompute stored results that other code computed (default: refuse to mix them)")

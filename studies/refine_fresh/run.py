@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
+
 CONFIGS: dict[str, dict] = {
     "nlp-refine": {"kind": "refine", "guide": "problem"},
     "refine-g500": {"kind": "refine", "guide": 500},
@@ -138,7 +140,7 @@ def _table(rows: list[dict]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m studies.refine_fresh", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, one seed, the park only")
-    ap.add_argument("--out", default="results/refine_fresh", help="output directory (resumable)")
+    ap.add_argument("--out", type=output_folder, default="results/refine_fresh", help="output directory (resumable)")
     ap.add_argument("--seeds", type=int, default=3, help="planning seeds 0..N-1")
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     ap.add_argument("--only", nargs="+", default=None, choices=sorted(CONFIGS), help="configurations to run")

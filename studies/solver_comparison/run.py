@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajopt_sat.files import output_folder
 from trajopt_sat.planning import PlanningProblem, available_planners, get_planner
 from solvers.bounds import cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
@@ -376,7 +377,7 @@ def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m studies.solver_comparison", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, the park only, two seeds")
-    ap.add_argument("--out", default="results/solver_comparison", help="output directory (resumable)")
+    ap.add_argument("--out", type=output_folder, default="results/solver_comparison", help="output directory (resumable)")
     ap.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT (default: local processes)")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     ap.add_argument("--recompute", action="store_true",

@@ -28,13 +28,14 @@ import numpy as np
 from .loop import MissionResult
 from ..plotting import _pyplot, plot_world, save_figure
 from ..units import length_factor
+from ..files import atomic_write_text
 from ..planfile import save_plan
 
 _COLOURS = ("#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf", "#e377c2")
 
 
 def write_log(result: MissionResult, path: Path) -> Path:
-    path.write_text("".join(json.dumps(e, sort_keys=True) + "\n" for e in result.log))
+    atomic_write_text(path, "".join(json.dumps(e, sort_keys=True) + "\n" for e in result.log))
     return path
 
 
@@ -134,7 +135,7 @@ def write_outputs(result: MissionResult, out: Path, *, frames: int = 60) -> dict
         "events": write_log(result, out / "events.jsonl"),
         "plan": save_plan(result.flown, out / "flown_plan.json", length_unit=result.scenario.length_unit),
     }
-    (out / "metrics.json").write_text(json.dumps(result.metrics, indent=2, sort_keys=True))
+    atomic_write_text(out / "metrics.json", json.dumps(result.metrics, indent=2, sort_keys=True))
     paths["metrics"] = out / "metrics.json"
     paths["map"] = plot_map(result, out / "map.png")
     paths["phi"] = plot_phi(result, out / "phi.png")
