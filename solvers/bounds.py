@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
+from .flow import cdp_path_bound  # noqa: F401  (the path-constrained bound, solvers.flow)
 from trajopt_sat.sensors import CameraSensor
 
 DETECTIONS = ("definite", "exponential")
