@@ -10,16 +10,22 @@ exactly to 360 samples/h and scored by the evaluator
 with its own seed and never used in planning. The park's objective is CDP,
 the Chapter 3 scenario's G (constant importance); CDP is reported for both,
 with the fraction of the definite-range search bound
-(:func:`solvers.bounds.cdp_upper_bound`) for the same flight length.
+(:func:`solvers.bounds.cdp_upper_bound`) for the same flight length and of
+the path-constrained bound (:func:`solvers.bounds.cdp_path_bound`, the
+time-expanded flow of :mod:`solvers.flow`; its network and time per
+scenario in ``Config.path_bound``; on Chapter 3 from its own target sample).
+The ``flow`` planner (cell paths of that network, flown by the geometric
+repair) has rows like the others, with its gap at stop in ``extra``.
 
 Outputs in ``--out DIR``: ``rows/<key>.json`` (one per planner x budget x
 seed, written as it finishes; a rerun skips finished rows), ``plans/<key>.json``
 (every plan, :meth:`Plan.save`), ``results.json`` (all rows),
-``bound.json``, ``surrogate.json`` (Spearman rank correlation of the NLP
+``bound.json`` (both bounds), ``surrogate.json`` (Spearman rank correlation of the NLP
 surrogates with the evaluator over random flyable paths),
 ``surrogate_local.json`` (the same on 1 km and 3 km moves around good plans,
 :func:`local_rank_check`), ``table.txt`` and
-figures ``score_vs_time_<scenario>.png`` and ``paths_<scenario>.png``.
+figures ``score_vs_time_<scenario>.png``, ``paths_<scenario>.png`` and
+``best_vs_bounds_<scenario>.png`` (each planner's best CDP beside both bounds).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from trajopt_sat.planning import PlanningProblem, available_planners, get_planner
-from solvers.bounds import cdp_upper_bound
+from solvers.bounds import cdp_path_bound, cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
 from trajopt_sat.scenario import Scenario, get_scenario
 from trajopt_sat.vehicles import read_plan, resample_plan
@@ -75,7 +81,11 @@ class Config:
         "mpso-nlp": [("128x3+100", {"particles": 128, "iterations": 3, "max_iter": 100}),
                      ("128x5+200", {"particles": 128, "iterations": 5, "max_iter": 200})],
         "nlp-refine": [("100", {"max_iter": 100}), ("300", {"max_iter": 300})],
+        "flow": [("lagr40", {"iterations": 40})],
     })
+    #: the path-constrained bound's network (cell m, Lagrangian seconds) per scenario
+    path_bound: dict = field(default_factory=lambda: {"park": {"cell": 1609.344, "seconds": 50.0},
+                                                      "ch3": {"cell": 1371.85, "seconds": 50.0, "targets": 1000}})
 
 
 def quick_config() -> Config:
@@ -87,7 +97,8 @@ def quick_config() -> Config:
         "mpso-nlp": [("3x1+10", {"particles": 3, "iterations": 1, "max_iter": 10, "max_guide_targets": 200,
                                 "polish_evaluations": 32, "polish_targets": 500})],
         "nlp-refine": [("20", {"max_iter": 20, "max_guide_targets": 200})],
-    })
+        "flow": [("lagr5", {"iterations": 5})],
+    }, path_bound={"park": {"cell": 3218.688, "seconds": 20.0}})
 
 
 def _key(scenario: str, planner: str, budget: str, seed: int) -> str:
@@ -121,22 +132,27 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     obj = objective_of(name)
     ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
     bound = cache[("bound", name)]
+    path_bound = cache.get(("path_bound", name), float("nan"))
     return {
         "key": key, "scenario": name, "planner": planner, "budget": budget, "seed": seed,
         "objective": obj.metric if obj.metric == "CDP" else f"G({obj.importance})",
         "score": ev.score, "cdp": ev.cdp, "cdp_se": ev.se.get("cdp"), "G1": ev.G1, "G2": ev.G2,
-        "fraction_of_bound": ev.cdp / bound, "planner_score": res.score, "wall_time": wall,
+        "fraction_of_bound": ev.cdp / bound,
+        "path_bound": path_bound, "fraction_of_path_bound": ev.cdp / path_bound,
+        "planner_score": res.score, "wall_time": wall,
         "status": res.status.value, "iterations": res.stats.iterations, "plan_file": f"plans/{key}.json",
         "extra": {k: v for k, v in res.stats.extra.items() if isinstance(v, (int, float, str, bool))},
     }
 
 
 def row_task(name: str, planner: str, budget: str, opts: dict, seed: int, n_targets: int, n_eval: int,
-             plan_rate: float, eval_rate: float, bound: float, out_dir: str) -> dict:
+             plan_rate: float, eval_rate: float, bound: float, out_dir: str,
+             path_bound: float = float("nan")) -> dict:
     """One (scenario, planner, budget, seed) row as an executor task (module-level, deterministic)."""
     cfg = Config(scenarios=(name,), seeds=(seed,), n_targets=n_targets, n_eval=n_eval, plan_rate=plan_rate,
                  eval_rate=eval_rate)
-    return run_row(name, planner, budget, dict(opts), seed, cfg, Path(out_dir), {("bound", name): bound})
+    return run_row(name, planner, budget, dict(opts), seed, cfg, Path(out_dir),
+                   {("bound", name): bound, ("path_bound", name): path_bound})
 
 
 def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
@@ -245,17 +261,18 @@ def _table(rows: list[dict]) -> str:
     for r in rows:
         groups.setdefault((r["scenario"], r["planner"], r["budget"]), []).append(r)
     head = f"{'scenario':8} {'planner':12} {'budget':10} {'n':>2} {'score':>12} {'CDP %':>13} {'of bound':>9} " \
-           f"{'wall s':>8}  status"
+           f"{'of path':>8} {'wall s':>8}  status"
     lines = [head, "-" * len(head)]
     for (s, p, b), rs in sorted(groups.items()):
         sc = np.array([r["score"] for r in rs])
         cdp = np.array([r["cdp"] for r in rs])
         fr = np.mean([r["fraction_of_bound"] for r in rs])
+        fp = np.mean([r.get("fraction_of_path_bound", float("nan")) for r in rs])
         wt = np.mean([r["wall_time"] for r in rs])
         st = ",".join(sorted({r["status"] for r in rs}))
         sd = cdp.std(ddof=1) if cdp.size > 1 else float("nan")
         lines.append(f"{s:8} {p:12} {b:10} {len(rs):>2} {sc.mean():>12.5g} {100 * cdp.mean():>6.1f} ± {100 * sd:<4.1f} "
-                     f"{100 * fr:>8.1f}% {wt:>8.1f}  {st}")
+                     f"{100 * fr:>8.1f}% {100 * fp:>7.1f}% {wt:>8.1f}  {st}")
     return "\n".join(lines)
 
 
@@ -301,6 +318,39 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         save_figure(fig, out / f"paths_{name}.png", dpi=90)
 
 
+def _bound_plot(rows: list[dict], bounds: dict, out: Path, cfg: Config) -> None:
+    """best_vs_bounds_<scenario>.png: each planner's best evaluation CDP beside both CDP bounds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from trajopt_sat.plotting import save_figure
+
+    for name in cfg.scenarios:
+        rs = [r for r in rows if r["scenario"] == name]
+        if not rs:
+            continue
+        best: dict[str, float] = {}
+        for r in rs:
+            best[r["planner"]] = max(best.get(r["planner"], 0.0), r["cdp"])
+        names = sorted(best, key=best.get)
+        fig, ax = plt.subplots(figsize=(7, 0.45 * len(names) + 1.8))
+        ax.barh(names, [100 * best[p] for p in names], color="tab:blue")
+        eb = bounds.get(name, {})
+        se = eb.get("definite:closed_form", {}).get("value")
+        pb = next((v["value"] for k, v in eb.items() if k.startswith("path:")), None)
+        if se is not None:
+            ax.axvline(100 * se, color="tab:red", ls="--", label=f"search-effort bound {100 * se:.1f} %")
+        if pb is not None and math.isfinite(pb):
+            ax.axvline(100 * pb, color="tab:green", ls="-.", label=f"path-constrained bound {100 * pb:.1f} %")
+        ax.set_xlabel("best CDP on the evaluation sample, %")
+        ax.set_title(f"{name}: best found vs the two CDP bounds")
+        ax.set_xlim(0, 105)
+        ax.legend(fontsize=8, loc="lower right")
+        save_figure(fig, out / f"best_vs_bounds_{name}.png", dpi=110)
+
+
 def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
     """Run every missing row, then write results.json, bound.json, table and figures; return the rows.
 
@@ -323,6 +373,15 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
                 r = cdp_upper_bound(sc, method=method, solver=solver, detection=det)
                 entry[f"{det}:{r.solver}"] = r.to_dict()
         cache[("bound", name)] = entry["definite:closed_form"]["value"]
+        pb = dict(cfg.path_bound.get(name, {}))
+        if pb:
+            n_t = pb.pop("targets", None)
+            ts = None if n_t is None else sc.sample_targets(int(n_t), np.random.default_rng(20_000), id_offset=70_000_000)
+            r = cdp_path_bound(sc, targets=ts, cell=pb["cell"], seconds=pb["seconds"], iterations=10_000)
+            entry["path:" + r.method] = r.to_dict()
+            cache[("path_bound", name)] = r.value
+            log(f"{name}: path-constrained bound {r.value:.4f} ({r.status}, {r.time:.1f} s, cell {r.cell:.0f} m, "
+                f"{r.n_periods} periods, units: {r.units}); search-effort bound {cache[('bound', name)]:.4f}")
         bounds[name] = entry
     (out / "bound.json").write_text(json.dumps(bounds, indent=1))
     registered = set(available_planners())
@@ -339,7 +398,8 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
                     tasks.append(Task(key=key, fn=row_task, kwargs=dict(
                         name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
                         n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
-                        eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out))))
+                        eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out),
+                        path_bound=cache.get(("path_bound", name), float("nan")))))
     if tasks:
         ex = executor if executor is not None else LocalExecutor()
         try:
@@ -363,11 +423,13 @@ def run(cfg: Config, out: Path, *, log=print, executor=None) -> list[dict]:
     (out / "results.json").write_text(json.dumps({"rows": rows, "config": {
         "scenarios": cfg.scenarios, "seeds": cfg.seeds, "n_targets": cfg.n_targets, "n_eval": cfg.n_eval,
         "plan_rate": cfg.plan_rate, "eval_rate": cfg.eval_rate,
-        "budgets": {k: [b for b, _ in v] for k, v in cfg.budgets.items()}}}, indent=1))
+        "budgets": {k: [b for b, _ in v] for k, v in cfg.budgets.items()}, "path_bound": cfg.path_bound}},
+        indent=1))
     table = _table(rows)
     (out / "table.txt").write_text(table + "\n")
     log(table)
     _plots(rows, out, cfg)
+    _bound_plot(rows, bounds, out, cfg)
     return rows
 
 
