@@ -692,9 +692,9 @@ class PathBoundResult:
     """The path-constrained bound: value, status, how it was computed and the solver's own report.
 
     value : upper bound on CDP; status : ``"optimal"`` / cvxpy's status / ``"iteration_limit"`` (the
-    Lagrangian's best dual value, still a bound); primal : the best integer cell paths' model value
-    (a lower bound on the relaxation; the gap tells how far the dual is from converged); report : the
-    solver's statistics.
+    Lagrangian's best value, still a bound, above the master LP's by ``report["gap"]``); primal : the
+    best integer cell paths' model value found by the greedy heuristic; report : the solver's
+    statistics.
     """
 
     value: float
@@ -745,10 +745,11 @@ def cdp_path_bound(scenario: Scenario, *, targets: TargetSet | None = None, cell
     if method == "lagrangian":
         st = lagrangian_bound(model, iterations=iterations, seconds=seconds)
         el = time.perf_counter() - t0
-        status = "optimal" if st.bound - st.primal <= 1e-4 * st.bound else "iteration_limit"
-        return PathBoundResult(min(1.0, st.bound), status, method, "dp-subgradient", detection, el, st.primal,
+        status = "optimal" if st.bound - st.master <= 1e-4 * st.bound else "iteration_limit"
+        return PathBoundResult(min(1.0, st.bound), status, method, "colgen-dp", detection, el, st.primal,
                                grid.cell, grid.period, grid.n_periods, model.units.source,
-                               {"iterations": st.iterations, "gap": st.bound - st.primal, "build_s": t_build})
+                               {"iterations": st.iterations, "master": st.master, "gap": st.bound - st.master,
+                                "build_s": t_build})
     import cvxpy as cp
 
     name = str(solver).upper()
