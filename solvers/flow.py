@@ -107,7 +107,7 @@ import scipy.sparse as sp
 from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, nonnegative, positive_int
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import ROAD, TargetSet
-from trajopt_sat.vehicles import Plan, Path
+from trajopt_sat.vehicles import Path, Plan, follow_route
 
 #: king moves (di, dj), staying first
 MOVES = tuple((di, dj) for di in (0, -1, 1) for dj in (0, -1, 1))
@@ -244,12 +244,13 @@ def _footprint(scenario: Scenario, alt: np.ndarray) -> np.ndarray:
     return np.asarray(scenario.sensor.detection_range(h - np.asarray(alt, dtype=float)), dtype=float)
 
 
-def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = None) -> Units:
+def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = None, slack: bool = True) -> Units:
     """Stationary prior units: trail pieces (<= ``piece`` m, default a quarter cell of the map) with the
     road share by length, and each other class's mass at cell centres (reach + the half diagonal).
 
-    Detection is certain per visit (q = 1 where P_D > 0): the definite-range form. Raises
-    ValueError for moving targets (use :func:`sample_units`).
+    Detection is certain per visit (q = 1 where P_D > 0): the definite-range form. ``slack=False``
+    gives the bare footprint radius (a planning model, not a bound). Raises ValueError for moving
+    targets (use :func:`sample_units`).
     """
     if scenario.motion.max_speed > 0:
         raise ValueError("prior_units needs stationary targets; moving ones enter through sample_units")
@@ -258,7 +259,8 @@ def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = Non
     piece = 0.25 * c if piece is None else float(piece)
     shares = scenario.prior.effective_shares(w)
     masks = scenario.prior.class_masks(w)
-    half_window = 0.5 * grid.period * grid.v_max
+    half_window = 0.5 * grid.period * grid.v_max if slack else 0.0
+    grow = 1.0 if slack else 0.0
     pts, mass, reach = [], [], []
     alt = w.altitude.ravel()
     centres = w.cell_centres().reshape(-1, 2)
@@ -276,14 +278,14 @@ def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = Non
                     p = a + t[:, None] * d
                     pts.append(p)
                     mass.append(np.full(n, share * L / n / total))
-                    reach.append(_footprint(scenario, w.altitude_at(p)) + 0.5 * L / n)
+                    reach.append(_footprint(scenario, w.altitude_at(p)) + grow * 0.5 * L / n)
         else:
             m = masks[cls].ravel()
             if not m.any():
                 continue
             pts.append(centres[m])
             mass.append(np.full(int(m.sum()), share / m.sum()))
-            reach.append(_footprint(scenario, alt[m]) + c / math.sqrt(2))
+            reach.append(_footprint(scenario, alt[m]) + grow * c / math.sqrt(2))
     pts_a = np.concatenate(pts)
     mass_a = np.concatenate(mass)
     reach_a = np.concatenate(reach) + half_window
@@ -292,7 +294,8 @@ def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = Non
     return Units(mass_a, pts_a[None], reach_a[None], q[None], "prior")
 
 
-def sample_units(scenario: Scenario, grid: FlowGrid, targets: TargetSet, *, pd: str = "certain") -> Units:
+def sample_units(scenario: Scenario, grid: FlowGrid, targets: TargetSet, *, pd: str = "certain",
+                 slack: bool = True) -> Units:
     """One unit of mass 1/N per target of ``targets`` (on ``scenario``'s time grid), reach per boundary.
 
     pd : ``"certain"`` (q = 1 where a look can detect: a bound on the evaluator's CDP of this sample
@@ -306,7 +309,7 @@ def sample_units(scenario: Scenario, grid: FlowGrid, targets: TargetSet, *, pd: 
     w = scenario.world
     t = targets.times
     kof = np.minimum(np.rint(t / grid.period).astype(np.int64), grid.n_periods)  # window of each look
-    off = np.abs(t - grid.period * kof)
+    off = np.abs(t - grid.period * kof) if slack else np.zeros_like(t)
     pos = targets.positions.astype(float)  # (K, N, 2)
     N = targets.n
     stationary = bool(np.all(targets.speeds == 0))
@@ -331,7 +334,7 @@ def sample_units(scenario: Scenario, grid: FlowGrid, targets: TargetSet, *, pd: 
         # position at each boundary: the look nearest to it (boundaries past the end: the last)
         near = np.clip(np.rint(tk / scenario.dt).astype(np.int64), 0, scenario.n_steps - 1)
         bpos[:] = pos[near]
-        drift = np.hypot(*(pos - bpos[kof]).transpose(2, 0, 1))  # (K, N)
+        drift = np.hypot(*(pos - bpos[kof]).transpose(2, 0, 1)) if slack else 0.0  # (K, N)
         np.maximum.at(reach, kof, r + grid.v_max * off[:, None] + drift)
         if pd == "expected":
             logmiss = np.zeros((S, N))
@@ -342,8 +345,9 @@ def sample_units(scenario: Scenario, grid: FlowGrid, targets: TargetSet, *, pd: 
     return Units(np.full(N, 1.0 / N), bpos, reach, q, f"sample of {N}")
 
 
-def reach_matrix(grid: FlowGrid, points: np.ndarray, reach: np.ndarray) -> sp.csr_matrix:
-    """(M, ny*nx) 0/1 CSR: cell C reaches unit n when ``dist(point_n, square C) < reach_n``."""
+def reach_matrix(grid: FlowGrid, points: np.ndarray, reach: np.ndarray, *, to_centre: bool = False) -> sp.csr_matrix:
+    """(M, ny*nx) 0/1 CSR: cell C reaches unit n when ``dist(point_n, square C) < reach_n`` (or the
+    distance to C's centre, ``to_centre``: a planning model, not a bound)."""
     pts = np.asarray(points, dtype=float)
     rho = np.asarray(reach, dtype=float)
     M = pts.shape[0]
@@ -359,8 +363,11 @@ def reach_matrix(grid: FlowGrid, points: np.ndarray, reach: np.ndarray) -> sp.cs
             ok = (ci >= 0) & (ci < grid.ny) & (cj >= 0) & (cj < grid.nx) & (rho > 0)
             xa, xb = x0 + cj * c, np.minimum(x0 + (cj + 1) * c, x1)
             ya, yb = y0 + ci * c, np.minimum(y0 + (ci + 1) * c, y1)
-            dx = np.maximum(np.maximum(xa - pts[:, 0], pts[:, 0] - xb), 0.0)
-            dy = np.maximum(np.maximum(ya - pts[:, 1], pts[:, 1] - yb), 0.0)
+            if to_centre:
+                dx, dy = 0.5 * (xa + xb) - pts[:, 0], 0.5 * (ya + yb) - pts[:, 1]
+            else:
+                dx = np.maximum(np.maximum(xa - pts[:, 0], pts[:, 0] - xb), 0.0)
+                dy = np.maximum(np.maximum(ya - pts[:, 1], pts[:, 1] - yb), 0.0)
             ok &= dx * dx + dy * dy < rho * rho
             idx = np.flatnonzero(ok)
             rows.append(idx)
@@ -385,11 +392,12 @@ class FlowModel:
         return self.A[0] if len(self.A) == 1 else self.A[k]
 
 
-def flow_model(grid: FlowGrid, units: Units, *, entry: bool = True) -> FlowModel:
-    """The reach matrices; ``entry``: stationary units with q in {0, 1} earn on entering a reach (tighter)."""
+def flow_model(grid: FlowGrid, units: Units, *, entry: bool = True, to_centre: bool = False) -> FlowModel:
+    """The reach matrices; ``entry``: stationary units with q in {0, 1} earn on entering a reach (tighter);
+    ``to_centre``: see :func:`reach_matrix`."""
     mats = []
     for s in range(units.points.shape[0]):
-        A = reach_matrix(grid, units.points[s], units.reach[s])
+        A = reach_matrix(grid, units.points[s], units.reach[s], to_centre=to_centre)
         mats.append(sp.diags(units.q[s]) @ A if np.any(units.q[s] != 1) else A)
     model = FlowModel(grid, units, tuple(sp.csr_matrix(m) for m in mats))
     if entry and len(mats) == 1:
@@ -401,13 +409,16 @@ def flow_model(grid: FlowGrid, units: Units, *, entry: bool = True) -> FlowModel
 # longest paths over the time-expanded network
 
 
-def longest_path(grid: FlowGrid, reward: np.ndarray, u: int, shared: np.ndarray | None = None
-                 ) -> tuple[float, np.ndarray]:
+def longest_path(grid: FlowGrid, reward: np.ndarray, u: int, shared: np.ndarray | None = None, *,
+                 stay: bool = True, diagonal: bool = True) -> tuple[float, np.ndarray]:
     """Best reward of one path of vehicle ``u`` and its cells (P+1,) (-1 after a free end).
 
     reward : (P+1, cells) earned at each node a path is in; shared : None, or (9, cells) the part of
     the reward of the node reached by move ``d`` from cell ``C`` already earned at ``C`` (the entry
-    form: a unit counts when the path enters its reach, so staying earns nothing).
+    form: a unit counts when the path enters its reach, so staying earns nothing); stay : False
+    leaves out the staying move (a planning model: a fixed-wing vehicle cannot hover); diagonal :
+    False leaves out the diagonal moves (a planning model whose every move is one cell side, flown
+    in one period when ``v T = c``).
     """
     P = grid.n_periods
     ny, nx = grid.ny, grid.nx
@@ -424,6 +435,8 @@ def longest_path(grid: FlowGrid, reward: np.ndarray, u: int, shared: np.ndarray 
         best = np.full((ny, nx), 0.0 if free else -np.inf)
         arg = np.full((ny, nx), 9, dtype=np.int8)
         for m, (di, dj) in enumerate(MOVES):
+            if (not stay and m == 0) or (not diagonal and di != 0 and dj != 0):
+                continue
             cand = pad[1 + di:1 + di + ny, 1 + dj:1 + dj + nx]
             if S is not None:
                 cand = cand - S[m]
@@ -538,6 +551,70 @@ def greedy_paths(model: FlowModel, weights: np.ndarray) -> list[np.ndarray]:
         _, cells = longest_path(model.grid, _rewards(model, wu), u, _shared(model, wu))
         paths.append(cells)
         covered = np.minimum(1.0, coverage(model, paths))
+    return paths
+
+
+def reweighted_paths(model: FlowModel, weights: np.ndarray, *, rounds: int = 6, order=None,
+                     stay: bool = True) -> list[np.ndarray]:
+    """A primal heuristic: vehicles in ``order`` one after another, each on the units the earlier ones
+    left; a vehicle's path is re-solved ``rounds`` times with each unit's weight divided by the
+    number of times the last path earned it (so a unit is worth its mass once, not once per visit),
+    keeping the path of best true coverage."""
+    m = np.array(weights, dtype=float)
+    U = len(model.grid.starts)
+    order = list(range(U)) if order is None else list(order)
+    paths: list = [None] * U
+    covered = np.zeros(m.size)
+    for u in order:
+        wu = m * (1 - covered)
+        w_eff = wu.copy()
+        best, best_cells = -1.0, None
+        for _ in range(rounds):
+            _, cells = longest_path(model.grid, _rewards(model, w_eff), u, _shared(model, w_eff), stay=stay)
+            c = coverage(model, [cells])
+            v = float(wu @ np.minimum(1.0, c))
+            if v > best + 1e-15:
+                best, best_cells = v, cells
+            w_eff = np.where(c > 1, wu / np.maximum(c, 1.0), wu)
+        paths[u] = best_cells
+        covered = np.minimum(1.0, coverage(model, [p for p in paths if p is not None]))
+    return paths
+
+
+def receding_paths(model: FlowModel, weights: np.ndarray, *, horizon: int = 20, commit: int = 4,
+                   stay: bool = False, diagonal: bool = True) -> list[np.ndarray]:
+    """A primal heuristic: the vehicles take turns; each plans the longest path over the next
+    ``horizon`` periods for the mass no vehicle has covered yet, flies its first ``commit`` moves,
+    and the covered units are taken off (stationary units only)."""
+    g = model.grid
+    if len(model.A) != 1:
+        raise ValueError("receding_paths needs stationary units")
+    U = len(g.starts)
+    P = g.n_periods
+    A = model.A0csc if model.A0csc is not None else model.A[0].tocsc()
+    left = np.array(weights, dtype=float)
+    paths = [np.full(P + 1, -1, dtype=np.int64) for _ in range(U)]
+    for u in range(U):
+        paths[u][0] = g.starts[u]
+        left[A[:, [int(g.starts[u])]].toarray().ravel() > 0] = 0.0
+    k = 0
+    while k < P:
+        H = min(horizon, P - k)
+        for u in range(U):
+            cur = int(paths[u][k])
+            sub = FlowGrid(g.cell, g.nx, g.ny, g.period, H, g.present[k:k + H + 1], np.array([cur]), None,
+                           g.v_max, g.bounds)
+            R = np.broadcast_to(model.A[0].T @ left, (H + 1, g.n_cells))
+            _, cells = longest_path(sub, R, 0, _shared(model, left), stay=stay, diagonal=diagonal)
+            n = min(commit, H)
+            step = cells[1:n + 1]
+            if np.any(step < 0):  # nothing left to earn ahead: keep to the last cell reached
+                last = int(cells[np.flatnonzero(cells >= 0)[-1]])
+                step = np.where(step >= 0, step, last)
+            paths[u][k + 1:k + 1 + n] = step
+            hit = np.asarray(A[:, step].sum(axis=1)).ravel() > 0
+            left[hit] = 0.0
+        k += min(commit, H)
     return paths
 
 
@@ -867,12 +944,24 @@ def milp_paths(model: FlowModel, *, time_limit: float | None = None, mip_rel_gap
 # cell paths -> flyable plans, and the planner
 
 
-def cell_paths_to_plan(scenario: Scenario, grid: FlowGrid, paths) -> Plan:
-    """Fly the cell paths: the cell centres become waypoints due at the boundaries' steps, flown by
-    :func:`solvers.waypoints.repair_geometric` (turn rate, speed and region respected)."""
+def cell_paths_to_plan(scenario: Scenario, grid: FlowGrid, paths, *, timed: bool = True) -> Plan:
+    """Fly the cell paths flyably (turn rate, speed and region respected): ``timed``, the cell centres
+    are waypoints due at the boundaries' steps (:func:`solvers.waypoints.repair_geometric`); else they
+    are an ordered route flown at the vehicle's own speed (:func:`trajopt_sat.vehicles.follow_route`;
+    the relaxed network moves faster on diagonals, so the route may be cut short)."""
     from solvers.waypoints import repair_geometric
 
     centres = grid.centres()
+    if not timed:
+        out = []
+        for v, cells in zip(scenario.vehicles, paths):
+            cl = np.array(cells)
+            cl = cl[cl >= 0]
+            cl = cl[np.concatenate([[True], np.diff(cl) != 0])]
+            route = centres[cl[1:]] if cl.size > 1 else centres[cl]
+            out.append(follow_route(v, route, scenario.n_steps, scenario.dt, scenario.bounds, cycle=False,
+                                    capture=0.5 * grid.cell))
+        return Plan(tuple(out), tuple(v.name for v in scenario.vehicles))
     K = scenario.n_steps
     steps_all = np.clip(np.rint(grid.boundary_times / scenario.dt).astype(np.int64), 0, K - 1)
     U = len(scenario.vehicles)
@@ -893,33 +982,39 @@ def cell_paths_to_plan(scenario: Scenario, grid: FlowGrid, paths) -> Plan:
 class FlowPlanner(Planner):
     """Cell paths from the time-expanded flow model, flown by the geometric repair.
 
-    method : ``"lagrangian"`` (subgradient on the dual; the greedy primal paths of its iterates, the
-    gap at stop = dual bound - best primal) or ``"milp"`` (HiGHS through scipy, binary arcs; its gap at
-    stop). cell, period : the network (defaults: cell = max(map cell, one turn diameter), period =
-    cell / v_max); iterations : subgradient iterations; candidates : the best distinct cell-path
-    sets flown and scored with the evaluator on the score sets (the best is returned). Stationary
-    targets are the prior's units; moving ones the problem's guide sets. The budget's seconds bound
-    the subgradient loop or the MILP's time limit.
+    The planning model is the network of :func:`flow_grid` with the bare footprint (each unit within
+    the footprint radius of a cell's centre; not the bound's grown reach). Cell paths come from the
+    reweighted longest paths (:func:`reweighted_paths`, both vehicle orders) and, by ``method``:
+    ``"lagrangian"`` (column generation, ``iterations`` rounds; its best integer paths; the gap at
+    stop = its Lagrangian bound against the best model value) or ``"milp"`` (HiGHS through scipy,
+    binary arcs, the budget's seconds as its time limit; HiGHS's gap at stop); receding : (horizon,
+    commit) periods of :func:`receding_paths` candidates (stationary targets). cell, period: the
+    network (defaults: cell = max(map cell, one turn diameter), period = cell / v_max). Every
+    candidate is flown twice (the cell centres as time-stamped waypoints, and as an ordered route at
+    the vehicle's own speed, :func:`cell_paths_to_plan`) and scored with the evaluator on
+    the score sets; the best is returned. Stationary targets are the prior's units, moving ones the
+    problem's guide sets (or score sets when there are none).
     """
 
     name = "flow"
     anytime = True
-    iteration_unit = "subgradient iteration"
+    iteration_unit = "column-generation round"
 
     @dataclass(frozen=True)
     class Options:
         method: str = "lagrangian"
         cell: float | None = None
         period: float | None = None
-        iterations: int = 60
-        candidates: int = 6
+        iterations: int = 10
+        rounds: int = 6
+        receding: tuple = ((20, 4), (40, 8), (80, 16))
         mip_rel_gap: float = 1e-3
 
     def _validate(self, o) -> None:
         if o.method not in ("lagrangian", "milp"):
             raise ValueError(f"option method must be 'lagrangian' or 'milp', got {o.method!r}")
         positive_int("iterations", o.iterations)
-        positive_int("candidates", o.candidates)
+        positive_int("rounds", o.rounds)
         nonnegative("mip_rel_gap", o.mip_rel_gap)
         for k in ("cell", "period"):
             v = getattr(o, k)
@@ -936,42 +1031,46 @@ class FlowPlanner(Planner):
         if sc.motion.max_speed > 0:
             ts = problem.guide_sets if problem.guide_sets else problem.score_sets
             merged = TargetSet(ts[0].times, np.concatenate([t.positions for t in ts], axis=1),
-                         np.concatenate([t.terrain for t in ts], axis=1), np.concatenate([t.on_road for t in ts]),
-                         np.concatenate([t.ids for t in ts]), np.concatenate([t.speeds for t in ts]))
-            units = sample_units(sc, grid, merged, pd="certain")
+                               np.concatenate([t.terrain for t in ts], axis=1), np.concatenate([t.on_road for t in ts]),
+                               np.concatenate([t.ids for t in ts]), np.concatenate([t.speeds for t in ts]))
+            units = sample_units(sc, grid, merged, pd="certain", slack=False)
         else:
-            units = prior_units(sc, grid)
-        model = flow_model(grid, units)
-        iters = termination.iterations(o.iterations)
-        remaining = termination.remaining_seconds()
-        sets: list[list[np.ndarray]] = []
+            units = prior_units(sc, grid, slack=False)
+        model = flow_model(grid, units, entry=True, to_centre=True)
+        m = units.mass
+        U = len(sc.vehicles)
+        sets = [reweighted_paths(model, m, rounds=o.rounds, order=order, stay=False)
+                for order in (range(U), range(U - 1, -1, -1))]
+        if units.stationary:
+            sets += [receding_paths(model, m, horizon=h, commit=c, diagonal=d) for h, c in o.receding
+                     for d in (True, False)]
+        values = [path_value(model, p) for p in sets]
         extra = {"cell_m": grid.cell, "period_s": grid.period, "periods": grid.n_periods, "method": o.method}
         status = Status.SUCCESS
+        remaining = termination.remaining_seconds()
         if o.method == "milp":
             paths, val, bnd, gap, msg = milp_paths(model, time_limit=None if math.isinf(remaining) else remaining,
                                                    mip_rel_gap=o.mip_rel_gap)
-            if paths is None:
-                raise RuntimeError(f"flow planner: the MILP found no solution ({msg})")
-            sets.append(paths)
-            extra.update(model_value=val, model_bound=bnd, gap=gap, solver_message=msg)
+            if paths is not None:
+                sets.append(paths)
+                values.append(val)
+            extra.update(model_bound=bnd, gap=gap, solver_message=msg)
             if "time" in msg.lower():
                 status = Status.TIME_LIMIT
             it_done = 1
         else:
-            st = lagrangian_bound(model, iterations=iters, seconds=None if math.isinf(remaining) else 0.8 * remaining)
-            sets.append(st.paths)
-            extra.update(model_value=st.primal, model_bound=st.bound,
-                         gap=(st.bound - st.primal) / max(st.bound, 1e-12))
+            iters = termination.iterations(o.iterations)
+            st = lagrangian_bound(model, iterations=iters,
+                                  seconds=None if math.isinf(remaining) else 0.8 * remaining)
+            if st.paths:
+                sets.append(st.paths)
+                values.append(st.primal)
+            extra.update(model_bound=st.bound, gap=(st.bound - max(values)) / max(st.bound, 1e-12))
             if st.iterations < iters and termination.exhausted:
                 status = Status.TIME_LIMIT
             it_done = st.iterations
-            # other candidates: greedy paths on the prior mass with each vehicle's order reversed
-            for order in (slice(None, None, -1),):
-                g2 = FlowGrid(grid.cell, grid.nx, grid.ny, grid.period, grid.n_periods, grid.present,
-                              grid.starts[order], grid.ends, grid.v_max, grid.bounds)
-                m2 = FlowModel(g2, model.units, model.A)
-                sets.append(greedy_paths(m2, model.units.mass)[order])
-        plans = [cell_paths_to_plan(sc, grid, s) for s in sets]
+        extra["model_value"] = max(values)
+        plans = [cell_paths_to_plan(sc, grid, p, timed=t) for p in sets for t in (True, False)]
         scores = problem.score_positions(np.stack([p.positions for p in plans]))
         termination.spend(len(plans) * len(problem.score_sets))
         best = int(np.argmax(scores))
@@ -979,10 +1078,12 @@ class FlowPlanner(Planner):
         if progress is not None:
             for i, h in enumerate(hist):
                 progress(i, float(h))
+        extra["candidate"] = best // 2
+        extra["timed"] = best % 2 == 0
         return self._finish(self.name, problem, plans[best], status, hist, t0, len(plans), it_done, **extra)
 
 
 __all__ = ["FlowGrid", "FlowModel", "Units", "PathBoundResult", "FlowPlanner", "MOVES", "flow_grid",
            "prior_units", "sample_units", "reach_matrix", "flow_model", "longest_path", "coverage", "path_value",
-           "greedy_paths", "lagrangian_bound", "cdp_path_bound", "milp_paths", "cell_paths_to_plan",
+           "greedy_paths", "reweighted_paths", "receding_paths", "lagrangian_bound", "cdp_path_bound", "milp_paths", "cell_paths_to_plan",
            "Lagrangian"]
