@@ -989,11 +989,13 @@ class FlowPlanner(Planner):
     stop = its Lagrangian bound against the best model value) or ``"milp"`` (HiGHS through scipy,
     binary arcs, the budget's seconds as its time limit; HiGHS's gap at stop); receding : (horizon,
     commit) periods of :func:`receding_paths` candidates (stationary targets). cell, period: the
-    network (defaults: cell = max(map cell, one turn diameter), period = cell / v_max). Every
+    network (defaults: cell = max(two map cells, one turn diameter), period = cell / v_max). Every
     candidate is flown twice (the cell centres as time-stamped waypoints, and as an ordered route at
     the vehicle's own speed, :func:`cell_paths_to_plan`) and scored with the evaluator on
     the score sets; the best is returned. Stationary targets are the prior's units, moving ones the
-    problem's guide sets (or score sets when there are none).
+    problem's guide sets (or score sets when there are none). ``refine_iter > 0`` refines the best
+    flown plan by the NLP (:func:`solvers.nlp.refine`, that many iterations; the problem needs guide
+    sets) and keeps the refined plan when the evaluator scores it higher.
     """
 
     name = "flow"
@@ -1009,6 +1011,7 @@ class FlowPlanner(Planner):
         rounds: int = 6
         receding: tuple = ((20, 4), (40, 8), (80, 16))
         mip_rel_gap: float = 1e-3
+        refine_iter: int = 0
 
     def _validate(self, o) -> None:
         if o.method not in ("lagrangian", "milp"):
@@ -1016,6 +1019,8 @@ class FlowPlanner(Planner):
         positive_int("iterations", o.iterations)
         positive_int("rounds", o.rounds)
         nonnegative("mip_rel_gap", o.mip_rel_gap)
+        if isinstance(o.refine_iter, bool) or not isinstance(o.refine_iter, (int, np.integer)) or o.refine_iter < 0:
+            raise ValueError(f"option refine_iter must be an integer >= 0, got {o.refine_iter!r}")
         for k in ("cell", "period"):
             v = getattr(o, k)
             if v is not None and not (math.isfinite(float(v)) and float(v) > 0):
@@ -1025,7 +1030,7 @@ class FlowPlanner(Planner):
         t0 = time.perf_counter()
         sc = problem.scenario
         o = self.options
-        cell = o.cell if o.cell is not None else max(sc.world.cell_size,
+        cell = o.cell if o.cell is not None else max(2 * sc.world.cell_size,
                                                      2 * max(v.turn_radius for v in sc.vehicles))
         grid = flow_grid(sc, cell=cell, period=o.period)
         if sc.motion.max_speed > 0:
@@ -1080,7 +1085,16 @@ class FlowPlanner(Planner):
                 progress(i, float(h))
         extra["candidate"] = best // 2
         extra["timed"] = best % 2 == 0
-        return self._finish(self.name, problem, plans[best], status, hist, t0, len(plans), it_done, **extra)
+        plan = plans[best]
+        if o.refine_iter > 0 and problem.guide_sets and not termination.exhausted:
+            from solvers.nlp import RefineSettings, refine
+
+            res = refine(problem, plan, RefineSettings(max_iter=o.refine_iter), termination=termination)
+            extra.update(flow_score=float(scores[best]), refined_score=float(res.score))
+            if res.score > scores[best]:
+                plan = res.plan
+                hist.append(float(res.score))
+        return self._finish(self.name, problem, plan, status, hist, t0, len(plans), it_done, **extra)
 
 
 __all__ = ["FlowGrid", "FlowModel", "Units", "PathBoundResult", "FlowPlanner", "MOVES", "flow_grid",

@@ -122,3 +122,12 @@ def test_flow_planner_returns_a_flyable_plan_with_its_gap():
             assert ex["gap"] >= -1e-9 and ex["model_value"] <= ex["model_bound"] + 1e-9
     finally:
         unregister("flow")
+
+
+def test_flow_planner_option_errors_name_the_option():
+    with pytest.raises(ValueError, match="method"):
+        FlowPlanner(method="simplex")
+    with pytest.raises(ValueError, match="refine_iter"):
+        FlowPlanner(refine_iter=-1)
+    with pytest.raises(ValueError, match="cell"):
+        FlowPlanner(cell=0.0)

@@ -81,7 +81,7 @@ class Config:
         "mpso-nlp": [("128x3+100", {"particles": 128, "iterations": 3, "max_iter": 100}),
                      ("128x5+200", {"particles": 128, "iterations": 5, "max_iter": 200})],
         "nlp-refine": [("100", {"max_iter": 100}), ("300", {"max_iter": 300})],
-        "flow": [("lagr40", {"iterations": 40})],
+        "flow": [("lagr3", {"iterations": 3}), ("lagr3+100", {"iterations": 3, "refine_iter": 100})],
     })
     #: the path-constrained bound's network (cell m, Lagrangian seconds) per scenario
     path_bound: dict = field(default_factory=lambda: {"park": {"cell": 1609.344, "seconds": 50.0},
@@ -97,7 +97,7 @@ def quick_config() -> Config:
         "mpso-nlp": [("3x1+10", {"particles": 3, "iterations": 1, "max_iter": 10, "max_guide_targets": 200,
                                 "polish_evaluations": 32, "polish_targets": 500})],
         "nlp-refine": [("20", {"max_iter": 20, "max_guide_targets": 200})],
-        "flow": [("lagr5", {"iterations": 5})],
+        "flow": [("lagr3", {"iterations": 3}), ("lagr3+20", {"iterations": 3, "refine_iter": 20})],
     }, path_bound={"park": {"cell": 3218.688, "seconds": 20.0}})
 
 
