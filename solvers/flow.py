@@ -89,10 +89,13 @@ Two ways to compute the relaxation's value (:func:`cdp_path_bound`):
   (a detected unit's reach is entered at its first visit) and never looser
   than counting visits.
 
-Known weakness (measured, see the solver comparison): the continuous
-relaxation mixes many fractional paths, each touching different rich units,
-so on the park at a 1.6 km grid it reaches the trivial 1.0; it is a
-certificate, not yet a tight one.
+Known weakness (measured): the continuous relaxation mixes many fractional
+paths, each touching different rich units (and, in the entry form, paths
+that weave in and out of a reach earn it again), so on the built-in
+scenarios it does not reach below the trivial 1.0 within a minute (park at
+3.2, 1.6 and 0.8 km cells; Chapter 3 on a 1,000-target sample at 1.4 km):
+it is a valid certificate, not yet a tight one. Its integer optimum (the
+MILP) is also a bound, and far tighter, but is not proved at these sizes.
 """
 
 from __future__ import annotations
@@ -825,7 +828,8 @@ def cdp_path_bound(scenario: Scenario, *, targets: TargetSet | None = None, cell
         status = "optimal" if st.bound - st.master <= 1e-4 * st.bound else "iteration_limit"
         return PathBoundResult(min(1.0, st.bound), status, method, "colgen-dp", detection, el, st.primal,
                                grid.cell, grid.period, grid.n_periods, model.units.source,
-                               {"iterations": st.iterations, "master": st.master, "gap": st.bound - st.master,
+                               {"iterations": st.iterations, "lagrangian": st.bound, "master": st.master,
+                                "gap": st.bound - st.master,
                                 "build_s": t_build})
     import cvxpy as cp
 
