@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajopt_sat.scenario import Scenario
+from .flow import cdp_path_bound  # noqa: F401  (the path-constrained bound, solvers.flow)
 
 DETECTIONS = ("definite", "exponential")
 METHODS = ("closed_form", "cvxpy")
@@ -236,4 +237,4 @@ def cdp_upper_bound(scenario: Scenario, *, method: str = "closed_form", solver: 
 
 
 __all__ = ["BoundResult", "EffortModel", "effort_model", "knapsack", "water_filling", "cdp_upper_bound",
-           "DETECTIONS", "METHODS"]
+           "DETECTIONS", "METHODS", "cdp_path_bound"]
