@@ -125,8 +125,9 @@ def test_flown_paths_flyable_continuous_and_scored(short_run):
             assert np.allclose(seg[i, 0], pos[u, k], atol=1e-6), "a plan must start at the vehicle's current position"
     ev = res.evaluation
     assert ev is not None
-    # the covariance does not depend on the measured values: flown G is the evaluator's G on the true targets
-    assert res.metrics["G"] == pytest.approx(ev.G, rel=1e-8)
+    # the covariance does not depend on the measured values, and the tracks run the evaluator's own filter
+    # recursion: flown G is the evaluator's G on the true targets, to rounding
+    assert res.metrics["G"] == pytest.approx(ev.G, rel=1e-13)
     assert res.metrics["detections"] == ev.detections
     assert res.metrics["observations"] == ev.observations
     assert res.metrics["G"] > 0

@@ -85,5 +85,5 @@ def test_mission_with_a_custom_sensor(tmp_path: Path):
     # the truth's looks are the evaluator's looks, with the user's sensor
     assert res.metrics["detections"] == ev.detections
     assert res.metrics["observations"] == ev.observations
-    assert res.metrics["G"] == pytest.approx(ev.G, rel=1e-8)
+    assert res.metrics["G"] == pytest.approx(ev.G, rel=1e-13)  # one Kalman filter recursion for both
     assert res.metrics["detections"] > 0 and math.isfinite(res.metrics["G"])

@@ -210,26 +210,56 @@ class CVFilter:
 
     dt : sample period T, s; accel_var : q, m²/s⁴ (the matrices of
     :func:`cv_matrices`). Shapes: states (n, 4), covariances (n, 4, 4).
+
+    F, Q and H act on each axis separately and a track starts with a
+    covariance that does too, so every covariance stays block diagonal:
+    the filter runs the evaluator's own per-axis recursion
+    (:func:`_axis_predict`, :func:`_axis_update`; one implementation for
+    the evaluator's information and the mission's tracks) on the blocks
+    ``[[a, b], [b, c]]`` of each axis, and the state with the matching gain
+    ``(a, b) / (a + var)``.
     """
 
     def __init__(self, dt: float, accel_var: float) -> None:
         m = cv_matrices(dt, accel_var, 1.0)
         self.F, self.Q, self.H = m["F"], m["Q"], m["H"]
+        self.T = _positive_finite("dt", dt)
+        self.noise = _axis_noise(self.T, _nonnegative_finite("accel_var", accel_var))
+
+    @staticmethod
+    def _blocks(P: NDArray[np.float64]) -> list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
+        return [(P[..., i, i].copy(), P[..., i, i + 1].copy(), P[..., i + 1, i + 1].copy()) for i in (0, 2)]
+
+    @staticmethod
+    def _assemble(blocks, shape) -> NDArray[np.float64]:
+        P = np.zeros(shape)
+        for i, (a, b, c) in zip((0, 2), blocks):
+            P[..., i, i], P[..., i, i + 1], P[..., i + 1, i], P[..., i + 1, i + 1] = a, b, b, c
+        return P
 
     def predict(self, x: NDArray[np.float64], P: NDArray[np.float64]
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Every track one sample ahead: ``F x`` and ``F P Fᵀ + Q``."""
-        return x @ self.F.T, np.einsum("ij,njk,lk->nil", self.F, P, self.F) + self.Q[None]
+        """Every track one sample ahead: ``F x`` and ``F P Fᵀ + Q`` (per axis)."""
+        x = np.array(x, dtype=float)
+        x[..., 0] += self.T * x[..., 1]
+        x[..., 2] += self.T * x[..., 3]
+        blocks = self._blocks(np.asarray(P, dtype=float))
+        for a, b, c in blocks:
+            _axis_predict(a, b, c, self.T, self.noise, np.empty_like(a), np.empty_like(a))
+        return x, self._assemble(blocks, np.shape(P))
 
     def update(self, x: NDArray[np.float64], P: NDArray[np.float64], z: NDArray[np.float64], var: float
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """One track (4,), (4, 4) updated with a position measurement ``z`` (2,) m of variance ``var`` m² per axis."""
-        H = self.H
-        S = H @ P @ H.T + var * np.eye(2)
-        K = P @ H.T @ np.linalg.inv(S)
-        x = x + K @ (z - H @ x)
-        Pn = (np.eye(4) - K @ H) @ P
-        return x, 0.5 * (Pn + Pn.T)
+        x = np.array(x, dtype=float)
+        w = np.asarray(1.0 / float(var))
+        out = []
+        for j, (a, b, c) in enumerate(self._blocks(np.asarray(P, dtype=float))):
+            r = float(z[j]) - x[2 * j]
+            x[2 * j] += float(a) / (float(a) + var) * r
+            x[2 * j + 1] += float(b) / (float(a) + var) * r
+            out.append(_axis_update(a, b, c, w))
+        return x, self._assemble(out, np.shape(P))
 
     @staticmethod
     def start(z: NDArray[np.float64], var: float, vel_var: float
@@ -239,8 +269,13 @@ class CVFilter:
 
     @staticmethod
     def information_trace(P: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(n,) ``tr(P⁻¹)`` of each covariance (n, 4, 4)."""
-        return np.trace(np.linalg.inv(P), axis1=1, axis2=2)
+        """(n,) ``tr(P⁻¹)`` of each (block-diagonal) covariance (n, 4, 4): ``Σ (a + c)/(ac - b²)`` over the axes."""
+        P = np.asarray(P, dtype=float)
+        tr = np.zeros(P.shape[:-2])
+        for i in (0, 2):
+            a, b, c = P[..., i, i], P[..., i, i + 1], P[..., i + 1, i + 1]
+            tr = tr + (a + c) / (a * c - b * b)
+        return tr
 
 
 def _split_axis_block(p0: NDArray[np.float64]) -> NDArray[np.float64] | None:
