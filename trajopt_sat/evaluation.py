@@ -331,6 +331,13 @@ def evaluate(
     sets = [targets] if isinstance(targets, TargetSet) else list(targets)
     if not sets:
         raise ValueError("targets: need at least one target set")
+    if runs is not None:
+        if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+            raise ValueError(f"runs must be a positive integer, got {runs!r}")
+        if len(sets) == 1 and runs > sets[0].n:
+            # an empty run has CDP 0/0: every run needs at least one target
+            raise ValueError(f"runs = {runs} is more than the {sets[0].n} targets of the set: each run needs at "
+                             f"least one target (give runs <= {sets[0].n}, or more targets)")
     pos = plan.positions[None]
     per = {k: [] for k in ("G", "G1", "G2", "detections", "observations", "n")}
     phi_acc = None

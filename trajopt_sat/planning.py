@@ -325,7 +325,10 @@ class Planner:
         if warm_start is not None and not self.takes_warm_start:
             raise ValueError(f"planner {self.name!r} takes no warm start")
         if warm_start is not None and not isinstance(warm_start, Plan):
-            raise TypeError(f"planner {self.name!r}: warm_start must be a Plan, got {type(warm_start).__name__}")
+            raise TypeError(f"planner {self.name!r}: warm_start must be a trajopt_sat.paths.Plan on the problem's "
+                            f"grid, got {type(warm_start).__name__}" + (
+                                " (a heading array becomes one with Plan.from_headings(problem.scenario.vehicles, "
+                                "headings, problem.scenario.dt))" if isinstance(warm_start, np.ndarray) else ""))
         if initial is not None and not self.takes_initial_swarm:
             raise ValueError(f"planner {self.name!r} takes no initial swarm")
         if self.uses_guide_sets and not problem.guide_sets:

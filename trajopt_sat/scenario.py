@@ -103,7 +103,11 @@ class Scenario:
             raise TypeError(f"scenario sensor {self.sensor!r} does not implement trajopt_sat.sensors.Sensor "
                             f"(missing {', '.join(missing)})")
         for v in self.vehicles:
+            if not isinstance(v, Vehicle):
+                raise TypeError(f"scenario vehicles must be Vehicle objects, got {type(v).__name__} {v!r}")
             v.check_start(self.world.bounds)
+            v.check_altitude(self.world.altitude, self.sensor)
+            v.check_kinematics(self.world.bounds, float(self.dt))
         names = [v.name for v in self.vehicles]
         if len(set(names)) != len(names):
             raise ValueError(f"vehicle names must be distinct, got {names}")

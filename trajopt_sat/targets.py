@@ -140,6 +140,23 @@ class TargetSet:
     classes: tuple[str, ...] = ()
     class_index: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.positions)
+        if pos.ndim != 3 or pos.shape[-1] != 2:
+            raise ValueError(f"target positions must have shape (K, N, 2), got {pos.shape}")
+        times = np.asarray(self.times)
+        if times.shape != (pos.shape[0],):
+            raise ValueError(f"target times must have shape ({pos.shape[0]},) (one per step of positions), "
+                             f"got {times.shape}")
+        for name, a in (("times", times), ("positions", pos), ("speeds", np.asarray(self.speeds))):
+            if not np.issubdtype(a.dtype, np.number):
+                raise ValueError(f"target {name} must be numbers, got dtype {a.dtype}")
+            bad = ~np.isfinite(a)
+            if bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise ValueError(f"target {name} contain a non-finite value {a[idx]!r} at index {idx}"
+                                 + (" (step, target, coordinate)" if name == "positions" else ""))
+
     @property
     def n(self) -> int:
         return int(self.positions.shape[1])

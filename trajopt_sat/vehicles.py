@@ -13,9 +13,21 @@ from typing import Sequence
 import numpy as np
 
 
-def _finite_positive(name: str, value: float) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v <= 0:
+def _finite(name: str, value) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {type(value).__name__} {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _finite_positive(name: str, value) -> float:
+    v = _finite(name, value)
+    if v <= 0:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
     return v
 
@@ -38,19 +50,57 @@ class Vehicle:
     def __post_init__(self) -> None:
         _finite_positive(f"vehicle {self.name!r} speed", self.speed)
         _finite_positive(f"vehicle {self.name!r} max_turn_rate", self.max_turn_rate)
-        if not math.isfinite(float(self.altitude)):
-            raise ValueError(f"vehicle {self.name!r} altitude must be finite, got {self.altitude!r}")
-        s = tuple(float(c) for c in self.start)
+        _finite(f"vehicle {self.name!r} altitude", self.altitude)
+        try:
+            s = tuple(float(c) for c in self.start)
+        except (TypeError, ValueError):
+            s = ()
         if len(s) != 2 or not all(math.isfinite(c) for c in s):
-            raise ValueError(f"vehicle {self.name!r} start must be two finite coordinates, got {self.start!r}")
-        if not math.isfinite(float(self.heading)):
-            raise ValueError(f"vehicle {self.name!r} heading must be finite, got {self.heading!r}")
+            raise ValueError(f"vehicle {self.name!r} start must be two finite coordinates (x, y) m, got {self.start!r}")
+        _finite(f"vehicle {self.name!r} heading", self.heading)
         object.__setattr__(self, "start", s)
 
     @property
     def turn_radius(self) -> float:
         """Minimum turn radius v / omega_max, metres."""
         return self.speed / self.max_turn_rate
+
+    def check_kinematics(self, bounds: tuple[float, float, float, float], dt: float) -> None:
+        """Refuse a vehicle the time grid and the region cannot represent (ValueError naming the limit).
+
+        The path model flies one arc per step of ``dt`` seconds inside the
+        rectangle ``bounds``: one step (``speed * dt``) must be shorter than the
+        region's smaller side, and the tightest turning circle (diameter ``2 *
+        speed / max_turn_rate``) must fit in it, or no flyable path can stay in
+        the region.
+        """
+        xmin, xmax, ymin, ymax = bounds
+        side = min(xmax - xmin, ymax - ymin)
+        step = self.speed * dt
+        if not step < side:
+            raise ValueError(
+                f"vehicle {self.name!r} speed {self.speed:g} m/s flies {step:g} m in one step of {dt:g} s, more "
+                f"than the region's smaller side ({side:g} m): the speed must be below {side / dt:g} m/s on this grid")
+        diameter = 2.0 * self.turn_radius
+        if not diameter <= side:
+            raise ValueError(
+                f"vehicle {self.name!r} max_turn_rate {self.max_turn_rate:g} rad/s at speed {self.speed:g} m/s "
+                f"turns on a circle of diameter {diameter:g} m, larger than the region's smaller side ({side:g} m): "
+                f"the turn rate must be at least {2.0 * self.speed / side:g} rad/s for the vehicle to stay inside")
+
+    def check_altitude(self, terrain_altitude: np.ndarray, sensor) -> None:
+        """Refuse an altitude from which ``sensor`` sees nothing anywhere on the terrain.
+
+        ``sensor.max_range(altitude, lowest terrain)`` is the largest footprint
+        radius; a camera below the lowest terrain has none (G would be 0
+        without a word). A definite-range sensor does not depend on altitude.
+        """
+        lo, hi = float(np.min(terrain_altitude)), float(np.max(terrain_altitude))
+        r = float(sensor.max_range(float(self.altitude), lo))
+        if not (math.isfinite(r) and r > 0):
+            raise ValueError(
+                f"vehicle {self.name!r} altitude {float(self.altitude):g} m is not above the terrain (altitudes "
+                f"{lo:g} m to {hi:g} m above sea level): its sensor sees nothing from there")
 
     def check_start(self, bounds: tuple[float, float, float, float]) -> None:
         xmin, xmax, ymin, ymax = bounds

@@ -110,7 +110,16 @@ class World:
 
     def __post_init__(self) -> None:
         terrain = np.asarray(self.terrain)
-        altitude = np.asarray(self.altitude, dtype=float)
+        if terrain.dtype == bool or not (np.issubdtype(terrain.dtype, np.integer)
+                                         or np.issubdtype(terrain.dtype, np.floating)):
+            raise ValueError(f"terrain must be a 2-D array of integer terrain codes {dict(TERRAIN_NAMES)}, got "
+                             f"{type(self.terrain).__name__} of dtype {terrain.dtype} (terrain names are converted "
+                             f"with trajopt_sat.world.terrain_code)")
+        try:
+            altitude = np.asarray(self.altitude, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"altitude must be a 2-D array of metres, got {type(self.altitude).__name__} "
+                             f"of dtype {np.asarray(self.altitude).dtype}") from None
         if terrain.ndim != 2:
             raise ValueError(f"terrain must be a 2-D array, got shape {terrain.shape}")
         if altitude.shape != terrain.shape:

@@ -1,0 +1,112 @@
+"""Bad public-API arguments are refused with a message naming the field, the value and the limit.
+
+Each test is one class of bad input that used to give a wrong number, a
+cryptic error or nothing at all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from solvers.patterns import ladder_plan
+from trajopt_sat.evaluation import evaluate
+from trajopt_sat.paths import Path, Plan, check_path
+from trajopt_sat.planning import PlanningProblem, get_planner
+from trajopt_sat.vehicles import Vehicle
+from trajopt_sat.world import World
+
+
+@pytest.fixture(scope="module")
+def small(ch3_short):
+    return ch3_short, ladder_plan(ch3_short, use_prior=True)
+
+
+def test_more_runs_than_targets_is_refused(small):
+    # was: CDP NaN (empty runs score 0/0)
+    sc, plan = small
+    ts = sc.sample_targets(20, 1)
+    with pytest.raises(ValueError, match=r"runs = 50 is more than the 20 targets"):
+        evaluate(plan, sc, ts, runs=50)
+    with pytest.raises(ValueError, match="runs must be a positive integer"):
+        evaluate(plan, sc, ts, runs=0)
+    e = evaluate(plan, sc, ts, runs=20)
+    assert math.isfinite(e.cdp)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_target_positions_are_refused(small, bad):
+    # was: scored (the NaN targets are never seen, CDP drops)
+    sc, plan = small
+    ts = sc.sample_targets(10, 1)
+    pos = np.array(ts.positions)
+    pos[3, 7, 1] = bad
+    with pytest.raises(ValueError, match=r"target positions contain a non-finite value .* at index \(3, 7, 1\)"):
+        replace(ts, positions=pos)
+
+
+def test_camera_below_the_terrain_is_refused(ch3_short):
+    # was: G = 0 without a word
+    v = ch3_short.vehicles[0]
+    for alt in (-100.0, 0.0, float(ch3_short.world.altitude.min())):
+        low = replace(v, altitude=alt)
+        with pytest.raises(ValueError, match=r"vehicle 'uav1' altitude .* m is not above the terrain \(altitudes "
+                                             r"855\.878 m to 2833\.12 m above sea level\)"):
+            ch3_short.with_vehicles((low,) + ch3_short.vehicles[1:])
+
+
+def test_definite_range_sensor_does_not_need_altitude(park):
+    # a disk sensor sees its radius whatever the altitude: not refused
+    v = replace(park.vehicles[0], altitude=10.0)
+    park.with_vehicles((v,) + park.vehicles[1:])
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("speed", math.nan, "speed must be finite"),
+    ("speed", math.inf, "speed must be finite"),
+    ("speed", "fast", "speed must be a number, got str 'fast'"),
+    ("max_turn_rate", math.inf, "max_turn_rate must be finite"),
+    ("altitude", math.nan, "altitude must be finite"),
+    ("heading", math.inf, "heading must be finite"),
+    ("start", (0.0, math.nan), r"start must be two finite coordinates \(x, y\) m"),
+    ("start", 5.0, r"start must be two finite coordinates \(x, y\) m, got 5.0"),
+    ("start", "ab", r"start must be two finite coordinates \(x, y\) m, got 'ab'"),
+])
+def test_non_finite_vehicle_values_are_refused(field, value, match):
+    kw = dict(name="u", speed=50.0, max_turn_rate=0.05, altitude=3000.0, start=(1.0, 1.0), heading=0.0)
+    kw[field] = value
+    with pytest.raises(ValueError, match=match):
+        Vehicle(**kw)
+
+
+def test_speed_the_grid_cannot_represent_is_refused(ch3_short):
+    # was (in a mission): the planner's plan left the region, AssertionError
+    v = replace(ch3_short.vehicles[0], speed=1e6)
+    with pytest.raises(ValueError, match=r"vehicle 'uav1' speed 1e\+06 m/s flies 3e\+07 m in one step of 30 s, more "
+                                         r"than the region's smaller side \(111120 m\)"):
+        ch3_short.with_vehicles((v,) + ch3_short.vehicles[1:])
+    slow_turn = replace(ch3_short.vehicles[0], max_turn_rate=1e-5)
+    with pytest.raises(ValueError, match=r"turns on a circle of diameter .* larger than the region's smaller side"):
+        ch3_short.with_vehicles((slow_turn,) + ch3_short.vehicles[1:])
+    # the grid too: a coarser grid makes the same speed's step too long
+    with pytest.raises(ValueError, match="in one step of 3600 s"):
+        ch3_short.replace(duration=4 * 3600.0, dt=3600.0)
+
+
+@pytest.mark.parametrize("terrain", ["forest", np.array([["a", "b"], ["c", "d"]]), [["1", "2"], ["3", "4"]],
+                                     np.ones((2, 2), dtype=bool)])
+def test_terrain_of_strings_is_refused_clearly(terrain):
+    # was: "ufunc 'remainder' not supported for the input types"
+    with pytest.raises(ValueError, match="terrain must be a 2-D array of integer terrain codes"):
+        World(terrain=terrain, altitude=np.zeros((2, 2)), cell_size=100.0)
+
+
+def test_array_warm_start_is_refused_clearly(ch3_short):
+    problem = PlanningProblem.sample(ch3_short, n_targets=10, n_guide=1, n_score=1, seed=0)
+    planner = get_planner("mpso", particles=4, iterations=1)
+    with pytest.raises(TypeError, match=r"warm_start must be a trajopt_sat.paths.Plan on the problem's grid, got "
+                                        r"ndarray \(a heading array becomes one with Plan.from_headings"):
+        planner.plan(problem, rng=0, warm_start=np.zeros((2, ch3_short.n_steps)))
