@@ -16,7 +16,7 @@ from solvers.patterns import ladder_plan
 from trajopt_sat.evaluation import evaluate
 from trajopt_sat.paths import Path, Plan, check_path
 from trajopt_sat.planning import PlanningProblem, get_planner
-from trajopt_sat.vehicles import Vehicle
+from trajopt_sat.vehicles import Vehicle, VehicleError
 from trajopt_sat.world import World
 
 
@@ -85,14 +85,17 @@ def test_non_finite_vehicle_values_are_refused(field, value, match):
 def test_speed_the_grid_cannot_represent_is_refused(ch3_short):
     # was (in a mission): the planner's plan left the region, AssertionError
     v = replace(ch3_short.vehicles[0], speed=1e6)
-    with pytest.raises(ValueError, match=r"vehicle 'uav1' speed 1e\+06 m/s flies 3e\+07 m in one step of 30 s, more "
-                                         r"than the region's smaller side \(111120 m\)"):
+    with pytest.raises(VehicleError, match=r"vehicle 'uav1' at speed 1e\+06 m/s .* needs 2 x \(turn radius .* m \+ "
+                                           r"one step of 30 s, 3e\+07 m\) = .* m to turn back inside the region, more "
+                                           r"than its smaller side \(111120 m\)") as e:
         ch3_short.with_vehicles((v,) + ch3_short.vehicles[1:])
+    assert e.value.quantity == "grid"
     slow_turn = replace(ch3_short.vehicles[0], max_turn_rate=1e-5)
-    with pytest.raises(ValueError, match=r"turns on a circle of diameter .* larger than the region's smaller side"):
+    with pytest.raises(VehicleError, match="use a higher turn rate") as e:
         ch3_short.with_vehicles((slow_turn,) + ch3_short.vehicles[1:])
+    assert e.value.quantity == "max_turn_rate"
     # the grid too: a coarser grid makes the same speed's step too long
-    with pytest.raises(ValueError, match="in one step of 3600 s"):
+    with pytest.raises(VehicleError, match="one step of 3600 s"):
         ch3_short.replace(duration=4 * 3600.0, dt=3600.0)
 
 

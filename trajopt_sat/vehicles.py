@@ -32,6 +32,23 @@ def _finite_positive(name: str, value) -> float:
     return v
 
 
+#: m: the largest measurement noise a look may have (larger than any map: it tells nothing)
+MAX_SIGMA = 1e6
+
+
+class VehicleError(ValueError):
+    """A vehicle value the scenario cannot use: ``vehicle`` (its name) and ``quantity`` name the culprit.
+
+    ``quantity`` is ``"max_turn_rate"``, ``"altitude"``, ``"start"``, ``"grid"`` (the time step is
+    too long for the speed) or ``"sensor"`` (the sensor is too noisy from any altitude).
+    """
+
+    def __init__(self, vehicle: str, quantity: str, message: str) -> None:
+        self.vehicle = vehicle
+        self.quantity = quantity
+        super().__init__(message)
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """A fixed-wing UAV (immutable).
@@ -66,27 +83,30 @@ class Vehicle:
         return self.speed / self.max_turn_rate
 
     def check_kinematics(self, bounds: tuple[float, float, float, float], dt: float) -> None:
-        """Refuse a vehicle the time grid and the region cannot represent (ValueError naming the limit).
+        """Refuse a vehicle the time grid and the region cannot represent (:class:`VehicleError`).
 
         The path model flies one arc per step of ``dt`` seconds inside the
-        rectangle ``bounds``: one step (``speed * dt``) must be shorter than the
-        region's smaller side, and the tightest turning circle (diameter ``2 *
-        speed / max_turn_rate``) must fit in it, or no flyable path can stay in
-        the region.
+        rectangle ``bounds``, and a vehicle turns back inside the region from
+        one step and one turn radius before its edge (the look-ahead of
+        :mod:`trajopt_sat.steering`). Across the region that room is needed on
+        both sides: ``2 * (turn radius + speed * dt)`` must not exceed the
+        region's smaller side, or no flyable path can be steered inside it.
+        The quantity named is ``"grid"`` when the step is the larger term
+        (a slower speed or a shorter ``dt`` helps), else ``"max_turn_rate"``.
         """
         xmin, xmax, ymin, ymax = bounds
         side = min(xmax - xmin, ymax - ymin)
         step = self.speed * dt
-        if not step < side:
-            raise ValueError(
-                f"vehicle {self.name!r} speed {self.speed:g} m/s flies {step:g} m in one step of {dt:g} s, more "
-                f"than the region's smaller side ({side:g} m): the speed must be below {side / dt:g} m/s on this grid")
-        diameter = 2.0 * self.turn_radius
-        if not diameter <= side:
-            raise ValueError(
-                f"vehicle {self.name!r} max_turn_rate {self.max_turn_rate:g} rad/s at speed {self.speed:g} m/s "
-                f"turns on a circle of diameter {diameter:g} m, larger than the region's smaller side ({side:g} m): "
-                f"the turn rate must be at least {2.0 * self.speed / side:g} rad/s for the vehicle to stay inside")
+        need = 2.0 * (self.turn_radius + step)
+        if not need <= side:
+            quantity = "grid" if step >= self.turn_radius else "max_turn_rate"
+            raise VehicleError(
+                self.name, quantity,
+                f"vehicle {self.name!r} at speed {self.speed:g} m/s and max_turn_rate {self.max_turn_rate:g} rad/s "
+                f"needs 2 x (turn radius {self.turn_radius:g} m + one step of {dt:g} s, {step:g} m) = {need:g} m to "
+                f"turn back inside the region, more than its smaller side ({side:g} m): "
+                + ("use a slower speed or a shorter time step" if quantity == "grid"
+                   else "use a higher turn rate or a slower speed"))
 
     def check_altitude(self, terrain_altitude: np.ndarray, sensor) -> None:
         """Refuse an altitude from which ``sensor`` sees nothing anywhere on the terrain.
@@ -98,15 +118,24 @@ class Vehicle:
         lo, hi = float(np.min(terrain_altitude)), float(np.max(terrain_altitude))
         r = float(sensor.max_range(float(self.altitude), lo))
         if not (math.isfinite(r) and r > 0):
-            raise ValueError(
+            raise VehicleError(self.name, "altitude",
                 f"vehicle {self.name!r} altitude {float(self.altitude):g} m is not above the terrain (altitudes "
                 f"{lo:g} m to {hi:g} m above sea level): its sensor sees nothing from there")
+        # the noisiest look: from the highest point above the lowest terrain
+        worst = float(np.max(sensor.sigma(np.array([max(float(self.altitude) - lo, 0.0)]))))
+        if not (math.isfinite(worst) and 0 < worst <= MAX_SIGMA):
+            least = float(np.max(sensor.sigma(np.array([0.0]))))
+            too_noisy = not (math.isfinite(least) and 0 < least <= MAX_SIGMA)
+            raise VehicleError(self.name, "sensor" if too_noisy else "altitude",
+                f"vehicle {self.name!r}: its sensor's measurement noise from altitude {float(self.altitude):g} m "
+                f"over the lowest terrain ({lo:g} m) is {worst:g} m; it must be positive and at most {MAX_SIGMA:g} m "
+                f"(a look noisier than any map carries no information and its 1/sigma^2 underflows the tracker)")
 
     def check_start(self, bounds: tuple[float, float, float, float]) -> None:
         xmin, xmax, ymin, ymax = bounds
         x, y = self.start
         if not (xmin <= x <= xmax and ymin <= y <= ymax):
-            raise ValueError(
+            raise VehicleError(self.name, "start",
                 f"vehicle {self.name!r} start {self.start!r} m is outside the region "
                 f"[{xmin}, {xmax}] x [{ymin}, {ymax}] m"
             )
@@ -169,4 +198,4 @@ class Team:
             len(self.vehicles), 3)
 
 
-__all__ = ["Team", "Vehicle"]
+__all__ = ["Team", "Vehicle", "VehicleError"]

@@ -67,6 +67,15 @@ and turn rates in degrees (and degrees/s), positions and radii in
     number). The planner sees only the prior, the negative information of
     its looks, and its tracks.
 
+Limits, checked by ``mission check`` as well as ``mission run`` (before
+anything is allocated): the mission grid has at most 1,000,000 samples; the
+true targets, the planning sets and the planner's population (``particles``
+or ``restarts``) over the longest window must fit in the available memory
+(or ``TRAJOPT_SAT_MAX_MEMORY``); each vehicle needs room to turn back inside
+the region, ``2 * (turn radius + speed * step) <= the region's smaller side``
+on the mission grid and on the planning grid; its sensor must see something
+from its altitude and measure with a noise of at most 10^6 m.
+
 Errors name the file, the line and the field:
 ``FILE:LINE: field: message`` (lines of values are found by scanning the
 text, see :mod:`trajopt_sat.mission.spec`). Nothing is written to the output
@@ -111,26 +120,87 @@ def load_mission(path: str | Path, *, seed: int | None = None) -> MissionSpec:
 
 
 def check_spec(spec: MissionSpec) -> None:
-    """Build the mission scenario once (vehicle starts inside the region, prior present on the map...)."""
-    from .spec import _Lines
-    from .setup import mission_scenario
+    """Check everything :func:`run_mission` would refuse, without running it.
 
+    Builds the mission scenario (vehicle starts inside the region, altitudes
+    the sensor sees from, speeds and turn rates the mission grid and the
+    region can represent, prior present on the map) and its planning grid,
+    constructs the planner, and checks the mission's size
+    (:func:`trajopt_sat.mission.loop.mission_limits`: samples and memory).
+    Raises :class:`MissionFileError` naming the field of the file at fault.
+    """
+    from .spec import _Lines
+    from .loop import MissionLimitError, mission_limits
+    from .setup import mission_arguments
+    from ..vehicles import VehicleError
+
+    text = Path(spec.path).read_text() if Path(spec.path).exists() else ""
+    lines = _Lines(text)
+
+    def fail(table: str, key: str | None, msg: str, index: int | None = None) -> MissionFileError:
+        where = table if index is None else f"{table}[{index}]"
+        line = lines.table(table, index) if key is None else lines.key(table, key, index)
+        return MissionFileError(spec.path, line, where if key is None else f"{where}.{key}", msg)
+
+    stage = "mission"
     try:
-        mission_scenario(spec)
+        args = mission_arguments(spec)
+        sc = args["scenario"]
+        stage = "planning"
+        rate = args["planning"].samples_per_hour
+        if rate is not None and sc.n_steps - 1 >= 2 * round(3600.0 / rate / sc.dt):
+            for v in sc.vehicles:  # the planning grid: each speed's step on it must fit the region
+                v.check_kinematics(sc.bounds, 3600.0 / rate)
+        mission_limits(sc, args["planner"], args["planning"], targets=args["targets"],
+                       target_mean=args["target_mean"])
+    except MissionLimitError as exc:
+        table, _, key = exc.field.rpartition(".")
+        raise fail(table, key or None, str(exc)) from None
+    except VehicleError as exc:
+        raise _vehicle_error(spec, exc, stage, fail) from None
     except ValueError as exc:
-        text = Path(spec.path).read_text() if Path(spec.path).exists() else ""
-        lines = _Lines(text)
         msg = str(exc)
         if "vehicle" in msg:
-            line, fieldname = lines.table("vehicles", 0), "vehicles"
+            err = fail("vehicles", None, msg, 0)
             for v in spec.vehicles:
                 if v.name and repr(v.name) in msg or f"vehicles[{v.index}]" in msg:
-                    line, fieldname = lines.table("vehicles", v.index), f"vehicles[{v.index}]"
-        elif "prior" in msg or "map" in msg:
-            line, fieldname = lines.key("scenario", "map"), "scenario.map"
+                    err = fail("vehicles", None, msg, v.index)
+            raise err from None
+        if "prior" in msg or "map" in msg:
+            raise fail("scenario", "map", msg) from None
+        raise fail("scenario", None, msg) from None
+
+
+def _vehicle_error(spec: MissionSpec, exc, stage: str, fail) -> MissionFileError:
+    """The file field behind a :class:`~trajopt_sat.vehicles.VehicleError` (the vehicle's entry, else the grid)."""
+    from ..scenario import get_scenario
+
+    names = [v.name for v in get_scenario(spec.scenario.name).vehicles]
+    for v in spec.vehicles:
+        if v.index < len(names):
+            names[v.index] = v.name if v.name is not None else names[v.index]
         else:
-            line, fieldname = lines.table("scenario"), "scenario"
-        raise MissionFileError(spec.path, line, fieldname, msg) from None
+            names.append(v.name if v.name is not None else f"uav{v.index + 1}")
+    idx = names.index(exc.vehicle) if exc.vehicle in names else None
+    entry = next((v for v in spec.vehicles if v.index == idx), None)
+    msg = str(exc)
+    grid = ("mission", "dt") if stage == "mission" else ("planner", "samples_per_hour")
+    given = (lambda key: entry is not None and getattr(entry, key) is not None)
+    if exc.quantity == "grid":
+        return fail("vehicles", "speed", msg, idx) if given("speed") else fail(*grid, msg)
+    if exc.quantity == "max_turn_rate":
+        for key, file_key in (("turn_rate", "turn_rate"), ("speed", "speed")):
+            if given(key):
+                return fail("vehicles", file_key, msg, idx)
+        return fail("vehicles", None, msg, idx) if entry is not None else fail("scenario", "name", msg)
+    noisy = exc.quantity == "sensor" or (exc.quantity == "altitude" and "noise" in msg and not given("altitude"))
+    if noisy:
+        return fail("sensor", None, msg) if isinstance(spec.sensor, dict) and spec.sensor else fail("scenario", "name", msg)
+    if exc.quantity in ("altitude", "start") and given(exc.quantity):
+        return fail("vehicles", exc.quantity, msg, idx)
+    if exc.quantity == "altitude":
+        return fail("scenario", "map" if spec.scenario.map_file else "name", msg)
+    return fail("vehicles", None, msg, idx) if entry is not None else fail("scenario", "name", msg)
 
 
 __all__ = ["MissionFileError", "MissionSpec", "MissionResult", "PlanningSettings", "EVENT_TYPES", "HorizonPolicy",

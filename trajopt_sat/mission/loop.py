@@ -70,11 +70,89 @@ from ..steering import follow_route, steer_to_waypoints
 from ..vehicles import Team, Vehicle
 from .belief import Belief, moving_targets
 from .policies import POLICIES, HorizonPolicy, clamp_window
-from .spec import EVENT_TYPES, MissionSpec
+from .spec import EVENT_TYPES, MAX_MISSION_SAMPLES, MissionSpec
 from .truth import Tracks, Truth
 
 ProgressFn = Callable[[float, str], None]
 ID_STRIDE = 10_000_000  # id offset between planning sets (common random numbers stay distinct)
+
+#: bytes per target and sample of a target set (float32 x, y and an int8 terrain code)
+TARGET_SAMPLE_BYTES = 9
+#: bytes per particle, UAV and planning sample a population planner holds (positions, velocities,
+#: personal bests and their scores as float64 pairs, with room for temporaries)
+PARTICLE_SAMPLE_BYTES = 8 * 16
+
+
+class MissionLimitError(ValueError):
+    """A mission too large to run: ``field`` names the mission-file field (``mission.duration``, ...)."""
+
+    def __init__(self, fieldname: str, message: str) -> None:
+        self.field = fieldname
+        super().__init__(message)
+
+
+def _poisson_bound(mean: float) -> float:
+    """A count a Poisson(mean) draw exceeds with negligible probability (mean + 8 sd + 10)."""
+    return mean + 8.0 * math.sqrt(mean) + 10.0
+
+
+def mission_limits(scenario: Scenario, planner: Planner, planning: PlanningSettings, *, targets: int | None,
+                   target_mean: float | None) -> dict:
+    """Refuse a mission the machine cannot hold or finish, before anything is allocated.
+
+    Checks (a :class:`MissionLimitError` naming the mission-file field, with
+    the estimate in the message): the mission grid has at most
+    :data:`MAX_MISSION_SAMPLES` samples (``mission.duration`` / ``dt``); the
+    true targets over the mission grid, the planning target sets over the
+    longest window (the whole mission), and the planner's population
+    (``particles`` or ``restarts`` of its options) over that window fit in
+    the available memory (:func:`trajopt_sat.files.check_memory`). A Poisson
+    number of targets counts as its mean + 8 standard deviations. Returns
+    the estimates (bytes, samples).
+    """
+    from ..files import check_memory
+
+    K1 = scenario.n_steps
+    if K1 > MAX_MISSION_SAMPLES:
+        raise MissionLimitError(
+            "mission.duration",
+            f"the mission grid has {K1:,} samples (duration {scenario.duration:g} s / dt {scenario.dt:g} s); at most "
+            f"{MAX_MISSION_SAMPLES:,} (each sample costs milliseconds of simulation before any planning): "
+            f"shorten the mission or use a longer dt")
+    U = len(scenario.vehicles)
+    n_true = float(targets) if targets is not None else _poisson_bound(float(target_mean))
+    rate = planning.samples_per_hour if planning.samples_per_hour is not None else units.HOUR / scenario.dt
+    m = max(1, int(round(units.HOUR / rate / scenario.dt)))
+    Kp = (K1 - 1) // m + 2  # planning samples of the longest window (the whole mission)
+    est = {"mission_samples": K1, "planning_samples": Kp}
+    est["truth"] = n_true * K1 * TARGET_SAMPLE_BYTES + U * K1 * 24.0
+    field_t = "targets.count" if targets is not None else "targets.mean"
+    try:
+        check_memory(est["truth"], f"simulating {n_true:,.0f} true targets over {K1:,} samples")
+    except ValueError as exc:
+        raise MissionLimitError(field_t, str(exc)) from None
+    sets = planning.guide_sets + planning.score_sets
+    # each set: the belief's targets plus up to 50 copies of every track (at most every true target)
+    per_set = planning.targets + min(50.0 * n_true, 2.0 * (n_true + planning.track_weight * planning.targets))
+    est["planning_targets"] = sets * planning.targets * Kp * TARGET_SAMPLE_BYTES
+    try:
+        check_memory(sets * per_set * Kp * TARGET_SAMPLE_BYTES,
+                     f"planning with {sets} sets of {planning.targets:,} targets (plus track copies) over {Kp:,} "
+                     f"planning samples")
+    except ValueError as exc:
+        raise MissionLimitError("planner.targets", str(exc)) from None
+    opts = getattr(planner, "options", None)
+    for key in ("particles", "restarts"):
+        n = getattr(opts, key, None)
+        if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
+            need = float(n) * U * Kp * PARTICLE_SAMPLE_BYTES
+            est[f"planner_{key}"] = need
+            try:
+                check_memory(need, f"planning with {planner.name!r} and {key} = {n:,} over {Kp:,} planning samples "
+                                   f"of {U} UAVs")
+            except ValueError as exc:
+                raise MissionLimitError(f"planner.options.{key}", str(exc)) from None
+    return est
 
 
 @dataclass(frozen=True)
@@ -484,10 +562,12 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
         raise ValueError(f"replan_on: unknown event type(s) {bad}; known: {list(EVENT_TYPES)}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    mission_limits(scenario, planner, planning, targets=targets, target_mean=target_mean)
     run = _Run(scenario, planner, policy, objective=objective, planning=planning, target_count=targets,
                target_mean=target_mean, replan_on=tuple(replan_on), seed=int(seed),
                name=name if name is not None else scenario.name, progress=progress)
     return run.run()
 
 
-__all__ = ["MissionResult", "PlanningSettings", "EVENT_TYPES", "run_mission"]
+__all__ = ["MissionResult", "MissionLimitError", "PlanningSettings", "EVENT_TYPES", "MAX_MISSION_SAMPLES",
+           "mission_limits", "run_mission"]

@@ -94,6 +94,10 @@ class _Lines:
 
 EVENT_TYPES = ("detection", "threat_appears", "uav_lost")
 
+#: the most samples a mission grid may have: a sample costs a few milliseconds of simulation
+#: (looks, tracks, belief) before any planning, so 10^6 samples are already an hour or more
+MAX_MISSION_SAMPLES = 1_000_000
+
 
 @dataclass(frozen=True)
 class VehicleSpec:
@@ -379,6 +383,13 @@ def _positive(r: _Reader, table: str, key: str, value, index=None, *, allow_zero
     return v
 
 
+def _finite(r: _Reader, table: str, key: str, value, index=None) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise r.fail(table, key, f"must be finite, got {value!r}", index)
+    return v
+
+
 def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tuple[float, float]:
     if len(value) != 2 or not all(isinstance(c, _NUM) and not isinstance(c, bool) for c in value):
         raise r.fail(table, key, f"expected [x, y] (two numbers), got {value!r}", index)
@@ -417,6 +428,11 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     f = units.length_factor(lu)
     duration = _positive(r, "mission", "duration", m["duration"])
     dt = _positive(r, "mission", "dt", m.get("dt", 10.0))
+    if not duration / dt < MAX_MISSION_SAMPLES:
+        raise r.fail("mission", "duration", f"the mission grid would have {duration / dt + 1:.6g} samples (duration "
+                                            f"{duration:g} s / dt {dt:g} s); at most {MAX_MISSION_SAMPLES:,} (each "
+                                            f"sample costs milliseconds of simulation before any planning): shorten "
+                                            f"the mission or use a longer dt")
     if abs(duration / dt - round(duration / dt)) > 1e-6 or round(duration / dt) < 2:
         raise r.fail("mission", "dt", f"duration {duration:g} s must be a whole number (>= 2) of dt = {dt:g} s")
     seed = int(m.get("seed", 0))
@@ -430,11 +446,11 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             kw["name"] = v["name"]
         for key, conv in (("speed", 1.0), ("altitude", None)):
             if key in v:
-                kw[key] = _positive(r, "vehicles", key, v[key], i) if conv else float(v[key])
+                kw[key] = _positive(r, "vehicles", key, v[key], i) if conv else _finite(r, "vehicles", key, v[key], i)
         if "turn_rate" in v:
             kw["turn_rate"] = _positive(r, "vehicles", "turn_rate", v["turn_rate"], i) * units.DEG
         if "heading" in v:
-            kw["heading"] = float(v["heading"]) * units.DEG
+            kw["heading"] = _finite(r, "vehicles", "heading", v["heading"], i) * units.DEG
         if "start" in v:
             kw["start"] = _pair(r, "vehicles", "start", v["start"], f, i)
         vehicles.append(VehicleSpec(**kw))
@@ -496,7 +512,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     rate = _positive(r, "planner", "samples_per_hour", pl.get("samples_per_hour", units.HOUR / dt))
     pdt = units.HOUR / rate
     ratio = pdt / dt
-    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+    if not ratio < MAX_MISSION_SAMPLES or abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise r.fail("planner", "samples_per_hour",
                      f"the planning step {pdt:g} s must be a whole multiple of the mission dt = {dt:g} s")
     ints = {}
