@@ -8,6 +8,7 @@ with ``FILE:LINE: field: message`` and exit 2, writing nothing.
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -85,8 +86,6 @@ def test_mission_check_refuses_what_run_would_fail_on(tmp_path, capsys, monkeypa
     assert cli.main(["mission", "check", str(f)]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"trajopt-sat: error: {f}:{line}: {fieldname}: "), err
-    import re
-
     assert re.search(message, err), err
     out = tmp_path / "out"
     assert cli.main(["mission", "run", str(f), "--out", str(out)]) == 2
@@ -116,3 +115,19 @@ def test_python_missions_have_the_same_limits(tmp_path, monkeypatch):
     with pytest.raises(MissionLimitError, match=r"the mission grid has 10,000,001 samples") as e:
         mission.run_mission(long, "ladder", "greedy", targets=3)
     assert e.value.field == "mission.duration"
+
+
+@pytest.mark.parametrize("changes,match", [
+    ({"mission": {"duration": None}}, "mission.duration cannot be None"),  # was: TypeError deep in the run
+    ({"planner": {"targets": "many"}}, "planner.targets must be an integer like 50, got str 'many'"),
+    ({"planner": {"targets": 1.5}}, "planner.targets must be an integer like 50, got float 1.5"),
+    ({"mission": {"dt": float("nan")}}, "mission.dt must be a number like 10.0, got float nan"),
+    ({"scenario": {"keep_threats": "yes"}}, "scenario.keep_threats must be true or false"),
+])
+def test_replace_keeps_each_field_s_kind(tmp_path, changes, match):
+    f = tmp_path / "m.toml"
+    f.write_text(BASE)
+    spec = mission.load_mission(f)
+    with pytest.raises(ValueError, match=re.escape(match)):
+        spec.replace(**changes)
+    spec.replace(horizon={"tau": 900.0}, targets={"count": 4})

@@ -255,8 +255,42 @@ class MissionSpec:
             bad = sorted(set(value) - known)
             if bad:
                 raise ValueError(f"unknown field(s) {bad} of table [{key}]; fields: {sorted(known)}")
-            new[key] = _replace(getattr(self, key), **value)
+            current = getattr(self, key)
+            for name, val in value.items():
+                _check_replacement(key, name, getattr(current, name), val)
+            new[key] = _replace(current, **value)
         return _replace(self, **new)
+
+
+#: fields that may be None (absent from the file)
+_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean")}
+
+
+def _check_replacement(table: str, name: str, old, value) -> None:
+    """A replaced field keeps its kind: a number stays a finite number, a string a string, a flag a flag."""
+    where = f"{table}.{name}"
+    if value is None:
+        if (table, name) not in _OPTIONAL:
+            raise ValueError(f"{where} cannot be None")
+        return
+    if old is None:
+        return
+    if isinstance(old, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(old, (int, float)):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if isinstance(old, int) and not isinstance(old, bool) and isinstance(value, float):
+            ok = False
+    elif isinstance(old, str):
+        ok = isinstance(value, str)
+    elif isinstance(old, tuple):
+        ok = isinstance(value, (tuple, list))
+    elif isinstance(old, dict):
+        ok = isinstance(value, Mapping)
+    else:
+        ok = True
+    if not ok:
+        raise ValueError(f"{where} must be {_type_name(type(old))} like {old!r}, got {type(value).__name__} {value!r}")
 
 
 # --------------------------------------------------------------------------- the schema
