@@ -15,7 +15,9 @@ scenario's K samples. The constraints are
   :math:`|\Delta\psi/2| < 10^{-3}`, ``sin(x)/x`` with a safe denominator
   elsewhere), so neither branch produces NaN at :math:`\Delta\psi = 0`;
 * the turn bound :math:`|\psi_{k+1} - \psi_k| \le \omega_{max}\Delta t`;
-* the region (variable bounds, ``margin`` metres inside the edge);
+* the region (variable bounds, ``margin`` metres plus one arc's bulge,
+  :func:`trajopt_sat.paths.arc_bulge`, inside the edge, so the arcs between
+  samples stay inside too);
 * threat keep-out :math:`|p_k - c_m|^2 \ge (r_m + \text{margin})^2` at every
   step the threat is active;
 * optionally an end constraint :math:`|p_{K-1} - e_u| \le r_{end}`
@@ -95,6 +97,7 @@ from typing import Any, Callable, Mapping
 import casadi as ca
 import numpy as np
 
+from trajopt_sat.paths import arc_bulge
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.tracking import ETA_DEFAULT
@@ -862,11 +865,15 @@ class TeamNLP:
                          (self.end_radius / SCALE) ** 2)
 
     def _region(self, b: "_Builder") -> None:
-        """The region, ``margin`` inside its edge, as bounds of the position variables; hazards >= 0."""
+        """The region, ``margin`` plus one arc's bulge (:func:`trajopt_sat.paths.arc_bulge`) inside its edge,
+        as bounds of the position variables; hazards >= 0."""
         xmin, xmax, ymin, ymax = self.scenario.bounds
         for u in range(self.layout.U):
-            b.bound(f"x{u}", (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE)
-            b.bound(f"y{u}", (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE)
+            # samples this far inside keep the arcs between them inside too
+            v = self.scenario.vehicles[u]
+            m = self.margin + arc_bulge(v.speed, v.max_turn_rate, self.scenario.dt)
+            b.bound(f"x{u}", (xmin + m) / SCALE, (xmax - m) / SCALE)
+            b.bound(f"y{u}", (ymin + m) / SCALE, (ymax - m) / SCALE)
         if self.layout.n_extra:
             b.bound("hazard", 0.0, np.inf)
 

@@ -15,7 +15,9 @@ own optima, and this module solves one small NLP per UAV and candidate:
   \sin(\psi_k + \delta_k/2),\ \psi_k + \delta_k)` with :math:`s = v\,\Delta t`
   (km), the same guarded sinc as the team model;
 * the turn bound :math:`|\delta_k| \le \omega_{max}\Delta t` and the region
-  (``margin`` m inside the edge) as variable bounds;
+  (``margin`` m plus one arc's bulge, :func:`trajopt_sat.paths.arc_bulge`,
+  inside the edge, so the arcs between samples stay inside too) as variable
+  bounds;
 * threat keep-out :math:`|p_k - c_m|^2 \ge (r_m + \text{margin})^2` at every
   step the threat is active, and the start state :math:`X_0 = s_u`, as
   constraints of their stage;
@@ -43,6 +45,7 @@ from typing import Any, Callable, Mapping
 import casadi as ca
 import numpy as np
 
+from trajopt_sat.paths import arc_bulge
 from trajopt_sat.scenario import Scenario
 
 from trajopt_sat.planning import Status, UnknownOptionError
@@ -208,8 +211,10 @@ class UavRepairNLP:
         vb = self.variables
         lbw = np.full(vb.size, -np.inf)
         ubw = np.full(vb.size, np.inf)
-        lbw[vb["x"]], ubw[vb["x"]] = (xmin + self.margin) / SCALE, (xmax - self.margin) / SCALE
-        lbw[vb["y"]], ubw[vb["y"]] = (ymin + self.margin) / SCALE, (ymax - self.margin) / SCALE
+        # samples this far inside keep the arcs between them inside too
+        m = self.margin + max(arc_bulge(v.speed, v.max_turn_rate, sc.dt) for v in sc.vehicles)
+        lbw[vb["x"]], ubw[vb["x"]] = (xmin + m) / SCALE, (xmax - m) / SCALE
+        lbw[vb["y"]], ubw[vb["y"]] = (ymin + m) / SCALE, (ymax - m) / SCALE
         self._lbw, self._ubw = lbw, ubw
         self.n_params = pb.size
         opts = dict(self._opts)

@@ -113,3 +113,69 @@ def test_array_warm_start_is_refused_clearly(ch3_short):
     with pytest.raises(TypeError, match=r"warm_start must be a trajopt_sat.paths.Plan on the problem's grid, got "
                                         r"ndarray \(a heading array becomes one with Plan.from_headings"):
         planner.plan(problem, rng=0, warm_start=np.zeros((2, ch3_short.n_steps)))
+
+
+# --------------------------------------------------------------------------- the region, at and between samples
+
+def _circle_path():
+    v = Vehicle("u", 50.0, 0.2, 3000.0, (500.0, 100.0), 0.0)
+    return v, Path.from_headings(v, np.linspace(0.0, 1.8 * np.pi, 5), 10.0)
+
+
+def test_region_message_names_the_coordinate_and_the_limit():
+    # was: "u: region at sample 2: 609.3 (limit 790)" -- x printed against y
+    v, p = _circle_path()
+    f = check_path(p, v, (0.0, 10_000.0, 0.0, 700.0))
+    assert f.summary() == "u: region at sample 2: y = 790.045 m above y_max = 700 m"
+    (viol,) = f.violations
+    assert (viol.limit, viol.index, viol.value, viol.bound) == ("region", 2, pytest.approx(790.045, abs=1e-3), 700.0)
+    f = check_path(p, v, (600.0, 10_000.0, 0.0, 10_000.0))
+    assert "x = 500 m below x_min = 600 m" in f.summary()
+
+
+def test_an_arc_that_bulges_out_between_samples_is_a_region_violation():
+    # was: flyable (samples 1 and 2 are inside x <= 852 m; the arc between them reaches x = 853.7 m)
+    v, p = _circle_path()
+    assert float(p.positions[:, 0].max()) < 852.0
+    f = check_path(p, v, (0.0, 852.0, 0.0, 10_000.0))
+    assert f.summary() == "u: region at sample 1: the arc to sample 2 reaches x = 853.678 m above x_max = 852 m"
+    assert f.violations[0].limit == "region" and f.violations[0].index == 1
+    assert check_path(p, v, (0.0, 853.7, 0.0, 10_000.0)).ok
+    # the tolerance is the samples' one: tol * v * dt metres
+    assert check_path(p, v, (0.0, 853.678 - 0.4, 0.0, 10_000.0), tol=1e-3).ok
+
+
+def test_check_plan_checks_between_samples_too():
+    from trajopt_sat.paths import check_plan
+
+    v, p = _circle_path()
+    f = check_plan(Plan((p,), ("u",)), [v], (0.0, 852.0, 0.0, 10_000.0))
+    assert not f.ok and "the arc to sample 2" in f.summary()
+
+
+@pytest.mark.parametrize("h0,dpsi", [(0.0, 1.0), (0.3, -2.5), (-4.0, 6.0), (1.5707963267948966, 0.5), (2.0, 9.0)])
+def test_arc_extreme_points_are_the_arcs_extremes(h0, dpsi):
+    from trajopt_sat.paths import arc_extreme_points, integrate_headings
+
+    v, dt = 40.0, 10.0
+    start = np.array([[100.0, -50.0]])
+    pos = integrate_headings(start[0], np.array([h0, h0 + dpsi]), v, dt)
+    dense = integrate_headings(start[0], h0 + dpsi * np.linspace(0.0, 1.0, 20_001), v, dt / 20_000)
+    steps, pts = arc_extreme_points(pos, np.array([h0, h0 + dpsi]), v, dt)
+    allp = np.concatenate([pos, pts])
+    np.testing.assert_allclose(allp.min(axis=0), dense.min(axis=0), atol=1e-3)
+    np.testing.assert_allclose(allp.max(axis=0), dense.max(axis=0), atol=1e-3)
+
+
+@pytest.mark.parametrize("turn", [0.01, 0.5, 1.0, 3.0, 6.0, 7.0])
+def test_arc_bulge_bounds_how_far_an_arc_leaves_its_chord(turn):
+    from trajopt_sat.paths import arc_bulge, integrate_headings
+
+    v, dt = 40.0, 10.0
+    w = turn / dt
+    dense = integrate_headings(np.zeros(2), np.linspace(0.0, turn, 20_001), v, dt / 20_000)
+    chord = dense[-1] - dense[0]
+    normal = np.array([-chord[1], chord[0]]) / np.hypot(*chord)
+    away = float(np.abs(dense @ normal).max())
+    assert away <= arc_bulge(v, w, dt) + 1e-6
+    assert away >= 0.999 * arc_bulge(v, w, dt) or turn > np.pi  # tight up to half a circle

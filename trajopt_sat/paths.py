@@ -10,8 +10,8 @@ integrated exactly::
 
 with ``dpsi = psi_{k+1} - psi_k`` and ``sinc(x) = sin(x)/x``. A path is
 *flyable* when every ``|omega_k| <= omega_max``, consecutive positions obey
-the arc relation above (constant speed), every sample lies in the region and
-the path starts at the vehicle's start state. Headings are radians from the
+the arc relation above (constant speed), every sample and every arc between
+samples lies in the region and the path starts at the vehicle's start state. Headings are radians from the
 x axis (east), counter-clockwise; they are stored unwrapped.
 
 A :class:`Plan` is written and read by :mod:`trajopt_sat.planfile`
@@ -111,16 +111,94 @@ class Path:
 
 @dataclass(frozen=True)
 class Violation:
-    """One broken limit: which vehicle, which limit, where (sample index), by how much."""
+    """One broken limit: which vehicle, which limit, where (sample index), by how much.
+
+    For ``"region"``: ``value`` is the coordinate that is outside, ``bound``
+    the limit it passes, and ``detail`` says which (``"x = ... m above x_max
+    = ... m"``) and, for an arc that leaves the region between two samples
+    inside it, which step (``index`` is then the step's first sample).
+    """
 
     vehicle: str
     limit: str  # "speed" | "turn_rate" | "region" | "start" | "grid"
     index: int
     value: float
     bound: float
+    detail: str = ""
 
     def __str__(self) -> str:
+        if self.detail:
+            return f"{self.vehicle}: {self.limit} at sample {self.index}: {self.detail}"
         return f"{self.vehicle}: {self.limit} at sample {self.index}: {self.value:.6g} (limit {self.bound:.6g})"
+
+
+def _region_excess(p: np.ndarray, bounds, margin: float):
+    """For points (M, 2): the worst excess over the region (M,) (<= 0 inside) and which limit (M,) in 0..3.
+
+    Limits: 0 x below x_min, 1 x above x_max, 2 y below y_min, 3 y above y_max.
+    """
+    xmin, xmax, ymin, ymax = bounds
+    ex = np.stack([xmin - p[:, 0], p[:, 0] - xmax, ymin - p[:, 1], p[:, 1] - ymax], axis=1) - margin
+    which = np.argmax(ex, axis=1)
+    return ex[np.arange(len(p)), which], which
+
+
+_LIMIT_NAMES = (("x", "below", "x_min", 0, 0), ("x", "above", "x_max", 0, 1), ("y", "below", "y_min", 1, 2),
+                ("y", "above", "y_max", 1, 3))
+
+
+def _region_violation(name: str, k: int, point: np.ndarray, which: int, bounds, where: str = "") -> Violation:
+    coord, side, lim_name, c, b = _LIMIT_NAMES[which]
+    value, bound = float(point[c]), float(bounds[b])
+    return Violation(name, "region", int(k), value, bound,
+                     f"{where}{coord} = {value:.6g} m {side} {lim_name} = {bound:.6g} m")
+
+
+def arc_bulge(speed: float, max_turn_rate: float, dt: float) -> float:
+    """m: the farthest one step's arc can go beyond the chord between its two samples.
+
+    An arc of turn ``delta <= max_turn_rate*dt`` and radius ``r = speed*dt/delta``
+    lies within its sagitta ``r*(1 - cos(delta/2))`` of its chord, largest at
+    the largest turn (``2 r`` once the turn reaches a full circle). Samples kept
+    this far inside a straight edge keep the arc between them inside too.
+    """
+    delta = min(float(max_turn_rate) * float(dt), 2.0 * math.pi)
+    if delta <= 0:
+        return 0.0
+    r = float(speed) * float(dt) / delta
+    return r * (1.0 - math.cos(0.5 * delta))
+
+
+def arc_extreme_points(positions: np.ndarray, headings: np.ndarray, speed: float, dt: float):
+    """The x/y extreme points of each step's constant-rate arc strictly inside the step.
+
+    Between samples ``k`` and ``k + 1`` the vehicle flies an arc from
+    heading ``h_k`` to ``h_{k+1}``; its x is extreme where the heading passes
+    through pi/2 + n*pi and its y where it passes through n*pi. With
+    ``dpsi = h_{k+1} - h_k`` the signed radius is ``r = v*dt/dpsi`` and the
+    point at heading ``psi`` is ``p_k + r*(sin psi - sin h_k, cos h_k - cos psi)``.
+    At most four points per step (the circle's four extremes). Returns
+    ``(steps (M,), points (M, 2))``.
+    """
+    h = np.asarray(headings, dtype=float)
+    p = np.asarray(positions, dtype=float)
+    h0, h1 = h[:-1], h[1:]
+    dpsi = h1 - h0
+    q = 0.5 * np.pi
+    lo, hi = np.minimum(h0, h1), np.maximum(h0, h1)
+    n_lo = np.floor(lo / q) + 1  # multiples strictly after lo
+    n_hi = np.ceil(hi / q) - 1  # ... and strictly before hi
+    count = np.clip(n_hi - n_lo + 1, 0, 4).astype(np.int64)
+    count[np.abs(dpsi) < 1e-12] = 0
+    steps = np.repeat(np.arange(h0.size), count)
+    if steps.size == 0:
+        return steps, np.zeros((0, 2))
+    offset = np.arange(steps.size) - np.repeat(np.cumsum(count) - count, count)
+    psi = (n_lo[steps] + offset) * q
+    r = speed * dt / dpsi[steps]
+    hk = h0[steps]
+    pts = p[steps] + r[:, None] * np.stack([np.sin(psi) - np.sin(hk), np.cos(hk) - np.cos(psi)], axis=1)
+    return steps, pts
 
 
 @dataclass(frozen=True)
@@ -151,7 +229,8 @@ def check_path(path: Path, vehicle: Vehicle, bounds: tuple[float, float, float, 
     Speed: every step's displacement must equal the constant-speed arc between
     its headings (relative tolerance ``tol`` of ``v*dt``). Turn rate:
     ``|dpsi|/dt <= omega_max*(1+tol)``. Region: every sample inside
-    ``bounds`` (to ``tol*v*dt`` metres). Start: the first sample equals the
+    ``bounds`` (to ``tol*v*dt`` metres), and between samples every arc's
+    extreme points (:func:`arc_extreme_points`) to the same tolerance. Start: the first sample equals the
     vehicle's start position (and heading) when ``check_start``.
     """
     out: list[Violation] = []
@@ -172,11 +251,23 @@ def check_path(path: Path, vehicle: Vehicle, bounds: tuple[float, float, float, 
         step = float(np.hypot(*(p[k + 1] - p[k])))
         out.append(Violation(name, "speed", int(k), step / dt, v))
     if bounds is not None:
-        xmin, xmax, ymin, ymax = bounds
         m = tol * scale
-        outside = (p[:, 0] < xmin - m) | (p[:, 0] > xmax + m) | (p[:, 1] < ymin - m) | (p[:, 1] > ymax + m)
+        excess, which = _region_excess(p, bounds, m)
+        outside = excess > 0
         for k in np.flatnonzero(outside):
-            out.append(Violation(name, "region", int(k), float(p[k, 0]), float(p[k, 1])))
+            out.append(_region_violation(name, int(k), p[k], int(which[k]), bounds))
+        # between samples: an arc whose two samples are inside can still bulge out
+        steps, pts = arc_extreme_points(p, h, v, dt)
+        if steps.size:
+            ex, wh = _region_excess(pts, bounds, m)
+            bad = (ex > 0) & ~outside[steps] & ~outside[steps + 1]
+            seen: set[int] = set()
+            for i in np.flatnonzero(bad):
+                k = int(steps[i])
+                if k not in seen:
+                    seen.add(k)
+                    out.append(_region_violation(name, k, pts[i], int(wh[i]), bounds,
+                                                 f"the arc to sample {k + 1} reaches "))
     if check_start:
         d0 = float(np.hypot(*(p[0] - np.asarray(vehicle.start))))
         if d0 > tol * scale:
@@ -299,5 +390,5 @@ def iter_violations(f: Feasibility) -> Iterable[Violation]:
 
 
 
-__all__ = ["Feasibility", "Path", "Plan", "Violation", "check_path", "check_plan", "integrate_headings",
+__all__ = ["Feasibility", "Path", "Plan", "Violation", "arc_bulge", "arc_extreme_points", "check_path", "check_plan", "integrate_headings",
            "iter_violations", "resample_path", "resample_plan", "wrap_angle"]
