@@ -16,8 +16,15 @@ key            dtype/shape  meaning
 ``road_start`` int (R+1,)   polyline ``r`` is ``road_xy[road_start[r]:road_start[r+1]]``
 ``cell_size``  float ()     cell width, metres
 ``name``       str ()       map name
+``crs``        str ()       coordinate reference system (``"EPSG:32633"`` or WKT), ``""`` for none
+``origin``     float (2,)   the lower-left corner in the CRS's coordinates, metres
 ``format``     str ()       ``"trajopt_sat.map/1"``
 ============== ============ ===============================================
+
+``crs`` and ``origin`` are optional (files without them load with
+``crs=None`` and origin ``(0, 0)``). A world with a CRS knows where it is on
+Earth: local ``(x, y)`` is ``(X - origin[0], Y - origin[1])`` in the CRS's
+coordinates ``(X, Y)`` (a projected CRS in metres; see :mod:`trajopt_sat.geo`).
 """
 
 from __future__ import annotations
@@ -98,6 +105,13 @@ class World:
     roads : polylines, each an (M, 2) array of vertices in metres.
     road_mask : (H, W) bool; derived from ``roads`` when omitted.
     name : a label.
+    crs : the projected coordinate reference system of the map (an
+        ``"EPSG:xxxx"`` string or WKT), or None for a map not placed on
+        Earth (the built-in synthetic maps).
+    origin : ``(X, Y)`` of the lower-left corner in the CRS, metres.
+
+    Every road vertex must lie in the region (a road leaving the map is cut
+    at its edge first: :func:`trajopt_sat.geo.clip_lines`).
     """
 
     terrain: np.ndarray
@@ -106,6 +120,8 @@ class World:
     roads: tuple[np.ndarray, ...] = ()
     road_mask: np.ndarray | None = None
     name: str = "map"
+    crs: str | None = None
+    origin: tuple[float, float] = (0.0, 0.0)
     _road_cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -130,6 +146,23 @@ class World:
         if not np.isfinite(cs) or cs <= 0:
             raise ValueError(f"cell_size must be a positive finite number of metres, got {self.cell_size!r}")
         roads = _as_polylines(self.roads)
+        h, w = terrain.shape
+        slack = 1e-9 * cs * max(h, w)
+        for r, line in enumerate(roads):
+            out = (line[:, 0] < -slack) | (line[:, 0] > w * cs + slack) | (line[:, 1] < -slack) | (line[:, 1] > h * cs + slack)
+            if out.any():
+                k = int(np.flatnonzero(out)[0])
+                raise ValueError(f"roads[{r}] vertex {k} at {tuple(float(c) for c in line[k])} m lies outside the map "
+                                 f"[0, {w * cs:g}] x [0, {h * cs:g}] m; cut roads at the map's edge first "
+                                 f"(trajopt_sat.geo.clip_lines)")
+        origin = tuple(float(c) for c in self.origin)
+        if len(origin) != 2 or not all(np.isfinite(origin)):
+            raise ValueError(f"origin must be two finite coordinates, got {self.origin!r}")
+        crs = None
+        if self.crs is not None:
+            from .geo import normalize_crs
+
+            crs = normalize_crs(self.crs, what="World crs")
         if self.road_mask is None:
             mask = rasterize_polylines(roads, terrain.shape, cs)
         else:
@@ -144,6 +177,8 @@ class World:
         object.__setattr__(self, "road_mask", mask)
         object.__setattr__(self, "roads", roads)
         object.__setattr__(self, "cell_size", cs)
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "crs", crs)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -242,6 +277,8 @@ class World:
                 road_start=starts.astype(np.int64),
                 cell_size=np.float64(self.cell_size),
                 name=np.str_(self.name),
+                crs=np.str_(self.crs or ""),
+                origin=np.asarray(self.origin, dtype=float),
                 format=np.str_(MAP_FORMAT),
             )
         return path
@@ -273,6 +310,8 @@ class World:
             roads=roads,
             road_mask=data.get("road_mask"),
             name=str(data.get("name", path.stem)),
+            crs=(str(data["crs"]) or None) if "crs" in data else None,
+            origin=tuple(data["origin"]) if "origin" in data else (0.0, 0.0),
         )
 
     @classmethod
@@ -285,7 +324,30 @@ class World:
         roads=(),
         road_mask=None,
         name: str = "map",
+        crs: str | None = None,
+        origin: tuple[float, float] = (0.0, 0.0),
     ) -> "World":
-        """Build a world from plain numpy arrays (same validation as the constructor)."""
+        """Build a world from plain numpy arrays (same validation as the constructor).
+
+        Row ``i`` of the arrays is the ``i``-th row from the *south* (``y``
+        grows with the row index), unlike a GeoTIFF's first row, which is the
+        northernmost (:meth:`from_geotiff` flips it).
+        """
         return cls(terrain=np.asarray(terrain), altitude=np.asarray(altitude), cell_size=cell_size,
-                   roads=tuple(roads), road_mask=road_mask, name=name)
+                   roads=tuple(roads), road_mask=road_mask, name=name, crs=crs, origin=origin)
+
+    @classmethod
+    def from_geotiff(cls, elevation, landcover=None, roads=None, trails=None, classes=None, crs=None, *,
+                     cell_size: float | None = None, default_terrain: str | int = "open",
+                     name: str | None = None) -> "World":
+        """A world from an elevation GeoTIFF, an optional land-cover raster and GeoJSON roads and trails.
+
+        See :func:`trajopt_sat.geo.world_from_geotiff` (needs the ``geo``
+        extra: rasterio, pyproj, shapely). Raises
+        :class:`trajopt_sat.geo.GeoDataError` (a ValueError) naming the file
+        and the problem.
+        """
+        from .geo import world_from_geotiff
+
+        return world_from_geotiff(elevation, landcover=landcover, roads=roads, trails=trails, classes=classes,
+                                  crs=crs, cell_size=cell_size, default_terrain=default_terrain, name=name)
