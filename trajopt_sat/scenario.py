@@ -95,6 +95,109 @@ class Scenario:
         object.__setattr__(self, "vehicles", tuple(self.vehicles))
         object.__setattr__(self, "threats", tuple(self.threats))
 
+    @classmethod
+    def build(cls, world: World, *, vehicles: Sequence[Vehicle], prior: Prior | dict | None = None,
+              motion: Motion | dict | None = None, sensor: CameraSensor | DiskSensor | None = None,
+              duration: float = units.HOUR, dt: float | None = None, threats: Sequence[Threat] = (),
+              name: str | None = None, length_unit: str = "m",
+              accel_var: float = (units.NMI ** 2) / units.HOUR ** 4,
+              velocity_prior_std: float = 10.0) -> "Scenario":
+        """A scenario from its parts, on any map; every default is stated here (none comes from Chapter 3 silently).
+
+        world : the map (:class:`~trajopt_sat.world.World`, e.g. from
+            :meth:`World.from_geotiff` or :meth:`World.from_arrays`).
+        vehicles : the team (required): :class:`~trajopt_sat.vehicles.Vehicle`
+            objects with distinct names, starting inside the map, flying above
+            its highest terrain.
+        prior : where targets are: a :class:`~trajopt_sat.targets.Prior` or a
+            dict of shares per class (terrain name or ``"road"``). Default:
+            uniform over the map (each terrain's share is its share of the
+            cells; no extra weight on roads).
+        motion : how targets move: a :class:`~trajopt_sat.targets.Motion` or a
+            dict of speeds (m/s) per class. Default: stationary targets.
+        sensor : a :class:`~trajopt_sat.sensors.CameraSensor` or
+            :class:`~trajopt_sat.sensors.DiskSensor`. Default: the downward
+            camera of Section 3.6 (half-angle 51.0 deg, sigma_v = 1 m +
+            0.005 dalt) taking a snapshot every ``dt``, with Table 3.1's P_D for
+            desert, mountain and forest and, for the terrains Table 3.1 does
+            not list (water, campsite, open), the open-ground (desert) values
+            0.90 + 0.05 on a road.
+        duration : s, default 3,600 (one hour).
+        dt : s between samples; default: the sensor's period (10 s for the
+            default sensor). ``duration`` must be a whole number of ``dt``.
+        threats : :class:`Threat` sites, default none.
+        name : default the map's name. length_unit : display unit of tables
+            and figures, default ``"m"``.
+        accel_var : the tracker's Q = accel_var I, m^2/s^4 (default 1 nmi^2/h^4,
+            the seed's). velocity_prior_std : m/s per axis right after a
+            first detection (default 10).
+
+        Raises ValueError naming the argument and the value.
+        """
+        from .sensors import CH3_HALF_ANGLE, TABLE_3_1
+        from .world import TERRAIN_NAMES
+
+        if not isinstance(world, World):
+            raise ValueError(f"world must be a World, got {type(world).__name__} {world!r}"[:200])
+        if isinstance(vehicles, Vehicle):
+            vehicles = (vehicles,)
+        try:
+            vehicles = tuple(vehicles)
+        except TypeError:
+            raise ValueError(f"vehicles must be a sequence of Vehicle, got {vehicles!r}") from None
+        if not vehicles:
+            raise ValueError("vehicles must name at least one Vehicle, got an empty sequence")
+        top = float(world.altitude.max())
+        for i, v in enumerate(vehicles):
+            if not isinstance(v, Vehicle):
+                raise ValueError(f"vehicles[{i}] must be a Vehicle, got {type(v).__name__} {v!r}")
+            if v.altitude <= top:
+                raise ValueError(f"vehicles[{i}] ({v.name!r}) altitude {v.altitude:g} m is not above the map's "
+                                 f"highest terrain ({top:g} m above sea level)")
+        if prior is None:
+            counts = np.bincount(world.terrain.ravel().astype(np.int64), minlength=len(TERRAIN_NAMES))
+            names = {c: n for n, c in TERRAIN_NAMES.items()}
+            prior = Prior({names[c]: float(k) for c, k in enumerate(counts) if k > 0})
+        elif isinstance(prior, dict):
+            prior = Prior(dict(prior))
+        elif not isinstance(prior, Prior):
+            raise ValueError(f"prior must be a Prior or a dict of shares per class, got {prior!r}")
+        if isinstance(motion, dict):
+            motion = Motion(dict(motion))
+        elif motion is None:
+            motion = STATIONARY
+        elif not isinstance(motion, Motion):
+            raise ValueError(f"motion must be a Motion or a dict of speeds (m/s) per class, got {motion!r}")
+        if dt is not None:
+            if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+                raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+            dt = float(dt)
+        if sensor is None:
+            pd = {n: TABLE_3_1.get(n, TABLE_3_1["desert"]) for n in TERRAIN_NAMES}
+            sensor = CameraSensor(half_angle=CH3_HALF_ANGLE, period=dt if dt is not None else 10.0, pd=pd)
+        elif not isinstance(sensor, (CameraSensor, DiskSensor)):
+            raise ValueError(f"sensor must be a CameraSensor or a DiskSensor, got {sensor!r}")
+        if dt is None:
+            dt = float(sensor.period)
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (
+                math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+        ratio = duration / dt
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
+            raise ValueError(f"duration {duration!r} s must be a whole number (>= 2) of dt = {dt!r} s")
+        threats = tuple(threats)
+        for i, t in enumerate(threats):
+            if not isinstance(t, Threat):
+                raise ValueError(f"threats[{i}] must be a Threat, got {t!r}")
+        if length_unit not in units.LENGTH_UNITS:
+            raise ValueError(f"length_unit must be one of {sorted(units.LENGTH_UNITS)}, got {length_unit!r}")
+        # a class of the prior absent from the map gets no targets (its share goes to the others);
+        # none present at all is an error
+        prior.effective_shares(world)
+        return cls(name=world.name if name is None else str(name), world=world, vehicles=vehicles, sensor=sensor,
+                   prior=prior, motion=motion, duration=float(duration), dt=dt, threats=threats,
+                   accel_var=accel_var, velocity_prior_std=velocity_prior_std, length_unit=length_unit)
+
     @property
     def n_steps(self) -> int:
         """Number of samples on the time grid (intervals + 1)."""
