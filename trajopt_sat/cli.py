@@ -8,6 +8,8 @@ Commands::
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
+    trajopt-sat export PLAN_FILE --format geojson|qgc|wpl|kml --out FILE [--scenario NAME | --map FILE]
+                       [--tolerance M] [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
 Bad input (a bad file, an unknown planner or option, a value out of range)
 prints one line ``trajopt-sat: error: ...`` and exits with code 2.
@@ -305,6 +307,46 @@ def cmd_mission(args) -> int:
     return _mission_run(args.file, args.out, seed=args.seed)
 
 
+def cmd_export(args) -> int:
+    """Write a plan file as a ground-station mission or a GIS file (:mod:`trajopt_sat.export`)."""
+    from .export import export_plan, vehicles_from_plan
+    from .vehicles import read_plan
+
+    plan = read_plan(args.plan)
+    if args.map is not None and args.scenario is not None:
+        raise CliError("give --scenario or --map, not both")
+    if args.map is not None:
+        from .geo import load_map
+
+        world = load_map(args.map, landcover=args.landcover, roads=args.roads, trails=args.trails)
+        if args.altitude is None:
+            raise CliError("--map needs --altitude (the vehicles' altitude, m above sea level); or give --scenario")
+        vehicles = vehicles_from_plan(plan, args.altitude)
+    else:
+        if any(v is not None for v in (args.landcover, args.roads, args.trails)):
+            raise CliError("--landcover, --roads and --trails go with --map")
+        from .scenario import get_scenario
+
+        sc = _scenario_for_plan(plan, get_scenario(args.scenario or "ch3"))
+        world = sc.world
+        vehicles = sc.vehicles
+        if args.altitude is not None:
+            from dataclasses import replace
+
+            vehicles = tuple(replace(v, altitude=float(args.altitude)) for v in vehicles)
+    if (args.crs is None) != (args.origin is None) and world.crs is None:
+        raise CliError(f"map {world.name!r} has no CRS: give both --crs EPSG:xxxx and --origin X Y (its lower-left "
+                       f"corner in that CRS, metres)")
+    if world.crs is None and args.crs is None:
+        raise CliError(f"map {world.name!r} has no CRS (a synthetic map is not placed on Earth): give --crs "
+                       f"EPSG:xxxx and --origin X Y, or a map with a CRS (--map FILE.tif)")
+    files = export_plan(plan, world, vehicles, args.format, args.out, tolerance=args.tolerance, crs=args.crs,
+                        origin=None if args.origin is None else tuple(args.origin))
+    print(f"{Path(args.plan).name}: {len(plan.paths)} vehicle(s), {args.format}, tolerance {args.tolerance:g} m "
+          f"-> {', '.join(str(f) for f in files)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -351,6 +393,26 @@ def build_parser() -> argparse.ArgumentParser:
     mc = msub.add_parser("check")
     mc.add_argument("file")
     m.set_defaults(func=cmd_mission)
+
+    from .export import DEFAULT_TOLERANCE, FORMATS
+
+    x = sub.add_parser("export", help="write a plan file as a QGroundControl / MAVLink mission, GeoJSON or KML")
+    x.add_argument("plan")
+    x.add_argument("--format", required=True, choices=FORMATS)
+    x.add_argument("--out", required=True, help="output file; qgc and wpl write STEM_VEHICLE.SUFFIX per vehicle "
+                                                "when the plan has several")
+    x.add_argument("--scenario", default=None, help="the plan's scenario (default ch3)")
+    x.add_argument("--map", default=None, help="the plan's map file (.npz or GeoTIFF elevation) instead of a scenario")
+    x.add_argument("--landcover", default=None, help="with a GeoTIFF --map: its land-cover raster")
+    x.add_argument("--roads", default=None, help="with a GeoTIFF --map: GeoJSON roads")
+    x.add_argument("--trails", default=None, help="with a GeoTIFF --map: GeoJSON trails")
+    x.add_argument("--altitude", type=float, default=None, help="vehicles' altitude, m above sea level")
+    x.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                   help="how far (m) the thinned route flown may stray from the plan; 0 keeps every sample")
+    x.add_argument("--crs", default=None, help="place a map without a CRS: its projected CRS, e.g. EPSG:32633")
+    x.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="with --crs: the map's lower-left corner in that CRS, m")
+    x.set_defaults(func=cmd_export)
     return p
 
 
