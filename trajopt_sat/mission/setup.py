@@ -12,7 +12,6 @@ from .spec import MissionSpec
 from ..scenario import Scenario, Threat, get_scenario
 from ..sensors import CameraSensor
 from ..vehicles import Vehicle
-from ..world import World
 
 
 def mission_scenario(spec: MissionSpec) -> Scenario:
@@ -25,7 +24,7 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     sc = get_scenario(spec.scenario.name, samples_per_hour=units.HOUR / spec.mission.dt, duration_h=spec.mission.duration / units.HOUR)
     sc = sc.replace(duration=spec.mission.duration, dt=spec.mission.dt)
     if spec.scenario.map_file:
-        sc = sc.replace(world=World.load(spec.scenario.map_file))
+        sc = sc.replace(world=spec.scenario.load_map())
     vehicles = list(sc.vehicles)
     for v in spec.vehicles:
         if v.index < len(vehicles):

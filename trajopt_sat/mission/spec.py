@@ -126,11 +126,30 @@ class MissionTable:
 
 @dataclass(frozen=True)
 class ScenarioTable:
-    """``[scenario]``: a named scenario, an optional map file replacing its map, whether its threats stay."""
+    """``[scenario]``: a named scenario, an optional map file replacing its map, whether its threats stay.
+
+    The map is an ``.npz`` map or a GeoTIFF elevation with, optionally, a
+    land-cover raster, its ``classes`` (raster value -> terrain name), GeoJSON
+    roads and trails and a projected ``crs`` (:func:`trajopt_sat.geo.load_map`).
+    """
 
     name: str
     map_file: str | None = None
     keep_threats: bool = True
+    landcover: str | None = None
+    roads: str | None = None
+    trails: str | None = None
+    classes: tuple[tuple[int, str], ...] | None = None
+    crs: str | None = None
+
+    def load_map(self):
+        """The map this table names (a :class:`~trajopt_sat.world.World`), or None."""
+        if self.map_file is None:
+            return None
+        from ..geo import load_map
+
+        return load_map(self.map_file, landcover=self.landcover, roads=self.roads, trails=self.trails,
+                        classes=None if self.classes is None else dict(self.classes), crs=self.crs)
 
 
 @dataclass(frozen=True)
@@ -268,7 +287,8 @@ def _type_name(t) -> str:
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
                 "length_unit": (str, False)},
-    "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False)},
+    "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False), "landcover": (str, False),
+                 "roads": (str, False), "trails": (str, False), "classes": (dict, False), "crs": (str, False)},
     "vehicles": {"name": (str, False), "speed": (_NUM, False), "turn_rate": (_NUM, False),
                  "altitude": (_NUM, False), "start": (list, False), "heading": (_NUM, False)},
     "sensor": {"half_angle": (_NUM, False), "period": (_NUM, False), "sigma0": (_NUM, False),
@@ -391,19 +411,47 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     if sc["name"] not in names:
         raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; available: {', '.join(names)}")
     map_file = None
+    geo: dict[str, Any] = {}
+    for key in ("landcover", "roads", "trails", "classes", "crs"):
+        if key in sc and "map" not in sc:
+            raise r.fail("scenario", key, "belongs to a GeoTIFF map: give map too")
     if "map" in sc:
-        mp = Path(sc["map"])
-        if not mp.is_absolute() and base_dir is not None:
-            mp = base_dir / mp
-        if not mp.exists():
-            raise r.fail("scenario", "map", f"map file {str(mp)!r} does not exist")
-        from ..world import World
-
+        files = {}
+        for key in ("map", "landcover", "roads", "trails"):
+            if key not in sc:
+                continue
+            mp = Path(sc[key])
+            if not mp.is_absolute() and base_dir is not None:
+                mp = base_dir / mp
+            if not mp.exists():
+                raise r.fail("scenario", key, f"{'map' if key == 'map' else key} file {str(mp)!r} does not exist")
+            files[key] = str(mp)
+        if "classes" in sc:
+            classes = []
+            for k, v in sc["classes"].items():
+                try:
+                    code = int(k)
+                except ValueError:
+                    raise r.fail("scenario", "classes", f"key {k!r} is not a raster value (an integer)") from None
+                if not isinstance(v, str):
+                    raise r.fail("scenario", "classes", f"value for {k!r} must be a terrain name, got {v!r}")
+                classes.append((code, v))
+            geo["classes"] = tuple(classes)
+        if "crs" in sc:
+            geo["crs"] = sc["crs"]
+        geo.update({k: files[k] for k in ("landcover", "roads", "trails") if k in files})
+        map_file = files["map"]
         try:
-            World.load(mp)
+            ScenarioTable(name=sc["name"], map_file=map_file, **geo).load_map()
         except ValueError as exc:
-            raise r.fail("scenario", "map", str(exc)) from None
-        map_file = str(mp)
+            from ..geo import GeoDataError
+
+            key = "map"
+            if isinstance(exc, GeoDataError):
+                key = next((k for k in ("landcover", "roads", "trails") if files.get(k) == exc.path), "map")
+            elif "classes" in sc and "terrain" in str(exc):
+                key = "classes"
+            raise r.fail("scenario", key, str(exc)) from None
     default_unit = {"park": "mi"}.get(sc["name"], "nmi")
     lu = m.get("length_unit", default_unit)
     if lu not in units.LENGTH_UNITS:
@@ -548,7 +596,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
         path=source,
         mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
                              length_unit=lu),
-        scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True))),
+        scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True)),
+                               **geo),
         vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats),
         objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
         planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
