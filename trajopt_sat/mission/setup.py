@@ -23,8 +23,7 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     """
     sc = get_scenario(spec.scenario.name, samples_per_hour=units.HOUR / spec.mission.dt, duration_h=spec.mission.duration / units.HOUR)
     sc = sc.replace(duration=spec.mission.duration, dt=spec.mission.dt)
-    if spec.scenario.map_file:
-        sc = sc.replace(world=spec.scenario.load_map())
+    world = spec.scenario.load_map() if spec.scenario.map_file else sc.world
     vehicles = list(sc.vehicles)
     for v in spec.vehicles:
         if v.index < len(vehicles):
@@ -61,7 +60,9 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
             sensor = replace(sensor, **{ren[k][0]: float(v) * ren[k][1] for k, v in s.items()})
     threats = list(sc.threats) if spec.scenario.keep_threats else []
     threats += [Threat(t.position, t.radius, t.cost, t.appears_at) for t in spec.threats]
-    return sc.replace(name=spec.mission.name, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats))
+    # the map and the team change together (the scenario's own starts may lie outside a new map)
+    return sc.replace(name=spec.mission.name, world=world, vehicles=tuple(vehicles), sensor=sensor,
+                      threats=tuple(threats))
 
 
 def mission_objective(spec: MissionSpec) -> Objective:
