@@ -63,6 +63,7 @@ from .vehicles import Path, Plan, Vehicle, check_plan, integrate_headings, resam
 FORMATS = ("geojson", "qgc", "wpl", "kml")
 SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml"}
 DEFAULT_TOLERANCE = 25.0  # m
+MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -195,11 +196,12 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     reaches it in) the next one is the farthest sample whose leg *holds*:
     flown, it keeps every plan sample it passes and every flown sample within
     ``tolerance`` of the plan's track and arrives with a heading within
-    ``tolerance / R`` rad (``R`` the turn radius) of the plan's there; when
+    ``min(tolerance / R, 0.1)`` rad (``R`` the turn radius) of the plan's there; when
     no leg holds after a waypoint, the leg to it becomes the one-sample leg
     (from the plan's state, pursuit of the next sample flies the plan's own
-    arc exactly), and so on backwards. It gives up (ValueError) after
-    ``50 n`` leg flights.
+    arc exactly), and so on backwards. A search that gives up (after ``50 n``
+    leg flights) is run again holding legs to half the tolerance, up to three
+    times, before ValueError.
     A leg that circles (turns a full turn) without reaching its waypoint does
     not hold. The whole route is then flown
     again and its Hausdorff distance to the plan's track is
@@ -217,10 +219,22 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     if tolerance == 0:
         idx = np.arange(n)
         return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
-    dpsi_max = tolerance / vehicle.turn_radius
-    # the autopilot steers every dt/m (the plan on that grid is exact: resample_path)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    err = None
+    for k in range(4):  # a search that dead-ends at one tolerance often succeeds at a tighter one
+        try:
+            return _thin(path, vehicle, tolerance, tolerance / 2 ** k, label=label, acc=acc, substeps=substeps)
+        except ValueError as exc:
+            err = exc
+    raise err
+
+
+def _thin(path, vehicle, tolerance, target, *, label, acc, substeps):
+    """:func:`thin_path`'s search with the legs held to ``target`` (<= ``tolerance``)."""
+    n = len(path)
+    dpsi_max = min(target / vehicle.turn_radius, MAX_HEADING_ERROR)
+    # the autopilot steers every dt/m (the plan on that grid is exact: resample_path)
     m = int(substeps)
     fine = resample_path(path, vehicle, m) if m > 1 else path
     p = fine.positions
@@ -236,9 +250,13 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
             return None
         flown = integrate_headings(np.array(state[:2]), np.array([state[2]] + hs), vehicle.speed, dt)
         lo, hi = max(a - m, 0), min(b + m + 1, len(p))
-        if _track_distances(flown, p[lo:hi]).max() > tolerance:
+        if _track_distances(flown, p[lo:hi]).max() > target:
             return None
-        if len(flown) >= 2 and _track_distances(p[a:b + 1], flown).max() > tolerance:
+        if len(flown) < 2:  # a leg done before a step (its waypoint already passed): the samples it skips
+            d = np.hypot(*(p[a:b + 1] - flown[0]).T)
+        else:
+            d = _track_distances(p[a:b + 1], flown)
+        if d.max() > target:
             return None
         if abs(float(wrap_angle(end[2] - h[b]))) > dpsi_max:
             return None
@@ -409,7 +427,7 @@ def wpl_text(route: Route, world) -> str:
 
     def line(i, current, frame, cmd, p1, p2, p3, p4, la, lo, z):
         f = [str(i), str(current), str(frame), str(cmd), f"{p1:.6g}", f"{p2:.6g}", f"{p3:.6g}", f"{p4:.6g}",
-             f"{la:.9f}", f"{lo:.9f}", f"{z:.3f}", "1"]
+             f"{la:.12f}", f"{lo:.12f}", f"{z:.3f}", "1"]
         return "\t".join(f)
 
     rows = ["QGC WPL 110",
@@ -428,7 +446,7 @@ def kml_text(routes: Sequence[Route], world, name: str = "plan") -> str:
     for r in routes:
         lon, lat = _lonlat(world, r.waypoints)
         alt = r.vehicle.altitude
-        coords = " ".join(f"{a:.9f},{b:.9f},{alt:.3f}" for a, b in zip(lon, lat))
+        coords = " ".join(f"{a:.12f},{b:.12f},{alt:.3f}" for a, b in zip(lon, lat))
         data = {"speed_m_s": r.vehicle.speed, "altitude_m": alt, "tolerance_m": r.tolerance,
                 "max_deviation_m": r.deviation, "times_s": " ".join(f"{t:g}" for t in r.times)}
         ext = "".join(f'<Data name="{k}"><value>{escape(str(v))}</value></Data>' for k, v in data.items())
