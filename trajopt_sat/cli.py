@@ -318,13 +318,11 @@ def cmd_export(args) -> int:
     if args.map is not None:
         from .geo import load_map
 
-        world = load_map(args.map, landcover=args.landcover, roads=args.roads, trails=args.trails)
+        world = load_map(args.map)  # the grid, CRS and origin are what an export needs
         if args.altitude is None:
             raise CliError("--map needs --altitude (the vehicles' altitude, m above sea level); or give --scenario")
         vehicles = vehicles_from_plan(plan, args.altitude)
     else:
-        if any(v is not None for v in (args.landcover, args.roads, args.trails)):
-            raise CliError("--landcover, --roads and --trails go with --map")
         from .scenario import get_scenario
 
         sc = _scenario_for_plan(plan, get_scenario(args.scenario or "ch3"))
@@ -402,10 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--out", required=True, help="output file; qgc and wpl write STEM_VEHICLE.SUFFIX per vehicle "
                                                 "when the plan has several")
     x.add_argument("--scenario", default=None, help="the plan's scenario (default ch3)")
-    x.add_argument("--map", default=None, help="the plan's map file (.npz or GeoTIFF elevation) instead of a scenario")
-    x.add_argument("--landcover", default=None, help="with a GeoTIFF --map: its land-cover raster")
-    x.add_argument("--roads", default=None, help="with a GeoTIFF --map: GeoJSON roads")
-    x.add_argument("--trails", default=None, help="with a GeoTIFF --map: GeoJSON trails")
+    x.add_argument("--map", default=None, help="the plan's map file (.npz, or the GeoTIFF elevation it was read from) instead of a scenario")
     x.add_argument("--altitude", type=float, default=None, help="vehicles' altitude, m above sea level")
     x.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help="how far (m) the thinned route flown may stray from the plan; 0 keeps every sample")

@@ -135,8 +135,8 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
                                 tolerance=TOLERANCE) for fmt in FORMATS}
     back = _read_back(written, plan, world, TOLERANCE)
     # the same export from the command line
-    rc_export = cli.main(["export", str(plan_file), "--map", str(files["elevation"]), "--landcover",
-                          str(files["landcover"]), "--altitude", "1500", "--format", "qgc", "--out",
+    rc_export = cli.main(["export", str(plan_file), "--map", str(files["elevation"]), "--altitude", "1500",
+                          "--format", "qgc", "--out",
                           str(out / "export_cli/area.plan"), "--tolerance", str(TOLERANCE)])
     # a mission file naming the GeoTIFF
     text = (HERE / "mission.toml").read_text()
