@@ -316,7 +316,7 @@ def cmd_export(args) -> int:
     if args.map is not None and args.scenario is not None:
         raise CliError("give --scenario or --map, not both")
     if args.map is not None:
-        from .geo import load_map
+        from .world import load_map
 
         world = load_map(args.map)  # the grid, CRS and origin are what an export needs
         if args.altitude is None:

@@ -7,7 +7,7 @@ lower-left corner in that CRS, so local ``(x, y)`` is ``(X - X0, Y - Y0)`` in
 the CRS's coordinates and every plan made on it can be placed on Earth
 (:func:`to_lonlat`, :mod:`trajopt_sat.export`).
 
-:func:`world_from_geotiff` reads
+:meth:`World.from_geotiff <trajopt_sat.world.World.from_geotiff>` (through :func:`read_geodata`) reads
 
 * an **elevation** raster (GeoTIFF or anything rasterio opens) in a projected
   CRS; its grid becomes the map's grid (or, with ``crs=``/``cell_size=``, it
@@ -267,10 +267,14 @@ def _is_north_up_square(t) -> bool:
     return t.b == 0 and t.d == 0 and t.a > 0 and t.e < 0 and abs(t.a + t.e) <= 1e-9 * t.a
 
 
-def world_from_geotiff(elevation, landcover=None, roads=None, trails=None, classes: Mapping | None = None,
-                       crs=None, *, cell_size: float | None = None, default_terrain: str | int = "open",
-                       name: str | None = None):
-    """A :class:`~trajopt_sat.world.World` from geodata files (module docstring).
+def read_geodata(elevation, landcover=None, roads=None, trails=None, classes: Mapping | None = None,
+                 crs=None, *, cell_size: float | None = None, default_terrain: str | int = "open",
+                 name: str | None = None, terrain_code=None) -> dict:
+    """The arguments of a :class:`~trajopt_sat.world.World` read from geodata files (module docstring).
+
+    :meth:`World.from_geotiff <trajopt_sat.world.World.from_geotiff>` is the
+    way to call it; ``terrain_code`` maps a terrain name or code to its code
+    (:func:`trajopt_sat.world.terrain_code`).
 
     elevation : path of the elevation raster (band 1, metres above sea level).
     landcover : path of a land-cover raster (band 1), or None (every cell is
@@ -294,8 +298,6 @@ def world_from_geotiff(elevation, landcover=None, roads=None, trails=None, class
     from rasterio.crs import CRS as RioCRS
     from rasterio.transform import from_origin
     from rasterio.warp import Resampling, reproject, transform_bounds
-
-    from .world import World, terrain_code
 
     epath = Path(elevation)
     with _open(epath) as src:
@@ -359,7 +361,7 @@ def world_from_geotiff(elevation, landcover=None, roads=None, trails=None, class
         terrain = np.full((height, width), terrain_code(default_terrain), dtype=np.int16)
     else:
         terrain = _landcover(Path(landcover), classes, dst_rio, transform, (height, width), grid_bounds,
-                             Resampling, reproject, transform_bounds)
+                             Resampling, reproject, transform_bounds, terrain_code)
 
     lines: list[np.ndarray] = []
     for f in (roads, trails):
@@ -367,13 +369,12 @@ def world_from_geotiff(elevation, landcover=None, roads=None, trails=None, class
             continue
         local = [ln - np.array([x0, y0]) for ln in read_lines(f, dst)]
         lines.extend(clip_lines(local, (0.0, width * cs, 0.0, height * cs)))
-    return World(terrain=np.flipud(terrain), altitude=np.flipud(alt), cell_size=cs, roads=tuple(lines),
-                 name=name if name is not None else epath.stem, crs=dst, origin=(x0, y0))
+    return {"terrain": np.flipud(terrain), "altitude": np.flipud(alt), "cell_size": cs, "roads": tuple(lines),
+            "name": name if name is not None else epath.stem, "crs": dst, "origin": (x0, y0)}
 
 
-def _landcover(lpath: Path, classes, dst_rio, transform, shape, grid_bounds, Resampling, reproject, transform_bounds):
-    from .world import terrain_code
-
+def _landcover(lpath: Path, classes, dst_rio, transform, shape, grid_bounds, Resampling, reproject, transform_bounds,
+               terrain_code):
     with _open(lpath) as src:
         if src.crs is None:
             raise GeoDataError(lpath, "has no CRS (coordinate reference system); assign one first")
@@ -427,22 +428,6 @@ def _landcover(lpath: Path, classes, dst_rio, transform, shape, grid_bounds, Res
 
 
 # --------------------------------------------------------------------------- files
-
-def load_map(path, *, landcover=None, roads=None, trails=None, classes: Mapping | None = None, crs=None):
-    """A map file: ``.npz`` (:meth:`World.load`) or a GeoTIFF elevation (:func:`world_from_geotiff`)."""
-    from .world import World
-
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix == ".npz":
-        if any(v is not None for v in (landcover, roads, trails, classes, crs)):
-            raise ValueError(f"map file {str(p)!r} is an .npz map: landcover, roads, trails, classes and crs "
-                             f"belong to GeoTIFF maps")
-        return World.load(p)
-    if suffix in (".tif", ".tiff"):
-        return world_from_geotiff(p, landcover=landcover, roads=roads, trails=trails, classes=classes, crs=crs)
-    raise ValueError(f"map file {str(p)!r}: expected an .npz map or a GeoTIFF (.tif, .tiff)")
-
 
 def write_demo_area(folder, *, shape: tuple[int, int] = (200, 300), cell_size: float = 30.0,
                     crs: str = "EPSG:32633", origin: tuple[float, float] = (500_010.0, 5_100_000.0),
@@ -518,4 +503,4 @@ def write_demo_area(folder, *, shape: tuple[int, int] = (200, 300), cell_size: f
 
 
 __all__ = ["GeoDataError", "WORLDCOVER_CLASSES", "normalize_crs", "georeference", "to_lonlat", "from_lonlat",
-           "clip_lines", "read_lines", "world_from_geotiff", "load_map", "write_demo_area"]
+           "clip_lines", "read_lines", "read_geodata", "write_demo_area"]

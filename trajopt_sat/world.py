@@ -342,12 +342,27 @@ class World:
                      name: str | None = None) -> "World":
         """A world from an elevation GeoTIFF, an optional land-cover raster and GeoJSON roads and trails.
 
-        See :func:`trajopt_sat.geo.world_from_geotiff` (needs the ``geo``
-        extra: rasterio, pyproj, shapely). Raises
+        See :func:`trajopt_sat.geo.read_geodata` for the arguments (needs the
+        ``geo`` extra: rasterio, pyproj, shapely). Raises
         :class:`trajopt_sat.geo.GeoDataError` (a ValueError) naming the file
         and the problem.
         """
-        from .geo import world_from_geotiff
+        from .geo import read_geodata
 
-        return world_from_geotiff(elevation, landcover=landcover, roads=roads, trails=trails, classes=classes,
-                                  crs=crs, cell_size=cell_size, default_terrain=default_terrain, name=name)
+        return cls(**read_geodata(elevation, landcover=landcover, roads=roads, trails=trails, classes=classes,
+                                  crs=crs, cell_size=cell_size, default_terrain=default_terrain, name=name,
+                                  terrain_code=terrain_code))
+
+
+def load_map(path, *, landcover=None, roads=None, trails=None, classes=None, crs=None) -> World:
+    """A map file: ``.npz`` (:meth:`World.load`) or a GeoTIFF elevation (:meth:`World.from_geotiff`)."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".npz":
+        if any(v is not None for v in (landcover, roads, trails, classes, crs)):
+            raise ValueError(f"map file {str(p)!r} is an .npz map: landcover, roads, trails, classes and crs "
+                             f"belong to GeoTIFF maps")
+        return World.load(p)
+    if suffix in (".tif", ".tiff"):
+        return World.from_geotiff(p, landcover=landcover, roads=roads, trails=trails, classes=classes, crs=crs)
+    raise ValueError(f"map file {str(p)!r}: expected an .npz map or a GeoTIFF (.tif, .tiff)")

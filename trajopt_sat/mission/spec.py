@@ -130,7 +130,7 @@ class ScenarioTable:
 
     The map is an ``.npz`` map or a GeoTIFF elevation with, optionally, a
     land-cover raster, its ``classes`` (raster value -> terrain name), GeoJSON
-    roads and trails and a projected ``crs`` (:func:`trajopt_sat.geo.load_map`).
+    roads and trails and a projected ``crs`` (:func:`trajopt_sat.world.load_map`).
     """
 
     name: str
@@ -146,7 +146,7 @@ class ScenarioTable:
         """The map this table names (a :class:`~trajopt_sat.world.World`), or None."""
         if self.map_file is None:
             return None
-        from ..geo import load_map
+        from ..world import load_map
 
         return load_map(self.map_file, landcover=self.landcover, roads=self.roads, trails=self.trails,
                         classes=None if self.classes is None else dict(self.classes), crs=self.crs)
