@@ -35,13 +35,16 @@ one file per vehicle, ``STEM_VEHICLE.SUFFIX`` beside it (``area.plan`` ->
 ``OUT`` itself.
 
 **Thinning.** An autopilot needs far fewer waypoints than the plan's samples.
-:func:`thin_path` keeps the samples an autopilot flying straight legs between
-them (at the vehicle's speed and turn rate, switching legs within the
-acceptance radius or once past a waypoint: :func:`fly_route`) needs to stay
-within ``tolerance`` metres of the plan: the Hausdorff distance between the
-flown track and the planned track is at most ``tolerance``. Each leg is the
-longest that, flown, holds (:func:`thin_path`). ``tolerance=0`` keeps every
-sample.
+:func:`thin_path` keeps the samples that a modelled autopilot needs to stay
+within ``tolerance`` metres of the plan: flying from waypoint to waypoint at
+the vehicle's speed and turn rate, steering once per plan step along the
+pure-pursuit arc through the next waypoint, and switching legs within the
+acceptance radius or once past a waypoint (:func:`fly_route`), the Hausdorff
+distance between its track and the plan's (both as polylines through their
+samples) is at most ``tolerance``; every export measures it and a tolerance
+that cannot be met is an error. Each leg is the longest that, flown, holds.
+``tolerance=0`` keeps every sample. A real autopilot's guidance (L1, turn
+anticipation, wind) differs from this model: the tolerance is the model's.
 
 A plan on a map without a CRS (the built-in synthetic maps) is placed with
 :func:`trajopt_sat.geo.georeference` (``crs=`` and ``origin=``) or refused.
