@@ -98,7 +98,7 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     from trajopt_sat.geo import WORLDCOVER_CLASSES, write_demo_area
     from trajopt_sat.planning import PlanningProblem, get_planner
     from trajopt_sat.scenario import Scenario
-    from trajopt_sat.vehicles import Vehicle, check_plan
+    from trajopt_sat.vehicles import Vehicle, check_plan, resample_plan
     from trajopt_sat.world import TERRAIN_NAMES, World
 
     out = Path(out)
@@ -129,9 +129,11 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
         assert f.ok, f.summary()
         planned[name] = {"status": res.status.value, "score_cdp": res.score, "flyable": f.ok,
                          "wall_s": res.stats.wall_time}
-    plan = refined.plan
+    # the plan on the scenario's own grid (10 s; planned at 30 s): the exact arcs at the finer times
+    plan = resample_plan(refined.plan, sc.vehicles, 3)
+    assert check_plan(plan, sc.vehicles, sc.bounds).ok
     plan_file = plan.save(out / "plan.json")
-    written = {fmt: export_plan(plan, world, problem.scenario.vehicles, fmt, out / f"export/area{SUFFIXES[fmt]}",
+    written = {fmt: export_plan(plan, world, sc.vehicles, fmt, out / f"export/area{SUFFIXES[fmt]}",
                                 tolerance=TOLERANCE) for fmt in FORMATS}
     back = _read_back(written, plan, world, TOLERANCE)
     # the same export from the command line
