@@ -19,7 +19,9 @@ from trajopt_sat.export import (export_plan, fly_route, route_deviation, thin_pa
                                 vehicles_from_plan)
 from trajopt_sat.geo import WORLDCOVER_CLASSES, georeference, write_demo_area  # noqa: E402
 from trajopt_sat.scenario import Scenario, builtin_scenario  # noqa: E402
-from trajopt_sat.vehicles import Path, Vehicle, check_path  # noqa: E402
+from trajopt_sat.paths import Path, check_path  # noqa: E402
+from trajopt_sat.planfile import save_plan  # noqa: E402
+from trajopt_sat.vehicles import Vehicle  # noqa: E402
 from trajopt_sat.world import World  # noqa: E402
 
 
@@ -176,13 +178,13 @@ def test_export_needs_a_crs(tmp_path):
 
 def test_cli_export(tmp_path, capsys, area_plan):
     folder, world, sc, plan = area_plan
-    pf = plan.save(tmp_path / "plan.json")
+    pf = save_plan(plan, tmp_path / "plan.json")
     rc = cli.main(["export", str(pf), "--map", str(folder / "elevation.tif"), "--altitude", "1500", "--format",
                    "wpl", "--out", str(tmp_path / "m.waypoints")])
     assert rc == 0 and (tmp_path / "m_uav1.waypoints").exists()
     inferred = vehicles_from_plan(plan, 1500.0)
     assert inferred[0].speed == pytest.approx(25.0) and inferred[0].max_turn_rate <= math.radians(6) * (1 + 1e-6)
-    park = ladder_plan(builtin_scenario("park")).save(tmp_path / "park.json")
+    park = save_plan(ladder_plan(builtin_scenario("park")), tmp_path / "park.json")
     rc = cli.main(["export", str(park), "--scenario", "park", "--format", "kml", "--out", str(tmp_path / "p.kml")])
     err = capsys.readouterr().err
     assert rc == 2 and "no CRS" in err and "--crs" in err

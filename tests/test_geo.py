@@ -18,6 +18,7 @@ from trajopt_sat.geo import (WORLDCOVER_CLASSES, GeoDataError, clip_lines, from_
 from trajopt_sat.scenario import Scenario, builtin_scenario  # noqa: E402
 from trajopt_sat.sensors import CameraSensor  # noqa: E402
 from trajopt_sat.targets import STATIONARY  # noqa: E402
+from trajopt_sat.planfile import save_plan  # noqa: E402
 from trajopt_sat.vehicles import Vehicle  # noqa: E402
 from trajopt_sat.world import TERRAIN_NAMES, World  # noqa: E402
 
@@ -141,7 +142,7 @@ def test_cli_bad_geodata_exit_2(tmp_path, capsys):
     plan = builtin_scenario("park")
     from solvers.patterns import ladder_plan
 
-    f = ladder_plan(plan).save(tmp_path / "plan.json")
+    f = save_plan(ladder_plan(plan), tmp_path / "plan.json")
     bad = _tif(tmp_path / "nocrs.tif", np.full((20, 30), 500.0), crs=None)
     rc = cli.main(["export", str(f), "--map", str(bad), "--altitude", "1500", "--format", "geojson", "--out",
                    str(tmp_path / "x.geojson")])

@@ -396,8 +396,10 @@ def cmd_mission(args) -> int:
 
 def cmd_export(args) -> int:
     """Write a plan file as a ground-station mission or a GIS file (:mod:`trajopt_sat.export`)."""
+    from dataclasses import replace
+
     from .export import export_plan, vehicles_from_plan
-    from .vehicles import read_plan
+    from .planfile import read_plan
 
     plan = read_plan(args.plan)
     if args.map is not None and args.scenario is not None:
@@ -412,12 +414,14 @@ def cmd_export(args) -> int:
     else:
         from .scenario import get_scenario
 
-        sc = _scenario_for_plan(plan, get_scenario(args.scenario or "ch3"))
+        sc = get_scenario(args.scenario or "ch3")
+        if len(plan.paths) != len(sc.vehicles):
+            raise CliError(f"plan has {len(plan.paths)} UAVs, scenario {sc.name!r} has {len(sc.vehicles)}")
         world = sc.world
-        vehicles = sc.vehicles
+        # the scenario's vehicles (speed, turn rate, altitude) from the plan's own start states
+        vehicles = tuple(replace(v, start=tuple(float(c) for c in p.positions[0]), heading=float(p.headings[0]))
+                         for p, v in zip(plan.paths, sc.vehicles))
         if args.altitude is not None:
-            from dataclasses import replace
-
             vehicles = tuple(replace(v, altitude=float(args.altitude)) for v in vehicles)
     if (args.crs is None) != (args.origin is None) and world.crs is None:
         raise CliError(f"map {world.name!r} has no CRS: give both --crs EPSG:xxxx and --origin X Y (its lower-left "

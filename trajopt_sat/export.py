@@ -61,7 +61,8 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from .vehicles import Path, Plan, Vehicle, check_plan, integrate_headings, resample_path, wrap_angle
+from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
+from .vehicles import Vehicle
 
 FORMATS = ("geojson", "qgc", "wpl", "kml")
 SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml"}

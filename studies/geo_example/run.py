@@ -98,7 +98,9 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     from trajopt_sat.geo import WORLDCOVER_CLASSES, write_demo_area
     from trajopt_sat.planning import PlanningProblem, get_planner
     from trajopt_sat.scenario import Scenario
-    from trajopt_sat.vehicles import Vehicle, check_plan, resample_plan
+    from trajopt_sat.paths import check_plan, resample_plan
+    from trajopt_sat.planfile import save_plan
+    from trajopt_sat.vehicles import Vehicle
     from trajopt_sat.world import TERRAIN_NAMES, World
 
     out = Path(out)
@@ -118,7 +120,9 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     duration = 600.0 if quick else 1800.0
     sc = Scenario.build(world, vehicles=vehicles, prior={"forest": 0.4, "road": 0.4, "open": 0.2},
                         duration=duration, dt=10.0, name="geo-example")
-    problem = PlanningProblem.sample(sc.with_rate(120), n_targets=100 if quick else 300, objective=CDP_OBJECTIVE,
+    # the quick area (2.7 x 1.8 km) is too small to turn back in at 30 s steps: it plans on the 10 s grid
+    problem = PlanningProblem.sample(sc.with_rate(360 if quick else 120), n_targets=100 if quick else 300,
+                                     objective=CDP_OBJECTIVE,
                                      seed=seed)
     mpso = get_planner("mpso", particles=8 if quick else 32, iterations=2 if quick else 6).plan(problem, rng=seed)
     refined = get_planner("nlp-refine", max_iter=10 if quick else 60).plan(problem, warm_start=mpso.plan)
@@ -132,7 +136,7 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     # the plan on the scenario's own grid (10 s; planned at 30 s): the exact arcs at the finer times
     plan = resample_plan(refined.plan, sc.vehicles, 3)
     assert check_plan(plan, sc.vehicles, sc.bounds).ok
-    plan_file = plan.save(out / "plan.json")
+    plan_file = save_plan(plan, out / "plan.json")
     written = {fmt: export_plan(plan, world, sc.vehicles, fmt, out / f"export/area{SUFFIXES[fmt]}",
                                 tolerance=TOLERANCE) for fmt in FORMATS}
     back = _read_back(written, plan, world, TOLERANCE)
@@ -145,7 +149,8 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     if quick:
         text = text.replace("duration = 1800.0", f"duration = {duration}").replace(
             "start = [8400.0, 600.0]", f"start = [{W - 600.0}, 600.0]").replace(
-            "options = { particles = 16, iterations = 3 }", "options = { particles = 8, iterations = 2 }")
+            "options = { particles = 16, iterations = 3 }", "options = { particles = 8, iterations = 2 }").replace(
+            "samples_per_hour = 120", "samples_per_hour = 360")
     mission_file = out / "mission.toml"
     mission_file.write_text(text)
     rc_mission = cli.main(["mission", "run", str(mission_file), "--out", str(out / "mission")])
