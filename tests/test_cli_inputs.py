@@ -109,3 +109,10 @@ def test_study_out_that_is_a_file_is_refused_at_once(tmp_path, capsys, module):
         main_(["--quick", "--out", str(f)])
     assert exc.value.code == 2 and "is an existing file, not a folder" in _err(capsys)
     assert f.read_text() == "keep me"
+
+
+def test_export_out_never_overwrites_the_plan(plan_file, capsys):
+    before = plan_file.read_bytes()
+    assert main(["export", str(plan_file), "--format", "geojson", "--out", str(plan_file)]) == 2
+    assert "also an input" in _err(capsys)
+    assert plan_file.read_bytes() == before

@@ -182,19 +182,15 @@ def _plan_on_scenario(plan, scenario):
 
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
+    from .files import check_output
     from .planfile import read_plan
-
-    from .files import check_memory, check_output
 
     if args.json:
         check_output(args.json, option="--json", inputs=[args.plan])
     base = _scenario(args.scenario)
     plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
     plan, sc = _plan_on_scenario(plan, base)
-    n = args.targets * args.runs
-    check_memory(10.0 * sc.n_steps * n, f"evaluating {n:,} targets ({args.runs} runs x {args.targets}) over "
-                 f"{sc.n_steps} samples")
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()  # the sampling refuses what memory cannot hold, before allocating
     ts = sc.sample_targets(args.targets * args.runs, np.random.default_rng(args.seed))
     e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE, check=False)
     print(metrics_table([(Path(args.plan).name, e)]))
@@ -399,8 +395,10 @@ def cmd_export(args) -> int:
     from dataclasses import replace
 
     from .export import export_plan, vehicles_from_plan
+    from .files import check_output
     from .planfile import read_plan
 
+    check_output(args.out, option="--out", inputs=[args.plan])
     plan = read_plan(args.plan)
     if args.map is not None and args.scenario is not None:
         raise CliError("give --scenario or --map, not both")

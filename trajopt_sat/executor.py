@@ -55,7 +55,6 @@ import abc
 import hashlib
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -64,6 +63,8 @@ from typing import Any
 from urllib.parse import quote
 
 import numpy as np
+
+from .files import atomic_write_text
 
 RECORD_FORMAT = "trajopt_sat.run/1"
 #: packages whose source is always part of the code fingerprint
@@ -238,20 +239,7 @@ class RunStore:
                "wall_time": None if wall_time is None else float(wall_time)}
         text = json.dumps(rec, allow_nan=True)
         json.loads(text)  # refuse values that would not read back
-        final = self.path(key)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=self.runs_dir)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, final)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        final = atomic_write_text(self.path(key), text, prefix=".tmp-", suffix=".json")
         _fsync_dir(self.runs_dir)
         return final
 
@@ -497,14 +485,15 @@ def run_tasks(
         raise ValueError(f"task keys must be unique; repeated: {dup}")
     digests = {t.key: t.digest() for t in tasks}
     codes = {t.key: code_fingerprint(t.fn.__module__.split(".")[0]) for t in tasks}
-    stale = [t.key for t in tasks if store.done(t.key, digests[t.key])
-             and store.record(t.key).get("code") != codes[t.key]]
+    records = {k: store.record(k) for k in keys}  # each stored record read once
+    done = {k for k, r in records.items() if r is not None and r.get("digest") == digests[k]}
+    stale = [k for k in keys if k in done and records[k].get("code") != codes[k]]
     if stale and on_code_change == "error":
         raise StaleResultsError(
             f"{len(stale)} of the {len(tasks)} results in {store.root} were computed by other code than the "
-            f"running one (code fingerprint {codes[stale[0]]}, stored {store.record(stale[0]).get('code')!r}; "
+            f"running one (code fingerprint {codes[stale[0]]}, stored {records[stale[0]].get('code')!r}; "
             f"e.g. {stale[0]!r}): use a new folder, or recompute them (--recompute)")
-    todo = [t for t in tasks if not store.done(t.key, digests[t.key]) or t.key in stale]
+    todo = [t for t in tasks if t.key not in done or t.key in stale]
     if todo:
         own = executor is None
         ex = LocalExecutor() if own else executor

@@ -61,6 +61,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from .files import atomic_write_text, check_output
 from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
 from .vehicles import Vehicle
 
@@ -492,21 +493,20 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         u, k = (int(v) for v in np.argwhere(outside)[0])
         raise ValueError(f"plan path {plan.names[u]!r} leaves map {world.name!r} at sample {k} "
                          f"({pos[u, k, 0]:.1f}, {pos[u, k, 1]:.1f}) m: is it the plan's map?")
+    out = check_output(out, option="out")  # before the thinning: a bad path costs nothing
     routes = thin_plan(plan, vehicles, tolerance)
-    out = FsPath(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "geojson":
-        out.write_text(json.dumps(geojson_dict(routes, world)))
+        atomic_write_text(out, json.dumps(geojson_dict(routes, world)))
         return [out]
     if fmt == "kml":
-        out.write_text(kml_text(routes, world, name=out.stem))
+        atomic_write_text(out, kml_text(routes, world, name=out.stem))
         return [out]
     files = per_vehicle_paths(out, [r.name for r in routes])
     for r, f in zip(routes, files):
         if fmt == "qgc":
-            f.write_text(json.dumps(qgc_plan_dict(r, world), indent=2))
+            atomic_write_text(f, json.dumps(qgc_plan_dict(r, world), indent=2))
         else:
-            f.write_text(wpl_text(r, world))
+            atomic_write_text(f, wpl_text(r, world))
     return files
 
 

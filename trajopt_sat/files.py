@@ -81,10 +81,16 @@ def output_folder(text: str) -> Path:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("folder ")) from None
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename)."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, prefix: str | None = None,
+                       suffix: str = ".tmp") -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename).
+
+    The temporary file is named ``prefix + random + suffix`` (default prefix
+    ``.NAME.``); it is removed if anything fails before the rename.
+    """
     final = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent if str(final.parent) else ".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}." if prefix is None else prefix, suffix=suffix,
+                               dir=final.parent if str(final.parent) else ".")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -100,9 +106,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return final
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | os.PathLike, text: str, **names) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (``names``: the temporary file's prefix and suffix)."""
+    return atomic_write_bytes(path, text.encode("utf-8"), **names)
 
 
 def available_memory() -> float:
