@@ -107,7 +107,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, nonnegative, positive_int
+from trajopt_sat.planning import (Planner, PlanningProblem, PlanResult, Status, nonnegative, nonnegative_int,
+                                  positive_int)
 from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import ROAD, TargetSet
 from trajopt_sat.paths import Path, Plan
@@ -1024,8 +1025,7 @@ class FlowPlanner(Planner):
         positive_int("iterations", o.iterations)
         positive_int("rounds", o.rounds)
         nonnegative("mip_rel_gap", o.mip_rel_gap)
-        if isinstance(o.refine_iter, bool) or not isinstance(o.refine_iter, (int, np.integer)) or o.refine_iter < 0:
-            raise ValueError(f"option refine_iter must be an integer >= 0, got {o.refine_iter!r}")
+        nonnegative_int("refine_iter", o.refine_iter)
         for k in ("cell", "period"):
             v = getattr(o, k)
             if v is not None and not (math.isfinite(float(v)) and float(v) > 0):

@@ -630,9 +630,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     S = len(problem.score_sets)
     if termination is not None:
         termination.spend(S)
-    deadline = None
-    if termination is not None and termination.budget.seconds is not None:
-        deadline = termination.t0 + float(termination.budget.seconds)
+    deadline = None if termination is None else termination.deadline
     stopped_by = None
     per_round = int(math.ceil(s.max_iter / s.rounds))
     radius = float(s.trust_radius) if s.trust_radius > 0 else math.inf

@@ -63,6 +63,7 @@ from trajopt_sat.steering import steer_to_waypoints
 
 from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, Termination, get_planner
 from .nlp_model import starts_of
+from .waypoints import waypoint_steps
 
 MOVES = ("shift", "swing", "turn", "waypoint")
 #: the move kinds used unless the settings say otherwise
@@ -434,7 +435,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
     step0 = float(np.clip(step0, min_step, max_step))
     step = step0
     widths = sorted({max(2, min(K - 1, int(round(w / sc.dt)))) for w in s.widths})
-    wp_steps = np.unique(np.minimum(np.arange(s.waypoint_every, K - 1 + s.waypoint_every, s.waypoint_every), K - 1))
+    wp_steps = waypoint_steps(K, s.waypoint_every)
     stop = Status.MAX_ITERATIONS
     min_gain = float(s.min_gain)
     best_inc, best_pos, best_h = None, None, None

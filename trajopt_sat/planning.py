@@ -147,6 +147,12 @@ class Termination:
         s = self.budget.seconds
         return math.inf if s is None else float(s) - self.elapsed()
 
+    @property
+    def deadline(self) -> float | None:
+        """The ``time.perf_counter()`` instant the budget's seconds run out (None: no time limit)."""
+        s = self.budget.seconds
+        return None if s is None else self.t0 + float(s)
+
     def remaining_evaluations(self) -> float:
         e = self.budget.evaluations
         return math.inf if e is None else float(e - self.evaluations)
