@@ -50,10 +50,16 @@ def test_evaluate_options_are_named(plan_file, capsys, argv_tail, needle):
 def test_a_request_beyond_memory_is_refused_before_allocating(plan_file, capsys, monkeypatch):
     monkeypatch.setenv("TRAJOPT_SAT_MAX_MEMORY", "2e9")
     t0 = time.perf_counter()
-    assert main(["evaluate", str(plan_file), "--targets", "1000000", "--runs", "100"]) == 2
+    assert main(["evaluate", str(plan_file), "--targets", "1000000", "--runs", "100", "--memory", "4000"]) == 2
     err = _err(capsys)
-    assert "needs about" in err and "GB of memory" in err and "TRAJOPT_SAT_MAX_MEMORY" in err
+    assert "--memory 4000 MiB" in err and "GB of memory" in err and "TRAJOPT_SAT_MAX_MEMORY" in err
     assert time.perf_counter() - t0 < 5.0
+    # a budget below one block of targets is refused, naming the block
+    assert main(["evaluate", str(plan_file), "--targets", "100", "--runs", "1", "--memory", "1"]) == 2
+    assert "less than one block of 4,096 targets" in _err(capsys)
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", str(plan_file), "--memory", "nan"])
+    assert exc.value.code == 2 and "argument --memory: must be a positive number of MiB, got 'nan'" in _err(capsys)
 
 
 @pytest.mark.parametrize("rate,ok", [("0", False), ("-5", False), ("1e7", False), ("nan", False), ("120", True)])

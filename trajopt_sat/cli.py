@@ -3,7 +3,8 @@
 Commands::
 
     trajopt-sat run [--scenario ch3] [--out DIR] [--planner NAME] [--quick]
-    trajopt-sat evaluate PLAN_FILE [--scenario ch3] [--targets N] [--runs R] [--seed S]
+    trajopt-sat evaluate PLAN_FILE [--scenario ch3] [--targets N] [--runs R] [--seed S] [--memory MIB]
+                         [--workers W | --scheduler ADDRESS] [--store DIR] [--progress]
     trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -48,6 +50,16 @@ def _int_arg(lo: int, hi: int | None = None):
         return v
 
     return conv
+
+
+def _mib_arg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of MiB, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of MiB, got {text!r}")
+    return v
 
 
 def _rate_arg(text: str) -> float:
@@ -180,21 +192,45 @@ def _plan_on_scenario(plan, scenario):
     return plan, scenario.replace(vehicles=vs, duration=dur)
 
 
+def _chunk_progress(done: int, total: int) -> None:
+    sys.stderr.write(f"evaluate: chunk {done}/{total}\n")
+
+
 def cmd_evaluate(args) -> int:
-    from .evaluation import G1_OBJECTIVE, evaluate, metrics_table
-    from .files import check_output
+    from .evaluation import G1_OBJECTIVE, metrics_table
+    from .executor import make_executor
+    from .files import available_memory, check_output, format_bytes
     from .planfile import read_plan
+    from .streaming import evaluate_stream
 
     if args.json:
         check_output(args.json, option="--json", inputs=[args.plan])
+    if args.store:
+        check_output(args.store, option="--store", folder=True, inputs=[args.plan])
+    memory = args.memory * 2 ** 20
+    workers = 1 if args.workers is None and not args.scheduler else args.workers
+    if not args.scheduler and memory * workers > 0.8 * available_memory():
+        raise CliError(f"--memory {args.memory:g} MiB for each of {workers} worker(s) needs about "
+                       f"{format_bytes(memory * workers)} of memory; {format_bytes(available_memory())} is available "
+                       "(give a smaller --memory, fewer --workers, or set TRAJOPT_SAT_MAX_MEMORY to change the cap)")
     base = _scenario(args.scenario)
     plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
     plan, sc = _plan_on_scenario(plan, base)
-    t0 = time.perf_counter()  # the sampling refuses what memory cannot hold, before allocating
-    ts = sc.sample_targets(args.targets * args.runs, np.random.default_rng(args.seed))
-    e = evaluate(plan, sc, ts, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE, check=False)
+    total = args.targets * args.runs
+    t0 = time.perf_counter()
+    info: list = []
+    try:
+        with make_executor(args.scheduler, None if args.scheduler else workers) as ex:
+            e = evaluate_stream(plan, sc, total, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE,
+                                memory=memory, executor=ex, store=args.store, check=False, info=info,
+                                progress=_chunk_progress if args.progress else None)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     print(metrics_table([(Path(args.plan).name, e)]))
-    print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}, {time.perf_counter() - t0:.2f} s)")
+    i = info[-1]
+    print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}: {i.blocks} blocks of {i.block} in "
+          f"{i.chunks} chunks of up to {i.chunk_blocks} blocks, {i.stored} read from the store; "
+          f"{time.perf_counter() - t0:.2f} s)")
     if args.json:
         from .files import atomic_write_text
 
@@ -454,6 +490,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--runs", type=_int_arg(1), default=100)
     e.add_argument("--seed", type=_int_arg(0), default=0)
     e.add_argument("--json", default=None, help="also write the metrics as JSON here")
+    e.add_argument("--memory", type=_mib_arg, default=1024.0,
+                   help="MiB one chunk of targets may use (per worker); sets the chunk size, never the result")
+    e.add_argument("--workers", type=_int_arg(1), default=None, help="local worker processes (default 1: this one)")
+    e.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, e.g. tcp://HOST:8786")
+    e.add_argument("--store", default=None, help="keep each finished chunk here; run again with it to resume")
+    e.add_argument("--progress", action="store_true", help="print progress per chunk")
     e.set_defaults(func=cmd_evaluate)
 
     pl = sub.add_parser("plan", help="plan with a named planner and write a plan file")

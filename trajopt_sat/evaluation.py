@@ -302,6 +302,23 @@ class Evaluation:
         return d
 
 
+def check_scored_plan(plan: Plan, scenario: Scenario, *, flyable: bool = True) -> None:
+    """Refuse a plan the evaluator cannot score on ``scenario``: not flyable (with ``flyable``), another team
+    size, or not on the scenario's look grid."""
+    from .paths import check_plan
+
+    if flyable:
+        feas = check_plan(plan, scenario.vehicles, scenario.bounds)
+        if not feas.ok:
+            raise ValueError(f"plan is not flyable: {feas.summary()}")
+    if len(plan.paths) != len(scenario.vehicles):
+        raise ValueError(f"plan has {len(plan.paths)} paths, scenario has {len(scenario.vehicles)} vehicles")
+    if abs(plan.dt - scenario.dt) > 1e-9 * scenario.dt:
+        raise ValueError(f"plan samples every {plan.dt:g} s and the scenario looks every {scenario.dt:g} s: every "
+                         "sample is a look, so the plan must be on the scenario's grid (resample it exactly with "
+                         "trajopt_sat.paths.resample_plan, or plan on this grid)")
+
+
 def evaluate(
     plan: Plan,
     scenario: Scenario,
@@ -319,19 +336,8 @@ def evaluate(
     seed : the common-random-number seed of the detection draws.
     check : refuse a plan that is not flyable for the scenario's vehicles.
     """
-    from .paths import check_plan
-
     objective = objective or G1_OBJECTIVE
-    if check:
-        feas = check_plan(plan, scenario.vehicles, scenario.bounds)
-        if not feas.ok:
-            raise ValueError(f"plan is not flyable: {feas.summary()}")
-    if len(plan.paths) != len(scenario.vehicles):
-        raise ValueError(f"plan has {len(plan.paths)} paths, scenario has {len(scenario.vehicles)} vehicles")
-    if abs(plan.dt - scenario.dt) > 1e-9 * scenario.dt:
-        raise ValueError(f"plan samples every {plan.dt:g} s and the scenario looks every {scenario.dt:g} s: every "
-                         "sample is a look, so the plan must be on the scenario's grid (resample it exactly with "
-                         "trajopt_sat.paths.resample_plan, or plan on this grid)")
+    check_scored_plan(plan, scenario, flyable=check)
     sets = [targets] if isinstance(targets, TargetSet) else list(targets)
     if not sets:
         raise ValueError("targets: need at least one target set")
@@ -365,13 +371,26 @@ def evaluate(
         per["n"].extend(sc.n_targets)
         phi_acc = sc.phi[0] if phi_acc is None else phi_acc + sc.phi[0]
         kill = (sc.kill_step[0], sc.loss_cost[0])
+    return evaluation_from_runs(per, phi_acc, kill, plan, objective)
+
+
+def evaluation_from_runs(per: dict, phi_sum: np.ndarray | None, kill: tuple[np.ndarray, np.ndarray], plan: Plan,
+                         objective: Objective) -> Evaluation:
+    """An :class:`Evaluation` from per-run sums.
+
+    per : ``{"G", "G1", "G2", "detections", "observations", "n"}`` -> one
+    value per run (run sums; ``n`` the run's targets); phi_sum : (K,) the
+    sum over runs of each run's per-step ``sum tr(I)``, or None; kill :
+    ``(kill_step (U,), loss)``: each UAV's first step inside a kill radius and the summed
+    value of the UAVs lost (:func:`kill_steps`).
+    """
     arr = {k: np.asarray(v, dtype=float) for k, v in per.items()}
     R = arr["G"].size
     stats = {k: _mean_se(arr[k]) for k in ("G", "G1", "G2", "detections", "observations")}
     cdp_runs = arr["detections"] / arr["n"]
     stats["cdp"] = _mean_se(cdp_runs)
     ks, cost = kill
-    K = pos.shape[2]
+    K = len(plan.times)
     lost = tuple((plan.names[i], float(plan.times[ks[i]])) for i in range(len(ks)) if ks[i] < K)
     gs_runs = arr["G"] - cost
     stats["G_s"] = _mean_se(gs_runs)
@@ -386,7 +405,7 @@ def evaluate(
         uavs_lost=len(lost), lost=lost,
         se={k: v[1] for k, v in stats.items()},
         per_run={k: v for k, v in arr.items()},
-        phi=phi_acc / R if phi_acc is not None else None,
+        phi=phi_sum / R if phi_sum is not None else None,
         objective=objective,
     )
 

@@ -151,6 +151,8 @@ class TargetSet:
         for name, a in (("times", times), ("positions", pos), ("speeds", np.asarray(self.speeds))):
             if not np.issubdtype(a.dtype, np.number):
                 raise ValueError(f"target {name} must be numbers, got dtype {a.dtype}")
+            if np.isfinite(a.sum()):
+                continue  # a NaN or an infinity makes the sum non-finite (a finite sum is one pass, no mask)
             bad = ~np.isfinite(a)
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])
