@@ -261,3 +261,24 @@ def test_dask_cluster_equals_local_bit_for_bit(tmp_path, capsys):
     dask = json.loads((tmp_path / "dask.json").read_text())
     assert dask == local  # every figure, to the last bit (JSON keeps a float's every bit)
     assert local["detections"] > 0
+
+
+def test_fleets_up_to_the_look_keys_limit():
+    """16 UAVs and an 8-hour mission are scored; a 17th UAV would share look keys and is refused."""
+    from studies.scaling.run import fleet_scenario
+    from trajopt_sat.evaluation import score_batch
+
+    sc = fleet_scenario(16, 8.0, samples_per_hour=120.0)
+    assert len(sc.vehicles) == 16 and sc.n_steps == 961
+    starts = np.array([v.start for v in sc.vehicles])
+    assert len({tuple(p) for p in starts}) == 16 and np.all((starts[:, 0] > 0) & (starts[:, 0] < sc.world.width))
+    ts = stream_targets(sc, np.arange(500), 0)
+    # every UAV flies straight north from its start: looks by all of them, each keyed apart
+    pos = np.repeat(starts[:, None, :], sc.n_steps, axis=1).astype(float)
+    pos[..., 1] = np.minimum(starts[:, None, 1] + sc.vehicles[0].speed * sc.times[None, :], sc.world.height - 1)
+    s = score_batch(pos[None], sc, ts, seed=0)
+    assert s.detections.sum() > 0
+    big = fleet_scenario(17, 1.0)
+    pos17 = np.zeros((1, 17, big.n_steps, 2)) + 1000.0
+    with pytest.raises(ValueError, match="a team of 17 UAVs: the evaluator's common random numbers tell at most 16"):
+        score_batch(pos17, big, stream_targets(big, np.arange(10), 0), seed=0)

@@ -29,7 +29,7 @@ from .scenario import Scenario
 from .targets import TargetSet
 from .world import World
 
-__all__ = ["detect", "find_looks", "look_uniforms"]
+__all__ = ["detect", "find_looks", "look_uniforms", "check_look_keys", "MAX_UAVS", "MAX_STEPS", "MAX_TARGET_ID"]
 
 
 # ---------------------------------------------------------------------------
@@ -44,8 +44,29 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
         return z ^ (z >> np.uint64(31))
 
 
+#: the common random numbers key a look by 40 bits of target id, 20 of step and 4 of UAV index
+MAX_UAVS = 16
+MAX_STEPS = 2 ** 20
+MAX_TARGET_ID = 2 ** 40
+
+
+def check_look_keys(n_uavs: int, n_steps: int) -> None:
+    """Refuse a team or a grid the look keys cannot tell apart (:data:`MAX_UAVS` UAVs, :data:`MAX_STEPS` steps)."""
+    if n_uavs > MAX_UAVS:
+        raise ValueError(f"a team of {n_uavs} UAVs: the evaluator's common random numbers tell at most "
+                         f"{MAX_UAVS} UAVs apart (score a larger fleet as teams of at most {MAX_UAVS})")
+    if n_steps > MAX_STEPS:
+        raise ValueError(f"{n_steps} steps: the evaluator's common random numbers tell at most {MAX_STEPS:,} "
+                         "steps apart (use a longer look period or a shorter mission)")
+
+
 def look_uniforms(seed: int, target_id: np.ndarray, step: np.ndarray, uav: np.ndarray) -> np.ndarray:
-    """Uniform(0, 1) numbers that depend only on (seed, target id, step, UAV index)."""
+    """Uniform(0, 1) numbers that depend only on (seed, target id, step, UAV index).
+
+    Ids below :data:`MAX_TARGET_ID`, steps below :data:`MAX_STEPS`, UAV
+    indices below :data:`MAX_UAVS` (:func:`check_look_keys`): the key packs
+    them into 64 bits without overlap.
+    """
     key = (np.asarray(target_id, dtype=np.uint64) << np.uint64(24)) | (
         np.asarray(step, dtype=np.uint64) << np.uint64(4)) | np.asarray(uav, dtype=np.uint64)
     s = _splitmix64(np.array([int(seed) & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64))[0]
@@ -98,6 +119,9 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     1/sigma², 1/m²), one entry per detecting look.
     """
     B, U, K, _ = positions.shape
+    check_look_keys(U, K)
+    if targets.n and int(targets.ids.max()) >= MAX_TARGET_ID:
+        raise ValueError(f"target ids must be below 2**40 (the look keys' 40 bits), got {int(targets.ids.max())}")
     world = scenario.world
     sensor = scenario.sensor
     tpos = targets.positions

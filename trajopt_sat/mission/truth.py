@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..looks import detect
+from ..looks import check_look_keys, detect
 from ..scenario import Scenario
 from ..targets import TargetSet
 from ..tracking import ETA_DEFAULT, CVFilter
@@ -61,6 +61,7 @@ class Truth:
 
     def __init__(self, scenario: Scenario, targets: TargetSet | None, look_seed: int,
                  noise_rng: np.random.Generator) -> None:
+        check_look_keys(len(scenario.vehicles), scenario.n_steps)
         self.scenario = scenario
         self.targets = targets
         self.look_seed = int(look_seed)
