@@ -8,8 +8,9 @@ Commands::
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
-    trajopt-sat export PLAN_FILE --format geojson|qgc|wpl|kml --out FILE [--scenario NAME | --map FILE]
-                       [--tolerance M] [--crs EPSG:xxxx --origin X Y] [--altitude M]
+    trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
+                       [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
+                       [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
 Bad input (a bad file, an unknown planner or option, a value out of range)
 prints one line ``trajopt-sat: error: ...`` and exits with code 2.
@@ -390,37 +391,71 @@ def cmd_mission(args) -> int:
     return _mission_run(args.file, args.out, seed=args.seed)
 
 
+def _export_source(args):
+    """``(world, scenario or None)`` of ``export``: from ``--mission``, ``--map`` or ``--scenario`` (default ch3)."""
+    given = [o for o, v in (("--scenario", args.scenario), ("--map", args.map), ("--mission", args.mission))
+             if v is not None]
+    if len(given) > 1:
+        raise CliError(f"give one of --scenario, --map and --mission, not {' and '.join(given)}")
+    if args.mission is not None:
+        from .mission import MissionFileError, load_mission
+        from .mission.setup import mission_scenario
+
+        try:
+            sc = mission_scenario(load_mission(args.mission))
+        except MissionFileError as exc:
+            raise CliError(str(exc)) from None
+        return sc.world, sc
+    if args.map is not None:
+        from .world import load_map
+
+        return load_map(args.map), None  # the grid, CRS and origin are what an export needs
+    from .scenario import get_scenario
+
+    sc = get_scenario(args.scenario or "ch3")
+    return sc.world, sc
+
+
 def cmd_export(args) -> int:
-    """Write a plan file as a ground-station mission or a GIS file (:mod:`trajopt_sat.export`)."""
+    """Write a plan file (or a mission run's flown plan) as a ground-station mission, a GIS file or a web map.
+
+    PLAN is a plan file or a mission run folder (``mission run --out DIR``:
+    its ``flown_plan.json``; for ``html`` also its detections and tracks).
+    """
     from dataclasses import replace
 
     from .export import export_plan, vehicles_from_plan
     from .files import check_output
     from .planfile import read_plan
+    from .webmap import MapLayers, is_run_folder, read_run
 
-    check_output(args.out, option="--out", inputs=[args.plan])
-    plan = read_plan(args.plan)
-    if args.map is not None and args.scenario is not None:
-        raise CliError("give --scenario or --map, not both")
-    if args.map is not None:
-        from .world import load_map
-
-        world = load_map(args.map)  # the grid, CRS and origin are what an export needs
+    run = is_run_folder(args.plan)
+    if Path(args.plan).is_dir() and not run:
+        raise CliError(f"PLAN {args.plan!r} is a folder without flown_plan.json: give a plan file or a mission "
+                       f"run folder (the --out of 'trajopt-sat mission run')")
+    inputs = [args.plan, args.mission, args.map]
+    if run:
+        inputs += [Path(args.plan) / n for n in ("flown_plan.json", "events.jsonl", "tracks.json")]
+    check_output(args.out, option="--out", inputs=inputs)
+    if run:
+        plan, layers = read_run(args.plan)
+    else:
+        plan, layers = read_plan(args.plan), MapLayers(title=Path(args.plan).stem)
+    world, sc = _export_source(args)
+    if sc is None:
         if args.altitude is None:
             raise CliError("--map needs --altitude (the vehicles' altitude, m above sea level); or give --scenario")
         vehicles = vehicles_from_plan(plan, args.altitude)
     else:
-        from .scenario import get_scenario
-
-        sc = get_scenario(args.scenario or "ch3")
         if len(plan.paths) != len(sc.vehicles):
             raise CliError(f"plan has {len(plan.paths)} UAVs, scenario {sc.name!r} has {len(sc.vehicles)}")
-        world = sc.world
         # the scenario's vehicles (speed, turn rate, altitude) from the plan's own start states
         vehicles = tuple(replace(v, start=tuple(float(c) for c in p.positions[0]), heading=float(p.headings[0]))
                          for p, v in zip(plan.paths, sc.vehicles))
         if args.altitude is not None:
             vehicles = tuple(replace(v, altitude=float(args.altitude)) for v in vehicles)
+        if args.format == "html":
+            layers = replace(layers, prior=sc.density(), threats=tuple(sc.threats))
     if (args.crs is None) != (args.origin is None) and world.crs is None:
         raise CliError(f"map {world.name!r} has no CRS: give both --crs EPSG:xxxx and --origin X Y (its lower-left "
                        f"corner in that CRS, metres)")
@@ -428,9 +463,11 @@ def cmd_export(args) -> int:
         raise CliError(f"map {world.name!r} has no CRS (a synthetic map is not placed on Earth): give --crs "
                        f"EPSG:xxxx and --origin X Y, or a map with a CRS (--map FILE.tif)")
     files = export_plan(plan, world, vehicles, args.format, args.out, tolerance=args.tolerance, crs=args.crs,
-                        origin=None if args.origin is None else tuple(args.origin))
-    print(f"{Path(args.plan).name}: {len(plan.paths)} vehicle(s), {args.format}, tolerance {args.tolerance:g} m "
-          f"-> {', '.join(str(f) for f in files)}")
+                        origin=None if args.origin is None else tuple(args.origin), layers=layers)
+    what = (f", {len(layers.detections)} detections, {len(layers.tracks)} tracks"
+            if run and args.format == "html" else "")
+    print(f"{Path(args.plan).name}: {len(plan.paths)} vehicle(s){what}, {args.format}, tolerance "
+          f"{args.tolerance:g} m -> {', '.join(str(f) for f in files)}")
     return 0
 
 
@@ -483,13 +520,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .export import DEFAULT_TOLERANCE, FORMATS
 
-    x = sub.add_parser("export", help="write a plan file as a QGroundControl / MAVLink mission, GeoJSON or KML")
-    x.add_argument("plan")
+    x = sub.add_parser("export", help="write a plan file as a QGroundControl / MAVLink mission, GeoJSON, KML or "
+                                      "a self-contained HTML map")
+    x.add_argument("plan", help="a plan file, or a mission run folder (the --out of 'mission run')")
     x.add_argument("--format", required=True, choices=FORMATS)
     x.add_argument("--out", required=True, help="output file; qgc and wpl write STEM_VEHICLE.SUFFIX per vehicle "
                                                 "when the plan has several")
     x.add_argument("--scenario", default=None, help="the plan's scenario (default ch3)")
     x.add_argument("--map", default=None, help="the plan's map file (.npz, or the GeoTIFF elevation it was read from) instead of a scenario")
+    x.add_argument("--mission", default=None, help="the mission file a run folder was run from (its map, prior, "
+                                                   "team and threats) instead of a scenario")
     x.add_argument("--altitude", type=float, default=None, help="vehicles' altitude, m above sea level")
     x.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help="how far (m) the thinned route flown may stray from the plan; 0 keeps every sample")

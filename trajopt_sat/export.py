@@ -27,8 +27,15 @@ Formats (all WGS84 longitude/latitude, altitudes in metres above sea level):
     One Placemark LineString per vehicle (``altitudeMode`` absolute,
     ``lon,lat,alt``), with the same facts as GeoJSON's properties in
     ``ExtendedData``.
+``html``
+    A map a person opens: one self-contained page (Leaflet inlined, no
+    network, no base map) with the terrain and prior overlays, roads,
+    threats, each vehicle's planned track and thinned waypoints and, for a
+    mission run, its detections and track estimates (:mod:`trajopt_sat.webmap`,
+    which says what the page shows; ``layers=`` gives the prior, threats,
+    detections and tracks).
 
-**Several vehicles.** ``geojson`` and ``kml`` hold the whole team in one file.
+**Several vehicles.** ``geojson``, ``kml`` and ``html`` hold the whole team in one file.
 ``qgc`` and ``wpl`` are one mission per autopilot: for a team, ``OUT`` becomes
 one file per vehicle, ``STEM_VEHICLE.SUFFIX`` beside it (``area.plan`` ->
 ``area_uav1.plan``, ``area_uav2.plan``); a one-vehicle plan is written to
@@ -65,8 +72,8 @@ from .files import atomic_write_text, check_output
 from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
 from .vehicles import Vehicle
 
-FORMATS = ("geojson", "qgc", "wpl", "kml")
-SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml"}
+FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
+SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml", "html": ".html"}
 DEFAULT_TOLERANCE = 25.0  # m
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
@@ -471,12 +478,14 @@ def per_vehicle_paths(out: FsPath, names: Sequence[str]) -> list[FsPath]:
 
 
 def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *,
-                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None) -> list[FsPath]:
+                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None, layers=None) -> list[FsPath]:
     """Write ``plan`` (made on ``world`` for ``vehicles``) as ``fmt`` to ``out``; returns the files written.
 
     fmt : one of :data:`FORMATS`; tolerance : m (see the module docstring);
     crs, origin : place a world without a CRS on Earth
-    (:func:`trajopt_sat.geo.georeference`). Raises ValueError naming the
+    (:func:`trajopt_sat.geo.georeference`); layers : for ``html``, a
+    :class:`trajopt_sat.webmap.MapLayers` (prior, threats, a mission's
+    detections and tracks; ignored by the other formats). Raises ValueError naming the
     problem (an unknown format, a plan outside the map or not flyable, a map
     without a CRS).
     """
@@ -500,6 +509,11 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         return [out]
     if fmt == "kml":
         atomic_write_text(out, kml_text(routes, world, name=out.stem))
+        return [out]
+    if fmt == "html":
+        from .webmap import html_page, page_data
+
+        atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
         return [out]
     files = per_vehicle_paths(out, [r.name for r in routes])
     for r, f in zip(routes, files):

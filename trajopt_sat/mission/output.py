@@ -9,6 +9,12 @@ Files in the output folder:
   the same file byte for byte.
 * ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.paths.Plan.save`,
   the format ``trajopt-sat evaluate`` reads), in the scenario's length unit.
+* ``tracks.json`` -- each track's estimated positions from its first
+  detection on: ``{"format": "trajopt_sat.tracks/1", "units": {"length": "m",
+  "time": "s"}, "tracks": [{"track", "target", "t", "x", "y"}, ...]}`` (metres
+  from the map's lower-left corner, as the log's detections; ``target`` the
+  true target's index the track follows). ``trajopt-sat export RUN_DIR
+  --format html`` draws it (:mod:`trajopt_sat.webmap`).
 * ``metrics.json`` -- G, G_s, detections, observations, losses accumulated as
   flown; the evaluator's scores of the flown paths against the true targets;
   wall time and the real-time factor (mission time / wall time).
@@ -25,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import MissionResult
+from .loop import MissionResult, _r
 from ..plotting import _pyplot, plot_world, save_figure
 from ..units import length_factor
 from ..files import atomic_write_text
@@ -36,6 +42,18 @@ _COLOURS = ("#d62728", "#1f77b4", "#ff7f0e", "#9467bd", "#17becf", "#e377c2")
 
 def write_log(result: MissionResult, path: Path) -> Path:
     atomic_write_text(path, "".join(json.dumps(e, sort_keys=True) + "\n" for e in result.log))
+    return path
+
+
+def write_tracks(result: MissionResult, path: Path) -> Path:
+    """``tracks.json``: each track's estimate history in metres (module docstring); deterministic text."""
+    times = result.scenario.times
+    tracks = []
+    for j, (h, n) in enumerate(zip(result.tracks.history, result.tracks.ids)):
+        tracks.append({"track": j, "target": int(n), "t": [_r(float(times[k])) for k, _, _ in h],
+                       "x": [round(x, 3) for _, x, _ in h], "y": [round(y, 3) for _, _, y in h]})
+    doc = {"format": "trajopt_sat.tracks/1", "units": {"length": "m", "time": "s"}, "tracks": tracks}
+    atomic_write_text(path, json.dumps(doc, sort_keys=True) + "\n")
     return path
 
 
@@ -134,6 +152,7 @@ def write_outputs(result: MissionResult, out: Path, *, frames: int = 60) -> dict
     paths = {
         "events": write_log(result, out / "events.jsonl"),
         "plan": save_plan(result.flown, out / "flown_plan.json", length_unit=result.scenario.length_unit),
+        "tracks": write_tracks(result, out / "tracks.json"),
     }
     atomic_write_text(out / "metrics.json", json.dumps(result.metrics, indent=2, sort_keys=True))
     paths["metrics"] = out / "metrics.json"
