@@ -172,7 +172,7 @@ def test_export_needs_a_crs(tmp_path):
     c = json.loads(f.read_text())["features"][0]["geometry"]["coordinates"][0]
     placed = georeference(sc.world, "EPSG:32633", (450_000.0, 5_000_000.0))
     np.testing.assert_allclose(_to_local(placed, [c[0]], [c[1]])[0], plan.paths[0].positions[0], atol=1e-3)
-    with pytest.raises(ValueError, match=r"format must be one of geojson, qgc, wpl, kml, got 'gpx'"):
+    with pytest.raises(ValueError, match=r"format must be one of geojson, qgc, wpl, kml, html, got 'gpx'"):
         export_plan(plan, sc.world, sc.vehicles, "gpx", tmp_path / "p.gpx", crs="EPSG:32633", origin=(0, 0))
 
 

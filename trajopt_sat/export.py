@@ -503,6 +503,10 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         raise ValueError(f"plan path {plan.names[u]!r} leaves map {world.name!r} at sample {k} "
                          f"({pos[u, k, 0]:.1f}, {pos[u, k, 1]:.1f}) m: is it the plan's map?")
     out = check_output(out, option="out")  # before the thinning: a bad path costs nothing
+    if fmt == "html":
+        from .webmap import check_layers
+
+        check_layers(layers, world)
     routes = thin_plan(plan, vehicles, tolerance)
     if fmt == "geojson":
         atomic_write_text(out, json.dumps(geojson_dict(routes, world)))

@@ -61,7 +61,7 @@ TERRAIN_OPACITY = 0.75
 PRIOR_OPACITY = 0.8
 MAX_OVERLAY_PX = 1024
 
-__all__ = ["MapLayers", "Detection", "TrackEstimate", "read_run", "leaflet_assets", "overlay_images",
+__all__ = ["MapLayers", "Detection", "TrackEstimate", "read_run", "is_run_folder", "check_layers", "leaflet_assets", "overlay_images",
            "page_data", "html_page", "ROUTE_COLOURS"]
 
 ROUTE_COLOURS = _PATH_COLOURS
@@ -235,6 +235,7 @@ def leaflet_assets() -> tuple[str, str]:
         data = base64.b64encode((root / "images" / name).read_bytes()).decode("ascii")
         return f"url(data:image/png;base64,{data})"
 
+    css = re.sub(r"/\*.*?\*/", "", css, flags=re.S)  # its remarks (links to browser bug trackers) left out
     css = re.sub(r"url\(images/([A-Za-z0-9_.-]+\.png)\)", inline, css)
     return js, css
 
@@ -280,6 +281,20 @@ def _grid(world, max_px: int):
     return [[south, west], [north, east]], i, j, inside
 
 
+def check_layers(layers: MapLayers | None, world) -> None:
+    """ValueError unless ``layers`` fit ``world`` (a prior of its shape, finite, >= 0, not all zero)."""
+    if layers is None:
+        return
+    if not isinstance(layers, MapLayers):
+        raise ValueError(f"layers must be a trajopt_sat.webmap.MapLayers, got {type(layers).__name__}")
+    if layers.prior is not None:
+        d = np.asarray(layers.prior, dtype=float)
+        if d.shape != world.shape:
+            raise ValueError(f"prior must be an array of the map's shape {world.shape}, got shape {d.shape}")
+        if not np.isfinite(d).all() or (d < 0).any() or d.max() <= 0:
+            raise ValueError("prior must be finite, non-negative and not all zero")
+
+
 def overlay_images(world, prior: np.ndarray | None = None, *, max_px: int = MAX_OVERLAY_PX) -> dict:
     """The terrain (and prior) overlays of ``world``: ``{"bounds", "terrain", "prior"}`` (PNG ``data:`` URIs).
 
@@ -299,11 +314,8 @@ def overlay_images(world, prior: np.ndarray | None = None, *, max_px: int = MAX_
     img[..., 3] = np.where(inside, 255, 0)
     out = {"bounds": bounds, "terrain": _png(img), "prior": None}
     if prior is not None:
+        check_layers(MapLayers(prior=prior), world)
         d = np.asarray(prior, dtype=float)
-        if d.shape != world.shape:
-            raise ValueError(f"prior must be an array of the map's shape {world.shape}, got shape {d.shape}")
-        if not np.isfinite(d).all() or (d < 0).any() or d.max() <= 0:
-            raise ValueError("prior must be finite, non-negative and not all zero")
         from matplotlib import colormaps
 
         t = d / d.max()
