@@ -209,6 +209,21 @@ def test_bad_run_folders(mission_page, tmp_path, capsys):
     capsys.readouterr()
     d = _data(tmp_path / "b.html")
     assert d["tracks"] == [] and d["detections"] and "no tracks.json" in d["notes"][0]
+    # a UAV lost to a threat: its route ends there (the loiter after it left out), marked on the page
+    events = (bad / "events.jsonl").read_text()
+    with open(bad / "events.jsonl", "a") as f:
+        f.write(json.dumps({"t": 450.0, "step": 45, "type": "uav_lost", "uav": "uav2", "threat": 0}) + "\n")
+    assert cli.main(["export", str(bad), *args, "--out", str(tmp_path / "l.html")]) == 0
+    capsys.readouterr()
+    r1, r2 = _data(tmp_path / "l.html")["routes"]
+    assert len(r1["line"]) == 91 and r1["lost"] is None
+    assert len(r2["line"]) == 46 and r2["lost"] == 450.0 and "lost at t = 450 s" in r2["info"]
+    assert r2["waypoints"][-1][2] <= 450.0
+    (bad / "events.jsonl").write_text(events + json.dumps({"t": 450.0, "type": "uav_lost", "uav": "uav9",
+                                                           "threat": 0}) + "\n")
+    assert cli.main(["export", str(bad), *args, "--out", str(tmp_path / "c.html")]) == 2
+    assert "uav_lost names uav 'uav9', not one of the flown plan's uav1, uav2" in capsys.readouterr().err
+    (bad / "events.jsonl").write_text(events)
     with open(bad / "events.jsonl", "a") as f:
         f.write(json.dumps({"t": 5.0, "type": "detection", "target": 1, "uav": "uav1", "z": [1.0, "x"]}) + "\n")
     assert cli.main(["export", str(bad), *args, "--out", str(tmp_path / "c.html")]) == 2
@@ -223,6 +238,27 @@ def test_bad_run_folders(mission_page, tmp_path, capsys):
     assert cli.main(["export", str(run), *args, "--out", str(run / "tracks.json")]) == 2
     assert "is also an input of this command" in capsys.readouterr().err
     assert not (tmp_path / "c.html").exists()
+
+
+def test_no_route_within_tolerance_still_draws_the_track(park_page, tmp_path, monkeypatch):
+    """No thinned route found (as for a path that circles a point): the track is drawn without waypoints and
+    the page says why."""
+    from trajopt_sat import export
+
+    _, plan, sc = park_page
+
+    def no_route(path, vehicle, tolerance, *, name=None, **kw):
+        raise ValueError(f"vehicle {name!r}: no thinned route within tolerance {tolerance:g} m found; "
+                         "raise the tolerance")
+
+    monkeypatch.setattr(export, "thin_path", no_route)
+    (f,) = export_plan(plan, sc.world, sc.vehicles, "html", tmp_path / "p.html", crs=CRS, origin=ORIGIN)
+    for r in _data(f)["routes"]:
+        assert r["waypoints"] == [] and len(r["line"]) == len(plan.times)
+        assert "no waypoints shown" in r["info"] and "raise the tolerance" in r["info"]
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match=r"tolerance must be a number of metres >= 0, got -1"):
+        export_plan(plan, sc.world, sc.vehicles, "html", tmp_path / "p.html", crs=CRS, origin=ORIGIN, tolerance=-1)
 
 
 def test_plan_file_cli_html(park_page, tmp_path, capsys):

@@ -147,6 +147,19 @@ def test_negative_information_lowers_searched_cells(ch3):
     assert b.n_expected == pytest.approx(10.0 * s)
 
 
+def test_tracks_file_is_the_trackers_history(short_run, tmp_path):
+    from trajopt_sat.mission.output import write_tracks
+
+    _, res = short_run
+    doc = json.loads(write_tracks(res, tmp_path / "tracks.json").read_text())
+    assert doc["format"] == "trajopt_sat.tracks/1" and doc["units"] == {"length": "m", "time": "s"}
+    assert len(doc["tracks"]) == res.tracks.count > 0
+    for j, (tr, h) in enumerate(zip(doc["tracks"], res.tracks.history)):
+        assert tr["track"] == j and tr["target"] == res.tracks.ids[j]
+        np.testing.assert_allclose(tr["t"], res.scenario.times[[k for k, _, _ in h]])
+        np.testing.assert_allclose(np.stack([tr["x"], tr["y"]], 1), [(x, y) for _, x, y in h], atol=1e-3)
+
+
 def test_same_seed_same_log(tmp_path):
     text = SHORT_CH3.replace("duration = 2400.0", "duration = 900.0")
     f = _write(tmp_path, text)
@@ -166,7 +179,8 @@ def test_cli_run_writes_outputs(tmp_path, capsys):
     assert cli.main(["mission", "run", str(f), "--out", str(out)]) == 0
     cap = capsys.readouterr()
     assert "real-time factor" in cap.out and "replan #0" in cap.err
-    for name in ("events.jsonl", "flown_plan.json", "metrics.json", "map.png", "phi.png", "mission.gif"):
+    for name in ("events.jsonl", "flown_plan.json", "tracks.json", "metrics.json", "map.png", "phi.png",
+                 "mission.gif"):
         assert (out / name).stat().st_size > 0, name
     lines = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
     assert lines[0]["type"] == "start" and lines[-1]["type"] == "end"

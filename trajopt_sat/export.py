@@ -334,14 +334,35 @@ def _thin(path, vehicle, tolerance, target, *, label, acc, substeps):
                  worst, flown)
 
 
-def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE) -> tuple[Route, ...]:
-    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`)."""
+def _check_flyable(plan: Plan, vehicles: Sequence[Vehicle]) -> None:
     if len(plan.paths) != len(vehicles):
         raise ValueError(f"plan has {len(plan.paths)} paths but {len(vehicles)} vehicles were given")
     f = check_plan(plan, vehicles, None, tol=1e-5, check_start=False)
     if not f.ok:
         raise ValueError(f"plan is not flyable for the vehicles: {f.summary(3)}")
+
+
+def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE) -> tuple[Route, ...]:
+    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`)."""
+    _check_flyable(plan, vehicles)
     return tuple(thin_path(p, v, tolerance, name=n) for p, v, n in zip(plan.paths, vehicles, plan.names))
+
+
+def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, layers) -> list:
+    """:func:`thin_plan` for the html page: each path up to its vehicle's loss; a reason where none is found."""
+    from .webmap import flown_until, lost_at
+
+    _check_flyable(plan, vehicles)
+    lost = lost_at(layers)
+    out: list = []
+    for p, v, n in zip(plan.paths, vehicles, plan.names):
+        try:
+            out.append(thin_path(flown_until(p, lost.get(n)), v, tolerance, name=n))
+        except ValueError as exc:
+            if "tolerance must be" in str(exc):
+                raise
+            out.append(str(exc))
+    return out
 
 
 def vehicles_from_plan(plan: Plan, altitude: float) -> tuple[Vehicle, ...]:
@@ -507,17 +528,18 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         from .webmap import check_layers
 
         check_layers(layers, world)
+    if fmt == "html":
+        from .webmap import html_page, page_data
+
+        routes = _page_routes(plan, vehicles, tolerance, layers)
+        atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
+        return [out]
     routes = thin_plan(plan, vehicles, tolerance)
     if fmt == "geojson":
         atomic_write_text(out, json.dumps(geojson_dict(routes, world)))
         return [out]
     if fmt == "kml":
         atomic_write_text(out, kml_text(routes, world, name=out.stem))
-        return [out]
-    if fmt == "html":
-        from .webmap import html_page, page_data
-
-        atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
         return [out]
     files = per_vehicle_paths(out, [r.name for r in routes])
     for r, f in zip(routes, files):

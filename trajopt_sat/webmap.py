@@ -25,7 +25,13 @@ on Leaflet's Web Mercator view:
   the flown paths as the routes, each **detection** (a circle where the
   target was first seen, its popup the time, the target and the UAV) and
   each **track estimate** (the tracker's estimated positions from its first
-  detection on, a black line ending in a cross-hair dot).
+  detection on, a black line ending in a black dot); a UAV lost to a threat
+  is drawn up to where it was lost (a large dot; the loiter the simulation
+  flies after that is left out).
+
+The waypoints are decoration here: where no thinned route within the
+tolerance is found (a tight tolerance, a path that circles), the track is
+drawn without them and the page says why, rather than the export failing.
 
 A run folder is read by :func:`read_run`: ``flown_plan.json`` (the routes),
 ``events.jsonl`` (its ``detection`` events) and ``tracks.json`` (written by
@@ -61,7 +67,7 @@ TERRAIN_OPACITY = 0.75
 PRIOR_OPACITY = 0.8
 MAX_OVERLAY_PX = 1024
 
-__all__ = ["MapLayers", "Detection", "TrackEstimate", "read_run", "is_run_folder", "check_layers", "leaflet_assets", "overlay_images",
+__all__ = ["MapLayers", "Detection", "Loss", "TrackEstimate", "flown_until", "lost_at", "read_run", "is_run_folder", "check_layers", "leaflet_assets", "overlay_images",
            "page_data", "html_page", "ROUTE_COLOURS"]
 
 ROUTE_COLOURS = _PATH_COLOURS
@@ -76,6 +82,15 @@ class Detection:
     target: int
     uav: str
     position: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Loss:
+    """A UAV lost to a threat at time ``t`` s (a mission's ``uav_lost`` event)."""
+
+    t: float
+    uav: str
+    threat: int
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,13 +109,15 @@ class MapLayers:
 
     prior : (H, W) prior mass per cell of the map (a scenario's
     ``density()``); threats : :class:`~trajopt_sat.scenario.Threat` s;
-    detections, tracks : a mission run's (:func:`read_run`);
-    tracks_missing : a run folder without ``tracks.json`` (the page notes it).
+    detections, tracks, losses : a mission run's (:func:`read_run`; a lost
+    UAV's route ends where it was lost); tracks_missing : a run folder
+    without ``tracks.json`` (the page notes it).
     """
 
     prior: np.ndarray | None = None
     threats: tuple = ()
     detections: tuple[Detection, ...] = ()
+    losses: tuple[Loss, ...] = ()
     tracks: tuple[TrackEstimate, ...] = ()
     tracks_missing: bool = False
     title: str = ""
@@ -132,21 +149,27 @@ def _point(value, where: str) -> tuple[float, float]:
     return float(value[0]), float(value[1])
 
 
-def _detections(path: FsPath) -> tuple[Detection, ...]:
-    out = []
+def _events(path: FsPath) -> tuple[tuple[Detection, ...], tuple[Loss, ...]]:
+    """The ``detection`` and ``uav_lost`` events of an ``events.jsonl``."""
+    dets, losses = [], []
     for k, e in enumerate(_read_json_lines(path), 1):
-        if e.get("type") != "detection":
+        kind = e.get("type")
+        if kind not in ("detection", "uav_lost"):
             continue
-        where = f"{path}: detection event {k}"
-        t, n, uav = e.get("t"), e.get("target"), e.get("uav")
+        where = f"{path}: {kind} event on line {k}"
+        t, n, uav = e.get("t"), e.get("target" if kind == "detection" else "threat"), e.get("uav")
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
             raise ValueError(f"{where}: t must be a finite number of seconds, got {t!r}")
         if isinstance(n, bool) or not isinstance(n, int):
-            raise ValueError(f"{where}: target must be an integer, got {n!r}")
+            raise ValueError(f"{where}: {'target' if kind == 'detection' else 'threat'} must be an integer, "
+                             f"got {n!r}")
         if not isinstance(uav, str):
             raise ValueError(f"{where}: uav must be a vehicle name, got {uav!r}")
-        out.append(Detection(float(t), n, uav, _point(e.get("z"), f"{where}: z")))
-    return tuple(out)
+        if kind == "detection":
+            dets.append(Detection(float(t), n, uav, _point(e.get("z"), f"{where}: z")))
+        else:
+            losses.append(Loss(float(t), uav, n))
+    return tuple(dets), tuple(losses)
 
 
 def _tracks(path: FsPath) -> tuple[TrackEstimate, ...]:
@@ -210,10 +233,34 @@ def read_run(folder):
             raise ValueError(f"mission run folder {str(d)!r} has no {name} (is it the --out folder of "
                              f"'trajopt-sat mission run'?)")
     plan = read_plan(d / "flown_plan.json")
-    dets = _detections(d / "events.jsonl")
+    dets, losses = _events(d / "events.jsonl")
+    for ls in losses:
+        if ls.uav not in plan.names:
+            raise ValueError(f"{d / 'events.jsonl'}: uav_lost names uav {ls.uav!r}, not one of the flown plan's "
+                             f"{', '.join(plan.names)}")
     tp = d / "tracks.json"
     tracks = _tracks(tp) if tp.is_file() else ()
-    return plan, MapLayers(detections=dets, tracks=tracks, tracks_missing=not tp.is_file(), title=d.name)
+    return plan, MapLayers(detections=dets, tracks=tracks, losses=losses, tracks_missing=not tp.is_file(),
+                           title=d.name)
+
+
+def flown_until(path, t_lost: float | None):
+    """``path`` up to the sample at ``t_lost`` (s; the whole path for None): where a lost UAV's route ends."""
+    from .paths import Path
+
+    if t_lost is None:
+        return path
+    k = int(np.searchsorted(path.times, t_lost + 1e-9 * max(1.0, abs(t_lost)), side="right"))
+    k = min(max(k, 2), len(path))
+    return Path(path.times[:k], path.positions[:k], path.headings[:k])
+
+
+def lost_at(layers: "MapLayers | None") -> dict[str, float]:
+    """Vehicle name -> the time it was lost (the first loss of each), from ``layers.losses``."""
+    out: dict[str, float] = {}
+    for ls in (layers.losses if layers is not None else ()):
+        out.setdefault(ls.uav, ls.t)
+    return out
 
 
 # --------------------------------------------------------------------------- Leaflet
@@ -342,22 +389,29 @@ def _ll(world, xy) -> list[list[float]]:
 def page_data(plan, routes: Sequence, world, layers: MapLayers | None = None, *, title: str = "plan") -> dict:
     """The page's data (the JSON block the page draws): routes, overlays, roads, threats, detections, tracks.
 
-    routes : the thinned routes of the plan's vehicles
-    (:func:`trajopt_sat.export.thin_plan`), in the plan's order.
+    routes : per vehicle of the plan, in its order, the thinned route
+    (:func:`trajopt_sat.export.thin_path` of the path up to a loss), or the
+    reason (a string) when none was found within the tolerance: the track is
+    drawn without waypoints and the reason shown.
     """
     layers = layers or MapLayers()
     ov = overlay_images(world, layers.prior)
+    lost = lost_at(layers)
     out_routes = []
-    for k, (path, r) in enumerate(zip(plan.paths, routes)):
-        v = r.vehicle
-        info = (f"{r.name}: {v.speed:.4g} m/s at {v.altitude:.6g} m, {len(r.indices)} waypoints "
-                f"(tolerance {r.tolerance:g} m, flown route within {r.deviation:.3g} m)")
-        wps = _ll(world, r.waypoints)
-        out_routes.append({
-            "name": r.name, "colour": ROUTE_COLOURS[k % len(ROUTE_COLOURS)], "info": info,
-            "line": _ll(world, path.positions),
-            "waypoints": [[a, b, round(float(t), 3)] for (a, b), t in zip(wps, r.times)],
-        })
+    for k, (name, path, r) in enumerate(zip(plan.names, plan.paths, routes)):
+        path = flown_until(path, lost.get(name))
+        if isinstance(r, str):
+            info, wps = f"{name}: no waypoints shown ({r})", []
+        else:
+            v = r.vehicle
+            info = (f"{name}: {v.speed:.4g} m/s at {v.altitude:.6g} m, {len(r.indices)} waypoints "
+                    f"(tolerance {r.tolerance:g} m, flown route within {r.deviation:.3g} m)")
+            wps = [[a, b, round(float(t), 3)] for (a, b), t in zip(_ll(world, r.waypoints), r.times)]
+        if name in lost:
+            info += f"; lost at t = {lost[name]:g} s"
+        out_routes.append({"name": name, "colour": ROUTE_COLOURS[k % len(ROUTE_COLOURS)], "info": info,
+                           "line": _ll(world, path.positions), "waypoints": wps,
+                           "lost": None if name not in lost else lost[name]})
     roads = [_ll(world, line) for line in getattr(world, "roads", ()) if len(line) >= 2]
     threats = []
     for th in layers.threats:
@@ -412,6 +466,10 @@ _PAGE_SCRIPT = """
   var routes = L.layerGroup().addTo(map);
   d.routes.forEach(function (r) {
     L.polyline(r.line, {color: r.colour, weight: 3, opacity: 1}).bindPopup(r.info).addTo(routes);
+    if (r.lost !== null) {
+      L.circleMarker(r.line[r.line.length - 1], {radius: 7, color: '#000000', weight: 2, fillColor: r.colour,
+        fillOpacity: 1}).bindPopup(r.name + ' lost at t = ' + r.lost + ' s').addTo(routes);
+    }
     r.waypoints.forEach(function (w, k) {
       L.circleMarker([w[0], w[1]], {radius: k === 0 ? 6 : 3, color: r.colour, weight: 2, fillColor: '#ffffff',
         fillOpacity: 1}).bindPopup(r.name + ' waypoint ' + k + ', t = ' + w[2] + ' s').addTo(routes);
