@@ -37,47 +37,15 @@ from trajopt_sat.plotting import TERRAIN_COLOURS  # noqa: E402
 from trajopt_sat.scenario import builtin_scenario  # noqa: E402
 from trajopt_sat.webmap import ROUTE_COLOURS, TERRAIN_OPACITY, MapLayers  # noqa: E402
 from trajopt_sat.world import Terrain  # noqa: E402
+from test_mission import SHORT_CH3  # noqa: E402
 
 CRS, ORIGIN = "EPSG:32633", (450_000.0, 5_050_000.0)
 PAGE_BG = (0xF4, 0xF4, 0xF0)  # the map container's background (webmap._PAGE_STYLE)
 WINDOW = (1000, 800)
 
-MISSION = """\
-[mission]
-name = "html-run"
-duration = 900.0
-dt = 10.0
-seed = 3
-
-[scenario]
-name = "ch3"
-
-[[vehicles]]
-start = [30.0, 24.0]
-heading = 90.0
-
-[[vehicles]]
-start = [40.0, 24.0]
-heading = 90.0
-
-[[threats]]
-position = [5.0, 55.0]
-radius = 3.0
-appears_at = 300.0
-
-[planner]
-name = "mpso"
-samples_per_hour = 120
-targets = 100
-options = { particles = 8, iterations = 2, waypoint_every = 3 }
-
-[horizon]
-policy = "greedy"
-steps = 2
-
-[targets]
-count = 200
-"""
+# the short Chapter 3 mission of the mission tests, 15 minutes, greedy windows, 200 true targets (detections)
+MISSION = (SHORT_CH3.replace("duration = 2400.0", "duration = 900.0")
+           .replace('policy = "poisson"', 'policy = "greedy"\nsteps = 2').replace("mean = 40.0", "count = 200"))
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +158,7 @@ def test_mission_page_has_detections_and_tracks(mission_page):
     t0 = tracks[0]
     lon, lat = to_lonlat(world, np.stack([t0["x"], t0["y"]], 1))
     np.testing.assert_allclose(d["tracks"][0]["line"], np.stack([lat, lon], 1), atol=2e-7)
-    assert [t["appears_at"] for t in d["threats"]] == [300.0] and d["mission"] is True
+    assert [t["appears_at"] for t in d["threats"]] == [600.0] and d["mission"] is True
     assert [r["name"] for r in d["routes"]] == ["uav1", "uav2"]
 
 
@@ -198,7 +166,8 @@ def test_bad_run_folders(mission_page, tmp_path, capsys):
     _, run, mfile = mission_page
     bad = tmp_path / "bad"
     shutil.copytree(run, bad)
-    args = ["--mission", str(mfile), "--crs", CRS, "--origin", *map(str, ORIGIN), "--format", "html"]
+    args = ["--mission", str(mfile), "--crs", CRS, "--origin", *map(str, ORIGIN), "--format", "html",
+            "--tolerance", "0"]  # every sample a waypoint: no thinning, quick
     t = json.loads((bad / "tracks.json").read_text())
     t["tracks"][0]["x"][1] = None
     (bad / "tracks.json").write_text(json.dumps(t))
@@ -218,7 +187,7 @@ def test_bad_run_folders(mission_page, tmp_path, capsys):
     r1, r2 = _data(tmp_path / "l.html")["routes"]
     assert len(r1["line"]) == 91 and r1["lost"] is None
     assert len(r2["line"]) == 46 and r2["lost"] == 450.0 and "lost at t = 450 s" in r2["info"]
-    assert r2["waypoints"][-1][2] <= 450.0
+    assert len(r2["waypoints"]) == 46 and r2["waypoints"][-1][2] == 450.0
     (bad / "events.jsonl").write_text(events + json.dumps({"t": 450.0, "type": "uav_lost", "uav": "uav9",
                                                            "threat": 0}) + "\n")
     assert cli.main(["export", str(bad), *args, "--out", str(tmp_path / "c.html")]) == 2
