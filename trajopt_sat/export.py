@@ -193,6 +193,12 @@ def route_deviation(flown: Path, path: Path) -> float:
     return float(max(d1.max(), d2.max()))
 
 
+def _check_tolerance(tolerance) -> None:
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
+            math.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance must be a number of metres >= 0, got {tolerance!r}")
+
+
 def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE, *, name: str | None = None,
               acceptance: float | None = None, substeps: int = 1) -> Route:
     """Few waypoints of ``path`` such that :func:`fly_route` through them stays within ``tolerance`` of it.
@@ -220,9 +226,7 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     ``Route.deviation``. Raises ValueError when that exceeds the tolerance
     (a tolerance far below what the vehicle's step ``speed*dt`` resolves).
     """
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
-            math.isfinite(tolerance) and tolerance >= 0):
-        raise ValueError(f"tolerance must be a number of metres >= 0, got {tolerance!r}")
+    _check_tolerance(tolerance)
     label = vehicle.name if name is None else name
     n = len(path)
     acc = max(0.5, 0.02 * tolerance) if acceptance is None else float(acceptance)
@@ -352,15 +356,14 @@ def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, laye
     """:func:`thin_plan` for the html page: each path up to its vehicle's loss; a reason where none is found."""
     from .webmap import flown_until, lost_at
 
+    _check_tolerance(tolerance)
     _check_flyable(plan, vehicles)
     lost = lost_at(layers)
     out: list = []
     for p, v, n in zip(plan.paths, vehicles, plan.names):
         try:
             out.append(thin_path(flown_until(p, lost.get(n)), v, tolerance, name=n))
-        except ValueError as exc:
-            if "tolerance must be" in str(exc):
-                raise
+        except ValueError as exc:  # no route within the tolerance: the page draws the track and says so
             out.append(str(exc))
     return out
 
@@ -525,12 +528,9 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
                          f"({pos[u, k, 0]:.1f}, {pos[u, k, 1]:.1f}) m: is it the plan's map?")
     out = check_output(out, option="out")  # before the thinning: a bad path costs nothing
     if fmt == "html":
-        from .webmap import check_layers
+        from .webmap import check_layers, html_page, page_data
 
         check_layers(layers, world)
-    if fmt == "html":
-        from .webmap import html_page, page_data
-
         routes = _page_routes(plan, vehicles, tolerance, layers)
         atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
         return [out]
