@@ -27,8 +27,15 @@ Formats (all WGS84 longitude/latitude, altitudes in metres above sea level):
     One Placemark LineString per vehicle (``altitudeMode`` absolute,
     ``lon,lat,alt``), with the same facts as GeoJSON's properties in
     ``ExtendedData``.
+``html``
+    A map a person opens: one self-contained page (Leaflet inlined, no
+    network, no base map) with the terrain and prior overlays, roads,
+    threats, each vehicle's planned track and thinned waypoints and, for a
+    mission run, its detections and track estimates (:mod:`trajopt_sat.webmap`,
+    which says what the page shows; ``layers=`` gives the prior, threats,
+    detections and tracks).
 
-**Several vehicles.** ``geojson`` and ``kml`` hold the whole team in one file.
+**Several vehicles.** ``geojson``, ``kml`` and ``html`` hold the whole team in one file.
 ``qgc`` and ``wpl`` are one mission per autopilot: for a team, ``OUT`` becomes
 one file per vehicle, ``STEM_VEHICLE.SUFFIX`` beside it (``area.plan`` ->
 ``area_uav1.plan``, ``area_uav2.plan``); a one-vehicle plan is written to
@@ -65,8 +72,8 @@ from .files import atomic_write_text, check_output
 from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
 from .vehicles import Vehicle
 
-FORMATS = ("geojson", "qgc", "wpl", "kml")
-SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml"}
+FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
+SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml", "html": ".html"}
 DEFAULT_TOLERANCE = 25.0  # m
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
@@ -186,6 +193,12 @@ def route_deviation(flown: Path, path: Path) -> float:
     return float(max(d1.max(), d2.max()))
 
 
+def _check_tolerance(tolerance) -> None:
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
+            math.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance must be a number of metres >= 0, got {tolerance!r}")
+
+
 def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE, *, name: str | None = None,
               acceptance: float | None = None, substeps: int = 1) -> Route:
     """Few waypoints of ``path`` such that :func:`fly_route` through them stays within ``tolerance`` of it.
@@ -213,9 +226,7 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     ``Route.deviation``. Raises ValueError when that exceeds the tolerance
     (a tolerance far below what the vehicle's step ``speed*dt`` resolves).
     """
-    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
-            math.isfinite(tolerance) and tolerance >= 0):
-        raise ValueError(f"tolerance must be a number of metres >= 0, got {tolerance!r}")
+    _check_tolerance(tolerance)
     label = vehicle.name if name is None else name
     n = len(path)
     acc = max(0.5, 0.02 * tolerance) if acceptance is None else float(acceptance)
@@ -327,14 +338,34 @@ def _thin(path, vehicle, tolerance, target, *, label, acc, substeps):
                  worst, flown)
 
 
-def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE) -> tuple[Route, ...]:
-    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`)."""
+def _check_flyable(plan: Plan, vehicles: Sequence[Vehicle]) -> None:
     if len(plan.paths) != len(vehicles):
         raise ValueError(f"plan has {len(plan.paths)} paths but {len(vehicles)} vehicles were given")
     f = check_plan(plan, vehicles, None, tol=1e-5, check_start=False)
     if not f.ok:
         raise ValueError(f"plan is not flyable for the vehicles: {f.summary(3)}")
+
+
+def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE) -> tuple[Route, ...]:
+    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`)."""
+    _check_flyable(plan, vehicles)
     return tuple(thin_path(p, v, tolerance, name=n) for p, v, n in zip(plan.paths, vehicles, plan.names))
+
+
+def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, layers) -> list:
+    """:func:`thin_plan` for the html page: each path up to its vehicle's loss; a reason where none is found."""
+    from .webmap import flown_until, lost_at
+
+    _check_tolerance(tolerance)
+    _check_flyable(plan, vehicles)
+    lost = lost_at(layers)
+    out: list = []
+    for p, v, n in zip(plan.paths, vehicles, plan.names):
+        try:
+            out.append(thin_path(flown_until(p, lost.get(n)), v, tolerance, name=n))
+        except ValueError as exc:  # no route within the tolerance: the page draws the track and says so
+            out.append(str(exc))
+    return out
 
 
 def vehicles_from_plan(plan: Plan, altitude: float) -> tuple[Vehicle, ...]:
@@ -471,12 +502,14 @@ def per_vehicle_paths(out: FsPath, names: Sequence[str]) -> list[FsPath]:
 
 
 def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *,
-                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None) -> list[FsPath]:
+                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None, layers=None) -> list[FsPath]:
     """Write ``plan`` (made on ``world`` for ``vehicles``) as ``fmt`` to ``out``; returns the files written.
 
     fmt : one of :data:`FORMATS`; tolerance : m (see the module docstring);
     crs, origin : place a world without a CRS on Earth
-    (:func:`trajopt_sat.geo.georeference`). Raises ValueError naming the
+    (:func:`trajopt_sat.geo.georeference`); layers : for ``html``, a
+    :class:`trajopt_sat.webmap.MapLayers` (prior, threats, a mission's
+    detections and tracks; ignored by the other formats). Raises ValueError naming the
     problem (an unknown format, a plan outside the map or not flyable, a map
     without a CRS).
     """
@@ -494,6 +527,13 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         raise ValueError(f"plan path {plan.names[u]!r} leaves map {world.name!r} at sample {k} "
                          f"({pos[u, k, 0]:.1f}, {pos[u, k, 1]:.1f}) m: is it the plan's map?")
     out = check_output(out, option="out")  # before the thinning: a bad path costs nothing
+    if fmt == "html":
+        from .webmap import check_layers, html_page, page_data
+
+        check_layers(layers, world)
+        routes = _page_routes(plan, vehicles, tolerance, layers)
+        atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
+        return [out]
     routes = thin_plan(plan, vehicles, tolerance)
     if fmt == "geojson":
         atomic_write_text(out, json.dumps(geojson_dict(routes, world)))
