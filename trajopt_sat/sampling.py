@@ -264,6 +264,7 @@ def sample_targets_counter(
     prior: Prior | None = None,
     motion: Motion | None = None,
     max_retries: int = 8,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TargetSet:
     """The targets ``ids`` of ``seed``, drawn from ``prior`` and moved over ``times`` (module docstring).
 
@@ -271,7 +272,9 @@ def sample_targets_counter(
     common random numbers key a look by id, step and UAV); the target with id
     ``i`` is the same whatever other ids are drawn with it. ``times`` : (K,)
     uniform grid, s. Returns a :class:`~trajopt_sat.targets.TargetSet` in
-    the order of ``ids``.
+    the order of ``ids``. ``out`` : ``(positions (K, N, 2) float32, terrain
+    (K, N) int8)`` C-contiguous arrays to draw into (reused buffers: the set
+    returned holds them, so reuse them only once it is no longer needed).
     """
     ids = np.asarray(ids)
     if ids.ndim != 1 or ids.size < 1 or not np.issubdtype(ids.dtype, np.integer):
@@ -310,8 +313,15 @@ def sample_targets_counter(
         road_s = np.zeros(1)
         road_v = np.zeros(2, np.int64)
     N, K = ids.size, times.size
-    P = np.empty((K, N, 2), dtype=np.float32)
-    T = np.empty((K, N), dtype=np.int8)
+    if out is None:
+        P = np.empty((K, N, 2), dtype=np.float32)
+        T = np.empty((K, N), dtype=np.int8)
+    else:
+        P, T = out
+        for name, a, shape, dtype in (("positions", P, (K, N, 2), np.float32), ("terrain", T, (K, N), np.int8)):
+            if not isinstance(a, np.ndarray) or a.shape != shape or a.dtype != dtype or not a.flags.c_contiguous:
+                raise ValueError(f"out {name} must be a C-contiguous {np.dtype(dtype).name} array of shape {shape}, "
+                                 f"got {getattr(a, 'dtype', type(a).__name__)} {getattr(a, 'shape', '')}")
     on_road = np.empty(N, dtype=bool)
     speeds = np.empty(N)
     cls = np.empty(N, dtype=np.int8)

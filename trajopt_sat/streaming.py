@@ -45,6 +45,7 @@ size (the same law, other draws), not bit-equal to them.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Callable
 
@@ -87,10 +88,33 @@ def chunk_blocks(scenario: Scenario, memory: float | None = None, *, block: int 
     return max(1, int(memory // one))
 
 
-def stream_targets(scenario: Scenario, ids: np.ndarray, seed: int):
+def stream_targets(scenario: Scenario, ids: np.ndarray, seed: int, *, out=None):
     """The targets ``ids`` of the stream ``seed`` on ``scenario``'s grid (its prior and motion)."""
     return sample_targets_counter(scenario.world, ids, scenario.times, seed, prior=scenario.prior,
-                                  motion=scenario.motion)
+                                  motion=scenario.motion, out=out)
+
+
+_BUFFERS = threading.local()
+
+
+def _buffers(K: int, N: int, slot: int) -> tuple[np.ndarray, np.ndarray]:
+    """Target arrays for ``N`` targets over ``K`` samples, reused from call to call in this thread.
+
+    A chunk draws into two slots in turn (one is drawn while the other is
+    scored); a fresh array of this size costs a page fault per 4 KB, which
+    on the Chapter 3 grid is as much time as scoring it.
+    """
+    pool = getattr(_BUFFERS, "pool", None)
+    if pool is None:
+        pool = _BUFFERS.pool = {}
+    have = pool.get(slot)
+    if have is None or have[0].shape[0] != K or have[0].shape[1] < N:
+        have = pool[slot] = (np.empty((K, N, 2), np.float32), np.empty((K, N), np.int8))
+    P, T = have
+    if P.shape[1] == N:
+        return P, T
+    # a smaller (last) part: the leading columns of a fresh view are not contiguous, so use a new array of its own
+    return np.empty((K, N, 2), np.float32), np.empty((K, N), np.int8)
 
 
 def _run_edges(n: int, runs: int) -> np.ndarray:
@@ -111,17 +135,37 @@ def score_chunk(positions: np.ndarray, scenario: Scenario, *, n: int, runs: int,
     each the sum over the pair's targets in id order, so it does not depend
     on what else the chunk holds.
     """
-    ids = np.arange(start, stop, dtype=np.int64)
-    run = np.searchsorted(_run_edges(n, runs), ids, side="right") - 1
-    pair = (ids // block) * runs + run
-    upair, groups = np.unique(pair, return_inverse=True)
-    ts = stream_targets(scenario, ids, seed)
-    sc = score_batch(np.asarray(positions, dtype=float)[None], scenario, ts, objective=objective, seed=look_seed,
-                     groups=groups.ravel(), n_groups=upair.size)
-    out = {"block": (upair // runs).tolist(), "run": (upair % runs).tolist()}
-    for k, v in zip(_SUMS, (sc.g, sc.g1, sc.g2, sc.detections, sc.observations)):
-        out[k] = v[0].tolist()
-    out["n"] = sc.n_targets.tolist()
+    from concurrent.futures import ThreadPoolExecutor
+
+    # two halves (on block edges): the second is drawn (compiled, without the GIL) while the first is scored
+    cut = start + max(1, ((stop - start) // block) // 2) * block
+    parts = [(start, stop)] if cut >= stop else [(start, cut), (cut, stop)]
+    edges = _run_edges(n, runs)
+    pos = np.asarray(positions, dtype=float)[None]
+    out = {k: [] for k in ("block", "run") + _SUMS}
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        def draw(j):  # the buffers are this (the calling) thread's; the drawing runs in the pool's
+            lo, hi = parts[j]
+            return pool.submit(stream_targets, scenario, np.arange(lo, hi, dtype=np.int64), seed,
+                               out=_buffers(len(scenario.times), hi - lo, j % 2))
+
+        pending = draw(0)
+        for j in range(len(parts)):
+            ts = pending.result()
+            if j + 1 < len(parts):
+                pending = draw(j + 1)
+            ids = ts.ids
+            run = np.searchsorted(edges, ids, side="right") - 1
+            pair = (ids // block) * runs + run
+            upair, groups = np.unique(pair, return_inverse=True)
+            sc = score_batch(pos, scenario, ts, objective=objective, seed=look_seed, groups=groups.ravel(),
+                             n_groups=upair.size)
+            del ts
+            out["block"] += (upair // runs).tolist()
+            out["run"] += (upair % runs).tolist()
+            for k, v in zip(_SUMS, (sc.g, sc.g1, sc.g2, sc.detections, sc.observations)):
+                out[k] += v[0].tolist()
+            out["n"] += sc.n_targets.tolist()
     return out
 
 
