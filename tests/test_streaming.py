@@ -282,3 +282,21 @@ def test_fleets_up_to_the_look_keys_limit():
     pos17 = np.zeros((1, 17, big.n_steps, 2)) + 1000.0
     with pytest.raises(ValueError, match="a team of 17 UAVs: the evaluator's common random numbers tell at most 16"):
         score_batch(pos17, big, stream_targets(big, np.arange(10), 0), seed=0)
+
+
+def test_compiled_information_recursion_is_the_numpy_one_to_the_bit():
+    """score_batch without phi runs the compiled recursion: G, G1 and G2 equal the NumPy recursion's exactly."""
+    from solvers.patterns import ladder_plan
+    from trajopt_sat.evaluation import G2_OBJECTIVE, score_batch
+
+    sc = builtin_scenario("ch3")
+    plan = ladder_plan(sc, use_prior=True)
+    ts = stream_targets(sc, np.arange(6000), 2)
+    groups = np.arange(6000) % 5
+    for obj in (None, G2_OBJECTIVE):
+        kw = {} if obj is None else {"objective": obj}
+        a = score_batch(plan.positions[None], sc, ts, seed=3, groups=groups, n_groups=5, want_phi=True, **kw)
+        b = score_batch(plan.positions[None], sc, ts, seed=3, groups=groups, n_groups=5, want_phi=False, **kw)
+        for k in ("g", "g1", "g2", "detections", "observations"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+        assert a.g1.sum() > 0

@@ -226,6 +226,7 @@ def score_batch(
                 dt=scenario.dt, accel_var=scenario.accel_var,
                 p0_vel_var=scenario.velocity_prior_std ** 2,
                 time_factor=lam, importance=user, eta=objective.eta, t0=float(times[0]),
+                compiled=not want_phi,  # the same G1, G2 to the bit; phi only in NumPy's summation order
             )
             np.add.at(g1, (ub, grp), acc.g1)
             np.add.at(g2, (ub, grp), acc.g2)

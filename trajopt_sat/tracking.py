@@ -69,6 +69,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -203,6 +204,76 @@ def _axis_update(a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.f
     """Per-axis update with information weight w: a/(1 + wa), b/(1 + wa), c - w b²/(1 + wa) (new arrays)."""
     s = 1.0 / (1.0 + w * a)
     return a * s, b * s, c - w * b * b * s
+
+
+@njit(cache=True, nogil=True)
+def _accumulate_compiled(K, n_tr, bounds, r_u, w_u, c_u, n_before, n_upto, T, qa, qb, qc, v0, lam, decay):
+    """The per-step recursion of :func:`accumulate_information` (``importance`` None), compiled.
+
+    Per target the same IEEE operations in the same order as the NumPy
+    recursion (:func:`_axis_predict`, :func:`_axis_update`, the trace), so
+    g1 and g2 are the same to the bit; ``decay[c]`` is ``exp(log(eta) * c)``
+    from NumPy. The per-step sums (phi) are summed in tracked order, not
+    pairwise as NumPy sums: equal to rounding.
+    """
+    a = np.empty(n_tr)
+    b = np.empty(n_tr)
+    c = np.empty(n_tr)
+    epow = np.ones(n_tr)
+    g1 = np.zeros(n_tr)
+    g2 = np.zeros(n_tr)
+    phi = np.zeros(K)
+    phi_decay = np.zeros(K)
+    min_det = np.inf
+    for k in range(K):
+        n = n_upto[k]
+        if n == 0:
+            continue
+        m = n_before[k]
+        for j in range(m):  # predict the tracked prefix
+            u1 = c[j] * T
+            u1 = u1 + b[j]
+            u1 = u1 + qb
+            u2 = (b[j] + u1) * T
+            a[j] = (a[j] + u2) - qa
+            b[j] = u1
+            c[j] = c[j] + qc
+        s0, e0 = bounds[k], bounds[k + 1]
+        for i in range(s0, e0):  # this step's observations
+            j = r_u[i]
+            w = w_u[i]
+            if j >= m:  # first observed now: per axis diag(1/w, v0)
+                a[j] = 1.0 / w
+                b[j] = 0.0
+                c[j] = v0
+            else:
+                sc = 1.0 / (1.0 + w * a[j])
+                aj, bj, cj = a[j], b[j], c[j]
+                a[j] = aj * sc
+                b[j] = bj * sc
+                c[j] = cj - w * bj * bj * sc
+        lk = lam[k]
+        ph = 0.0
+        pd = 0.0
+        for j in range(n):
+            det = a[j] * c[j] - b[j] * b[j]
+            if det < min_det:
+                min_det = det
+            tr = (a[j] + c[j]) / det
+            tr = tr * 2.0
+            ph += tr
+            if lk != 0.0:
+                g1[j] += lk * tr if lk != 1.0 else tr
+                u2 = tr * epow[j]
+                pd += lk * u2
+                if lk != 1.0:
+                    u2 = u2 * lk
+                g2[j] += u2
+        phi[k] = ph
+        phi_decay[k] = pd
+        for i in range(s0, e0):  # looks at this step count from the next step on
+            epow[r_u[i]] *= decay[c_u[i]]
+    return g1, g2, phi, phi_decay, min_det
 
 
 class CVFilter:
@@ -589,6 +660,7 @@ def accumulate_information(
     importance: ImportanceFn | None = None,
     eta: float = ETA_DEFAULT,
     t0: float = 0.0,
+    compiled: bool = False,
 ) -> InformationAccumulation:
     r"""Accumulate CV-filter information traces of sparsely observed targets.
 
@@ -617,6 +689,10 @@ def accumulate_information(
     eta : decay per look of the seed's importance α = η^d (default
         0.01**(1/10)), in (0, 1].
     t0 : time of step 0, s.
+    compiled : run the recursion compiled (numba) instead of as NumPy
+        passes per step: g1 and g2 are the same to the bit, the per-step
+        sums (phi, phi_decay) are summed in another order (equal to
+        rounding). Ignored with an ``importance`` function.
 
     Returns
     -------
@@ -691,6 +767,21 @@ def accumulate_information(
     n_upto = np.searchsorted(first_sorted, steps, side="right")  # first <= k
 
     n_tr = int(n_upto[-1]) if K else 0
+    if compiled and importance is None:
+        noise_c = _axis_noise(T, q)
+        decay = np.exp(math.log(eta_f) * np.arange(int(c_u.max()) + 1 if c_u.size else 1))
+        g1c, g2c, phic, phidc, min_det_c = _accumulate_compiled(
+            K, n_tr, bounds.astype(np.int64), r_u.astype(np.int64), w_u.astype(np.float64), c_u.astype(np.int64),
+            n_before.astype(np.int64), n_upto.astype(np.int64), T, noise_c[0], noise_c[1], noise_c[2], v0,
+            np.ascontiguousarray(lam, dtype=np.float64), decay)
+        if not (min_det_c > 0.0 and math.isfinite(min_det_c)) and n_tr:
+            raise FloatingPointError(f"per-axis covariance lost positive definiteness (min det {min_det_c})")
+        full1 = np.zeros(Nd)
+        full2 = np.zeros(Nd)
+        full1[order[:n_tr]] = g1c
+        full2[order[:n_tr]] = g2c
+        return InformationAccumulation(g1=full1, g2=full2, g_user=None, phi=phic, phi_weighted=lam * phic,
+                                       phi_decay=phidc, phi_user=None, first_step=first_step, n_looks=n_looks)
     a = np.empty(n_tr)
     b = np.empty(n_tr)
     c = np.empty(n_tr)
