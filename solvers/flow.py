@@ -116,7 +116,7 @@ from trajopt_sat.steering import follow_route
 
 #: king moves (di, dj), staying first
 MOVES = tuple((di, dj) for di in (0, -1, 1) for dj in (0, -1, 1))
-METHODS = ("lagrangian", "cvxpy")
+METHODS = ("lagrangian", "cvxpy", "effort")
 DETECTIONS = ("definite", "exponential")
 
 
@@ -809,7 +809,9 @@ def cdp_path_bound(scenario: Scenario, *, targets: TargetSet | None = None, cell
     (:func:`sample_units`, ``pd``); cell, period, ends : :func:`flow_grid`; method : ``"lagrangian"``
     (``iterations``/``seconds`` of subgradient descent) or ``"cvxpy"`` (``solver``: CLARABEL, SCS...,
     ``solver_options`` to ``Problem.solve``); detection : ``"definite"`` or ``"exponential"``
-    (cvxpy only). ``model`` reuses a built :class:`FlowModel`.
+    (cvxpy only). ``model`` reuses a built :class:`FlowModel`. ``method="effort"``: the network combined
+    with the sweep-effort budget (:func:`effort_path_bound`; prior of stationary targets, ``seconds`` the
+    HiGHS time limit).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {METHODS}")
@@ -817,6 +819,11 @@ def cdp_path_bound(scenario: Scenario, *, targets: TargetSet | None = None, cell
         raise ValueError(f"unknown detection model {detection!r}; expected one of {DETECTIONS}")
     if method == "lagrangian" and detection != "definite":
         raise ValueError("the Lagrangian method solves the definite form; use method='cvxpy' for 'exponential'")
+    if method == "effort":
+        if targets is not None or ends is not None or model is not None or detection != "definite":
+            raise ValueError("method='effort' takes the prior of stationary targets, free ends and the definite "
+                             "form (no targets, ends, model or detection='exponential')")
+        return effort_path_bound(scenario, cell=cell, period=period, time_limit=seconds)
     t0 = time.perf_counter()
     if model is None:
         grid = flow_grid(scenario, cell=cell, period=period, ends=ends)
@@ -852,6 +859,133 @@ def cdp_path_bound(scenario: Scenario, *, targets: TargetSet | None = None, cell
     val = float(prob.value) if prob.value is not None else float("nan")
     return PathBoundResult(val, str(prob.status), method, name, detection, el, float("nan"), grid.cell,
                            grid.period, grid.n_periods, model.units.source, rep)
+
+
+# ---------------------------------------------------------------------------
+# motion combined with the search-effort budget
+
+
+def effort_path_bound(scenario: Scenario, *, cell: float | None = None, period: float | None = None,
+                      time_limit: float | None = None) -> PathBoundResult:
+    r"""The flow network combined with the sweep-effort budget of :func:`solvers.bounds.cdp_upper_bound`.
+
+    Stationary targets; the effort model of ``cdp_upper_bound`` (each map cell's prior mass uniform over
+    its area, found when its area is swept; certain detection within the footprint). Variables: the
+    flow of the network (:func:`flow_grid`, all vehicles in one flow: the coverage below depends only
+    on the total, and a total flow splits into one path per start), and ``z[U, k, C]``, the area of
+    unit ``U`` (the map cells of one density inside one network cell) *first* swept in the window of
+    boundary ``k`` by the vehicles in cell ``C``. Constraints, each holding for the plan's own cell
+    path (so the LP value is at least its CDP in the model):
+
+    * ``z[U, k, C] <= R[U, C] x[k, C]``: only cells of ``U`` within ``r + v_max T / 2`` of square ``C``
+      (area ``R[U, C]``) can be swept in the window (``x`` the flow through the node);
+    * ``sum_k,C z[U, k, C] <= area(U)``: an area is first swept once;
+    * ``sum_U z[U, k, C] <= 2 r l_k x[k, C] + pi r^2 [k = 0, C a start]``: a curve ``x(t)`` extended by
+      ``ds`` adds at most ``|D(x(s + ds), r) \ D(x(s), r)| <= 2 r ds`` to the area within ``r`` of it, so
+      the area first swept in a window of flight length ``l_k`` is at most ``2 r l_k``, plus the
+      initial disk (a footprint of one radius ``r``; with a footprint varying over the terrain the
+      budget is ``2 r_max l_k + pi r_max^2`` per window and ``2 r_max L + pi r_max^2`` per vehicle over
+      the mission, no longer by increments).
+
+    Solved by HiGHS (``scipy.optimize.linprog``). Its value is at most ``cdp_upper_bound``'s (the
+    budgets sum to its flight length) and lower when the flight to the rich cells costs effort; it
+    inherits that bound's model, so for trail hikers (mass on lines, spread over the cell by the
+    model) it is a bound in the same sense as ``cdp_upper_bound``, not beyond it.
+    """
+    from scipy.optimize import linprog
+
+    t0 = time.perf_counter()
+    if scenario.motion.max_speed > 0:
+        raise ValueError("effort_path_bound needs stationary targets (the effort model is the prior's at t = 0)")
+    g = flow_grid(scenario, cell=cell, period=period)
+    w = scenario.world
+    dens = scenario.density().ravel()
+    rcell = np.max(scenario.sensor.detection_range(scenario.team.altitudes[:, None] - w.altitude.ravel()), axis=0)
+    keep = np.flatnonzero((dens > 0) & (rcell > 0))
+    r_max = float(rcell[keep].max())
+    constant_r = bool(np.allclose(rcell[keep], r_max, rtol=1e-12, atol=0.0))
+    v, T, P, n, D = g.v_max, g.period, g.n_periods, g.n_cells, scenario.duration
+    cm = w.cell_size
+    ii, jj = np.divmod(keep, w.shape[1])
+    bx, by = jj * cm, ii * cm
+    own = g.cell_of(np.column_stack([bx + cm / 2, by + cm / 2]))
+    _, dcls = np.unique(np.round(dens[keep] / dens[keep].max(), 12), return_inverse=True)
+    _, grp = np.unique(own * (dcls.max() + 1) + dcls, return_inverse=True)
+    nU = int(grp.max()) + 1
+    area = np.bincount(grp, minlength=nU) * cm * cm
+    mass = np.bincount(grp, weights=dens[keep], minlength=nU)
+    # R[U, C]: area of U's cells within r + v T / 2 of square C
+    reach = rcell[keep] + 0.5 * v * T
+    x0, x1, y0, y1 = g.bounds
+    oi, oj = np.divmod(own, g.nx)
+    Kr = int(math.ceil((float(reach.max()) + cm) / g.cell)) + 1
+    rows, cols = [], []
+    for di in range(-Kr, Kr + 1):
+        for dj in range(-Kr, Kr + 1):
+            ti, tj = oi + di, oj + dj
+            ok = (ti >= 0) & (ti < g.ny) & (tj >= 0) & (tj < g.nx)
+            xa, xb = x0 + tj * g.cell, np.minimum(x0 + (tj + 1) * g.cell, x1)
+            ya, yb = y0 + ti * g.cell, np.minimum(y0 + (ti + 1) * g.cell, y1)
+            dx = np.maximum(np.maximum(xa - (bx + cm), bx - xb), 0.0)
+            dy = np.maximum(np.maximum(ya - (by + cm), by - yb), 0.0)
+            idx = np.flatnonzero(ok & (dx * dx + dy * dy < reach * reach))
+            rows.append(grp[idx])
+            cols.append(ti[idx] * g.nx + tj[idx])
+    rr, cc = np.concatenate(rows), np.concatenate(cols)
+    R = sp.csr_matrix((np.full(rr.size, cm * cm), (rr, cc)), shape=(nU, n)).tocoo()
+    R.sum_duplicates()
+    # the network's arcs between present nodes; stops at present nodes
+    tails, heads = g.arcs()
+    keep_a = [np.flatnonzero(g.present[k, tails] & g.present[k + 1, heads]) for k in range(P)]
+    a_k = np.concatenate([np.full(a.size, k) for k, a in enumerate(keep_a)])
+    a_i = np.concatenate(keep_a)
+    nf, N = a_i.size, (P + 1) * n
+    out_node, in_node = a_k * n + tails[a_i], (a_k + 1) * n + heads[a_i]
+    Out = sp.csr_matrix((np.ones(nf), (out_node, np.arange(nf))), shape=(N, nf))
+    In = sp.csr_matrix((np.ones(nf), (in_node, np.arange(nf))), shape=(N, nf))
+    supply = np.zeros(N)
+    np.add.at(supply, g.starts, 1.0)
+    nz = R.nnz
+    nzv = nz * (P + 1)
+    Aeq = sp.hstack([In - Out, -sp.identity(N), sp.csr_matrix((N, nzv))], format="csr")
+    X = sp.hstack([Out, sp.identity(N)], format="csr")  # flow through each node
+    kk = np.repeat(np.arange(P + 1), nz)
+    ee = np.tile(np.arange(nz), P + 1)
+    node_e = kk * n + R.col[ee]
+    A1 = sp.hstack([-sp.diags(R.data[ee]) @ X[node_e], sp.identity(nzv)], format="csr")
+    tk = g.boundary_times
+    lk = v * np.clip(np.minimum(tk + T / 2, D) - np.maximum(tk - T / 2, 0.0), 0.0, None)
+    cap = math.pi * r_max ** 2
+    per_node = 2 * r_max * np.repeat(lk, n)
+    S = sp.csr_matrix((np.ones(nzv), (node_e, np.arange(nzv))), shape=(N, nzv))
+    A2 = sp.hstack([-sp.diags(per_node if constant_r else per_node + cap) @ X, S], format="csr")
+    b2 = np.zeros(N)
+    if constant_r:
+        np.add.at(b2, g.starts, cap)
+    A3 = sp.hstack([sp.csr_matrix((nU, nf + N)),
+                    sp.csr_matrix((np.ones(nzv), (R.row[ee], np.arange(nzv))), shape=(nU, nzv))], format="csr")
+    blocks, rhs = [A1, A2, A3], [np.zeros(nzv), b2, area]
+    if not constant_r:
+        L = float(scenario.team.speeds.sum() * D)
+        blocks.append(sp.hstack([sp.csr_matrix((1, nf + N)), sp.csr_matrix(np.ones((1, nzv)))], format="csr"))
+        rhs.append(np.array([2 * r_max * L + len(g.starts) * cap]))
+    c = np.zeros(nf + N + nzv)
+    c[nf + N:] = -(mass / area)[R.row[ee]]
+    ub = np.full(c.size, np.inf)
+    ub[nf:nf + N] = np.where(g.present.ravel(), np.inf, 0.0)
+    opts = {} if time_limit is None else {"time_limit": float(time_limit)}
+    t_build = time.perf_counter() - t0
+    res = linprog(c, A_ub=sp.vstack(blocks, format="csr"), b_ub=np.concatenate(rhs), A_eq=Aeq, b_eq=-supply,
+                  bounds=np.column_stack([np.zeros(c.size), ub]), method="highs", options=opts)
+    el = time.perf_counter() - t0
+    ok = res.status == 0
+    # a solve stopped early (time limit) certifies nothing: value nan
+    val = -float(res.fun) if ok else float("nan")
+    rep = {"variables": int(c.size), "rows": int(A1.shape[0] + A2.shape[0] + A3.shape[0] + N), "units": nU,
+           "r_max_m": r_max, "increments": constant_r, "build_s": t_build, "message": str(res.message)}
+    return PathBoundResult(min(1.0, val) if ok else val, "optimal" if ok else f"highs_status_{res.status}",
+                           "effort", "HIGHS", "definite", el, float("nan"), g.cell, g.period, g.n_periods,
+                           "prior cells (effort model)", rep)
 
 
 def milp_paths(model: FlowModel, *, time_limit: float | None = None, mip_rel_gap: float = 1e-4):
@@ -1104,5 +1238,5 @@ class FlowPlanner(Planner):
 
 __all__ = ["FlowGrid", "FlowModel", "Units", "PathBoundResult", "FlowPlanner", "MOVES", "flow_grid",
            "prior_units", "sample_units", "reach_matrix", "flow_model", "longest_path", "coverage", "path_value",
-           "greedy_paths", "reweighted_paths", "receding_paths", "lagrangian_bound", "cdp_path_bound", "milp_paths", "cell_paths_to_plan",
+           "greedy_paths", "reweighted_paths", "receding_paths", "lagrangian_bound", "cdp_path_bound", "effort_path_bound", "milp_paths", "cell_paths_to_plan",
            "Lagrangian"]

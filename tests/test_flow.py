@@ -132,3 +132,42 @@ def test_flow_planner_option_errors_name_the_option():
         FlowPlanner(refine_iter=-1)
     with pytest.raises(ValueError, match="cell"):
         FlowPlanner(cell=0.0)
+
+
+def far_world() -> Scenario:
+    """The rich forest in the far corner: reaching it costs a third of the flight."""
+    n = 7
+    terr = np.full((n, n), 5)
+    terr[4:, 4:] = 2
+    world = World.from_arrays(terr, np.zeros((n, n)), 1000.0, name="far")
+    veh = (Vehicle(name="a", speed=10.0, max_turn_rate=1.0, altitude=100.0, start=(1500.0, 1500.0), heading=0.0),)
+    return Scenario("far", world, veh, DiskSensor(radius=150.0, period=20.0), Prior({"forest": 0.9, "open": 0.1}),
+                    STATIONARY, duration=600.0, dt=20.0)
+
+
+def test_effort_path_bound_is_the_effort_bound_when_motion_is_free_and_below_it_otherwise():
+    from solvers.bounds import cdp_upper_bound
+
+    sc = tiny(periods=8)  # forest next to the start: the budgets sum to the knapsack's flight length
+    e = cdp_path_bound(sc, method="effort")
+    assert e.status == "optimal" and e.report["increments"]
+    assert e.value == pytest.approx(cdp_upper_bound(sc, pd="certain").value, abs=1e-7)
+    far = far_world()
+    e = cdp_path_bound(far, method="effort")
+    ub = cdp_upper_bound(far, pd="certain").value
+    assert e.value < ub - 0.03
+    # never below a flyable plan's CDP (the model is exact here: mass uniform in cells, certain detection)
+    ts = far.sample_targets(40_000, np.random.default_rng(5))
+    from solvers.waypoints import repair_geometric
+
+    rng = np.random.default_rng(2)
+    wps = rng.uniform(0, 7000, size=(48, 1, 6, 2))
+    wps[0, 0] = np.linspace([2500.0, 2500.0], [6500.0, 6500.0], 6)  # straight to the forest, then on
+    wps[1, 0] = [[4500, 4500], [6500, 4500], [6500, 6500], [4500, 6500], [4500, 5500], [6000, 5500]]
+    P, _ = repair_geometric(far, wps, np.arange(1, 7) * 5)
+    cdp = score_batch(P, far, ts, objective=CDP_OBJECTIVE, information=False).cdp
+    se = np.sqrt(cdp * (1 - cdp) / ts.n)
+    assert cdp.max() > 0.4 * e.value
+    assert np.all(cdp <= e.value + 4 * se + 1e-12)
+    with pytest.raises(ValueError, match="effort"):
+        cdp_path_bound(far, method="effort", targets=ts)
