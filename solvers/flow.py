@@ -89,13 +89,39 @@ Two ways to compute the relaxation's value (:func:`cdp_path_bound`):
   (a detected unit's reach is entered at its first visit) and never looser
   than counting visits.
 
-Known weakness (measured): the continuous relaxation mixes many fractional
-paths, each touching different rich units (and, in the entry form, paths
-that weave in and out of a reach earn it again), so on the built-in
-scenarios it does not reach below the trivial 1.0 within a minute (park at
-3.2, 1.6 and 0.8 km cells; Chapter 3 on a 1,000-target sample at 1.4 km):
-it is a valid certificate, not yet a tight one. Its integer optimum (the
-MILP) is also a bound, and far tighter, but is not proved at these sizes.
+Known weakness (measured on the park at 120 samples/h): the relaxation
+itself is above the search-effort bound, it is not only slow to converge.
+A visit credits every unit within its reach (footprint + half a period's
+flight + the cell), a region of ``(c + 2 reach)^2`` = 84, 117, 196 and
+418 km^2 at 0.8, 1.6, 3.2 and 6.4 km cells, while one period newly sweeps
+at most ``2 r v T`` = 5.2, 10.4, 20.7 and 41.4 km^2; and since the coverage
+is linear in the flow, paths of small weight that weave in and out of rich
+reaches earn them again and again. The master LP, a lower bound on the
+relaxation's value, reached 0.932 (1.6 km, 300 s), 0.935 (3.2 km, 40 s)
+and 0.980 (6.4 km, 40 s), above ``cdp_upper_bound``'s 0.9165, and 0.895 at
+0.8 km after 425 s, still rising; the certificate stays at the trivial 1.0. The integer model is tighter (receding-horizon paths
+reach 0.756 and 0.755 of it at 0.8 and 1.6 km cells) but its optimum is not
+proved at these sizes.
+
+``method="effort"`` (:func:`effort_path_bound`) adds the sweep-effort budget
+to the network: the area first swept in a window is at most ``2 r l_k``.
+On the park it equals ``cdp_upper_bound`` to 1e-12 (0.916494 at 12.9, 9.7
+and 6.4 km cells; 7 s, 39 s, ~8 min): the vehicles start on the trails, the
+flow splits, and the budgets sum to the flight length, so the motion costs
+nothing in any relaxation linear in the flow. What keeps real plans near
+0.79 is that two connected 6.4 km swaths of 161 km cannot pass all 428 km
+of trail; that is combinatorial (an integer property of the paths), and
+no budget per window sees it: a trail crossed across the swath adds up to
+``2 sqrt(2 r l)`` of new trail in a window, more than ``l``. Treating the
+trail hikers rigorously as mass on lines (the trail density smoothed over a
+disk of radius ``rho`` and the footprint grown by ``rho``) loosens the
+effort bound to about 0.95 of the mass or more for ``rho`` of 1 to 9 km (a
+rough computation). Moving targets (Chapter 3) have no effort model that is
+a bound (``cdp_upper_bound``'s docstring), and the sample relaxation is
+exactly the trivial 1.0 there (a 1,000-target sample at 2.9 km cells: the
+master LP meets the Lagrangian at 1.0 in 5 s, while the model's greedy
+integer paths reach 0.466). The bounds here are valid certificates, not yet
+tight ones.
 """
 
 from __future__ import annotations
