@@ -106,7 +106,7 @@ proved at these sizes.
 ``method="effort"`` (:func:`effort_path_bound`) adds the sweep-effort budget
 to the network: the area first swept in a window is at most ``2 r l_k``.
 On the park it equals ``cdp_upper_bound`` to 1e-12 (0.916494 at 12.9, 9.7
-and 6.4 km cells; 7 s, 39 s, ~8 min): the vehicles start on the trails, the
+and 6.4 km cells; 7 s, 19-39 s, ~8 min): the vehicles start on the trails, the
 flow splits, and the budgets sum to the flight length, so the motion costs
 nothing in any relaxation linear in the flow. What keeps real plans near
 0.79 is that two connected 6.4 km swaths of 161 km cannot pass all 428 km
