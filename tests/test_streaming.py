@@ -300,3 +300,34 @@ def test_compiled_information_recursion_is_the_numpy_one_to_the_bit():
         for k in ("g", "g1", "g2", "detections", "observations"):
             np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
         assert a.g1.sum() > 0
+
+
+def test_trail_routes_of_a_large_fleet_stay_inside():
+    """A route near the region's edge, flown with a 1.5 km step and turn radius: the look-ahead turns too late
+    for some of 8 UAVs, and the guarded re-flight keeps every arc inside (it crashed the trail planner)."""
+    from studies.scaling.run import fleet_scenario
+    from trajopt_sat.evaluation import G1_OBJECTIVE
+    from trajopt_sat.paths import check_plan
+    from trajopt_sat.planning import PlanningProblem, get_planner
+    from trajopt_sat.steering import follow_route
+
+    sc = fleet_scenario(8, 2.0, samples_per_hour=120.0)
+    r = get_planner("trail").plan(PlanningProblem.sample(sc, n_targets=100, objective=G1_OBJECTIVE, seed=0), rng=0)
+    assert check_plan(r.plan, sc.vehicles, sc.bounds).ok
+    # the unguarded flight of some route leaves the region; the default flight of the same route does not
+    from solvers.trail import trail_graph, trail_routes
+    from trajopt_sat.paths import check_path
+
+    routes = trail_routes(sc, trail_graph(sc), sweep_fraction=0.5, jump_power=2.0)  # uav4 crossed the edge
+    unguarded = [check_path(follow_route(v, rt, sc.n_steps, sc.dt, sc.bounds, guard=False), v, sc.bounds).ok
+                 for v, rt in zip(sc.vehicles, routes)]
+    assert not all(unguarded)
+    for v, rt in zip(sc.vehicles, routes):
+        assert check_path(follow_route(v, rt, sc.n_steps, sc.dt, sc.bounds), v, sc.bounds).ok
+    # a route flown flyably without the guard is unchanged by it
+    sc2 = builtin_scenario("park")
+    v = sc2.vehicles[0]
+    rt = trail_routes(sc2, trail_graph(sc2))[0]
+    a = follow_route(v, rt, sc2.n_steps, sc2.dt, sc2.bounds)
+    b = follow_route(v, rt, sc2.n_steps, sc2.dt, sc2.bounds, guard=False)
+    np.testing.assert_array_equal(a.positions, b.positions)

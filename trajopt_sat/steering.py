@@ -37,6 +37,43 @@ def _steer_step(x, y, psi, desired, *, v, R, dmax, dt, bounds):
     return x + s * np.cos(mid), y + s * np.sin(mid), psi + turn
 
 
+def _arc_end(x: float, y: float, psi: float, turn: float, v: float, dt: float) -> tuple[float, float, float]:
+    """The end of one step's constant-rate arc (the step of :func:`_steer_step`)."""
+    mid = psi + 0.5 * turn
+    s = v * dt * float(np.sinc(turn / (2 * np.pi)))
+    return x + s * math.cos(mid), y + s * math.sin(mid), psi + turn
+
+
+def _viability(x: float, y: float, psi: float, R: float, bounds: tuple[float, float, float, float]) -> float:
+    """m of room left: the least, over the four edges, of the distance to the edge minus how far a full
+    turn (radius ``R``) away from it still carries the vehicle toward it, ``R (1 - |sin|)`` of the angle
+    between the heading and the edge's normal (0 when heading away). Negative: that edge will be crossed."""
+    xmin, xmax, ymin, ymax = bounds
+    c, s_ = math.cos(psi), math.sin(psi)
+    room = math.inf
+    for d, toward, along in ((xmax - x, c, s_), (x - xmin, -c, s_), (ymax - y, s_, c), (y - ymin, -s_, c)):
+        room = min(room, d - (R * (1.0 - abs(along)) if toward > 0.0 else 0.0))
+    return room
+
+
+def _arc_excess(x: float, y: float, psi: float, turn: float, v: float, dt: float,
+                bounds: tuple[float, float, float, float]) -> float:
+    """How far (m) one step's arc, its end and the extremes between, goes outside ``bounds`` (<= 0: inside)."""
+    xmin, xmax, ymin, ymax = bounds
+    ex, ey, _ = _arc_end(x, y, psi, turn, v, dt)
+    pts = [(ex, ey)]
+    if abs(turn) > 1e-12:
+        r = v * dt / turn
+        q = 0.5 * math.pi
+        lo, hi = min(psi, psi + turn), max(psi, psi + turn)
+        n = math.floor(lo / q) + 1
+        while n * q < hi:
+            a = n * q
+            pts.append((x + r * (math.sin(a) - math.sin(psi)), y + r * (math.cos(psi) - math.cos(a))))
+            n += 1
+    return max(max(xmin - px, px - xmax, ymin - py, py - ymax) for px, py in pts)
+
+
 def steer_to_waypoints(
     start: np.ndarray,
     heading0: np.ndarray,
@@ -115,6 +152,7 @@ def follow_route(
     t0: float = 0.0,
     capture: float | None = None,
     cycle: bool = True,
+    guard: bool | None = None,
 ) -> Path:
     """Fly waypoints in order (not time-stamped), flyably, for ``n_steps`` samples.
 
@@ -123,8 +161,21 @@ def follow_route(
     ``0.6 * turn radius + v*dt``) or when the waypoint falls behind it within
     1.2 turn radii (it cannot be reached without circling). At the end of the
     route it flies the route backwards (``cycle``) or holds the last heading.
-    Near the region's edge it turns inward, so the path stays inside.
+    Near the region's edge it turns inward, so the path stays inside. When
+    that look-ahead turns too late (a route along an edge flown by a vehicle
+    whose step and turn radius are large against the region), the route is
+    flown again with a guard (``guard=None``, the default, does this only
+    then): every step keeps a state from which a full turn away from each
+    edge stays inside (:func:`_viability`).
     """
+    if guard is None:
+        path = follow_route(vehicle, route, n_steps, dt, bounds, start=start, heading=heading, t0=t0,
+                            capture=capture, cycle=cycle, guard=False)
+        from .paths import check_path
+
+        if check_path(path, vehicle, bounds, check_start=False).ok:
+            return path
+        guard = True
     route = np.asarray(route, dtype=float)
     if route.ndim != 2 or route.shape[1] != 2 or len(route) < 1:
         raise ValueError(f"route must have shape (M, 2), got {route.shape}")
@@ -154,8 +205,29 @@ def follow_route(
                 idx = idx + direction
             tx, ty = route[order[idx]]
         desired = math.atan2(ty - y, tx - x)
-        x, y, psi = (float(a) for a in _steer_step(x, y, psi, desired, v=v, R=R, dmax=wmax * dt, dt=dt,
-                                                   bounds=bounds))
+        nx, ny, npsi = (float(a) for a in _steer_step(x, y, psi, desired, v=v, R=R, dmax=wmax * dt, dt=dt,
+                                                      bounds=bounds))
+        if guard and (_arc_excess(x, y, psi, npsi - psi, v, dt, bounds) > 0.0
+                      or _viability(nx, ny, npsi, R, bounds) < 0.0):
+            # keep a state from which a full turn away from every edge stays inside: of the turns
+            # that do, the one nearest the controller's; if none does, the one that gets closest
+            dmax = wmax * dt
+            want = npsi - psi
+            best = None
+            for turn in np.linspace(-dmax, dmax, 25):
+                if _arc_excess(x, y, psi, float(turn), v, dt, bounds) > 0.0:
+                    continue
+                ex, ey, epsi = _arc_end(x, y, psi, float(turn), v, dt)
+                m = _viability(ex, ey, epsi, R, bounds)
+                key = (m < 0.0, -m if m < 0.0 else abs(float(turn) - want))
+                if best is None or key < best[0]:
+                    best = (key, ex, ey, epsi)
+            if best is None:
+                raise ValueError(f"vehicle {vehicle.name!r} cannot stay inside the region at step {k} "
+                                 f"(x = {x:.1f} m, y = {y:.1f} m): its route runs too close to the edge for its "
+                                 f"turn radius {R:.0f} m and step {v * dt:.0f} m")
+            nx, ny, npsi = best[1:]
+        x, y, psi = nx, ny, npsi
         H[k], P[k] = psi, (x, y)
     return Path(t0 + dt * np.arange(n_steps), P, H)
 
