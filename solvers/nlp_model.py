@@ -691,7 +691,8 @@ class Solution:
     solve_time: float
     objective: float
     max_violation: float
-    #: (iteration, decision vector) every ``record_every`` iterations (see :meth:`TeamNLP.solve`)
+    #: (iteration, decision vector) every ``record_every`` iterations (see :meth:`TeamNLP.solve`), the returned
+    #: point excepted (it is the solution itself)
     iterates: list = field(default_factory=list)
 
 
@@ -1000,7 +1001,9 @@ class TeamNLP:
 
         lbx, ubx : variable bounds (default: the model's; see
         :meth:`position_bounds` for a trust region). record_every : keep every
-        such iterate in :attr:`Solution.iterates` (surrogate models only).
+        such iterate in :attr:`Solution.iterates` (surrogate models only),
+        except the returned point itself when the solve ended on a recorded
+        iteration (it is the solution, not another iterate).
         max_iter : stop after this many iterations (surrogate models; below
         the back end's own limit); the status is then MAX_ITERATIONS.
         deadline : a ``time.perf_counter()`` instant after which the solve
@@ -1034,6 +1037,10 @@ class TeamNLP:
         viol = float(np.max(np.concatenate([[0.0], self._lbg - gv, gv - self._ubg])))
         h, pos = self.layout.unpack(wopt)
         its = list(rec.iterates) if rec is not None else []
+        if its and np.array_equal(its[-1][1], wopt):
+            # the solve stopped (or converged) at a recorded iteration: the returned point is that iterate, and
+            # a caller confirming "the recorded iterates and the last one" would score it twice
+            its.pop()
         return Solution(h, pos, wopt[self.variables["hazard"]], status, str(stats.get("return_status", "")),
                         int(stats.get("iter_count", 0) or 0), el, fval, viol, its)
 

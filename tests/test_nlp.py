@@ -477,3 +477,29 @@ def test_polish_step_skips_a_plan_that_crosses_a_threat():
     lad = ladder_plan(sc, use_prior=True)  # the ladder crosses kill radii on this map
     plan, info = _polish_step(pr, lad, 16, 100, 0)
     assert plan is lad and info["polish_status"] == "skipped"
+
+
+def test_the_last_iterate_of_a_budget_limited_round_is_confirmed_once(park):
+    # 10 iterations recorded every 5: iterates 5 and 10, and the solve stops at 10 -- the returned point is
+    # iterate 10, so the round confirms two distinct plans, not three (the last one twice)
+    import solvers.nlp_model as nm
+
+    sc = park
+    pr = PlanningProblem.sample(sc, n_targets=200, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
+    warm = ladder_plan(sc, use_prior=True)
+    seen = []
+    solve = nm.TeamNLP.solve
+
+    def spy(self, *a, **k):
+        sol = solve(self, *a, **k)
+        seen.append(sol)
+        return sol
+
+    nm.TeamNLP.solve = spy
+    try:
+        res = refine(pr, warm, RefineSettings(max_iter=10, rounds=1, confirm_every=5))
+    finally:
+        nm.TeamNLP.solve = solve
+    (sol,) = seen
+    assert sol.iterations == 10 and [it for it, _ in sol.iterates] == [5]
+    assert res.confirmed == 2
