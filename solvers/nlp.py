@@ -447,8 +447,9 @@ class RefineSettings:
     ``"prior"`` (stationary targets only: the prior's cell masses,
     :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
     cutoff : drop, per round, the guide targets no UAV can
-    see from anywhere in the trust region (they add a nearly constant term
-    to the surrogate), so larger guide sets cost less; footprint_order (None: by
+    see from anywhere in the trust region (:func:`visible_targets`: their
+    smooth-footprint weight is below 1e-9 at every look the region allows,
+    so their surrogate terms are constant), so larger guide sets cost less; footprint_order (None: by
     the sensor, :func:`solvers.nlp_model.default_footprint_order`), margin,
     smoothing : model settings; seed : draws the guide subsample.
     """
@@ -543,25 +544,66 @@ def _solver_opts(settings: RefineSettings) -> dict:
     return opts
 
 
-def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, radius: float) -> np.ndarray:
-    """Indices of ``targets`` some UAV could see from a path within ``radius`` m (per axis) of ``centre``.
+#: the guide-target cut-off drops a target only when no look from the trust region can give it a footprint
+#: weight above this (see :func:`visible_targets`)
+CUTOFF_TAIL = 1e-9
 
-    centre : (U, K, 2) m. A target is kept when, at some step, its distance
-    to a centre position is below the sensor's largest footprint radius plus
-    ``radius * sqrt(2)`` (the box's half-diagonal) plus 1 m. The others are
-    seen by no path of the trust region, so their surrogate terms are
-    nearly constant there (the smooth footprint is 1/2 at the radius: its
-    tail still reaches them a little).
+
+def footprint_reach(order: int, tail: float = CUTOFF_TAIL) -> float:
+    """Distance in footprint radii beyond which the smooth footprint ``exp(-ln 2 (d/r)^(2 order))`` is below ``tail``.
+
+    ``(ln(1/tail) / ln 2) ** (1 / (2 order))``: 2.34 for order 2 and 1.24 for
+    order 8 at the default tail 1e-9; at least 1 for every tail below 1/2.
     """
+    m = positive_int("footprint_order", order)
+    if not (0.0 < tail < 0.5):
+        raise ValueError(f"tail must lie in (0, 1/2), got {tail!r}")
+    return float((math.log(1.0 / tail) / math.log(2.0)) ** (1.0 / (2 * m)))
+
+
+def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, radius: float, *,
+                    footprint_order: int | None = None, tail: float = CUTOFF_TAIL) -> np.ndarray:
+    """Indices of ``targets`` some look from a path within ``radius`` m (per axis) of ``centre`` could weigh.
+
+    centre : (U, K, 2) m. The trust region is the refiner's box: UAV ``u``
+    at step ``k`` anywhere within ``radius`` m per axis of ``centre[u, k]``
+    and inside the scenario's bounds (the NLP's own bounds lie inside both).
+    A target is kept when, at some step, the nearest point of some UAV's
+    box to it is closer than ``rho * r + 1 m``, with ``r`` that look's
+    footprint radius (the sensor's range from the UAV's height above the
+    target's terrain, as in :func:`solvers.nlp_model.target_columns`) and
+    ``rho = footprint_reach(footprint_order, tail)`` (footprint_order None:
+    :func:`solvers.nlp_model.default_footprint_order`). So a dropped target
+    gets a smooth-footprint weight of at most ``tail`` from every look any
+    path of the region can make (its surrogate term is constant to that
+    order), and, as ``rho >= 1``, the evaluator's footprint reaches it from
+    no point of the region: no path there can look at it. The test is exact
+    for the box (its nearest point, not a disc around the centre); the 1 m
+    covers rounding and the solver's bound relaxation.
+    """
+    order = default_footprint_order(scenario) if footprint_order is None else footprint_order
+    rho = footprint_reach(order, tail)
     c = np.asarray(centre, float)
-    reach = float(scenario.max_detection_range()) + math.sqrt(2.0) * float(radius) + 1.0
-    tp = targets.positions  # (K, N, 2) float32
-    keep = np.zeros(targets.n, dtype=bool)
+    R = float(radius)
+    if not R >= 0:
+        raise ValueError(f"radius must be >= 0 m, got {radius!r}")
+    xmin, xmax, ymin, ymax = scenario.bounds
+    tp = targets.positions.astype(float)  # (K, N, 2), the values the surrogate's columns hold
+    K, N = tp.shape[:2]
+    talt = scenario.world.altitude_at(tp.reshape(-1, 2)).reshape(K, N)
+    alts = scenario.team.altitudes
+    keep = np.zeros(N, dtype=bool)
     for u in range(c.shape[0]):
-        for k0 in range(0, c.shape[1], 64):
-            k1 = min(c.shape[1], k0 + 64)
-            d2 = ((tp[k0:k1, :, 0] - c[u, k0:k1, 0, None]) ** 2 + (tp[k0:k1, :, 1] - c[u, k0:k1, 1, None]) ** 2)
-            keep |= (d2 < reach * reach).any(axis=0)
+        for k0 in range(0, K, 64):
+            k1 = min(K, k0 + 64)
+            cu = c[u, k0:k1]  # (k, 2)
+            lo = np.stack([np.maximum(cu[:, 0] - R, xmin), np.maximum(cu[:, 1] - R, ymin)], axis=1)
+            hi = np.stack([np.minimum(cu[:, 0] + R, xmax), np.minimum(cu[:, 1] + R, ymax)], axis=1)
+            t = tp[k0:k1]  # (k, N, 2)
+            near = np.clip(t, lo[:, None], hi[:, None])
+            d = np.sqrt(((t - near) ** 2).sum(axis=-1))  # (k, N) m, target to the box
+            r = scenario.sensor.detection_range(alts[u] - talt[k0:k1])
+            keep |= (d < rho * r + 1.0).any(axis=0)
     return np.flatnonzero(keep)
 
 
@@ -647,7 +689,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         centre = best_plan
         bounded = math.isfinite(radius)
         if s.cutoff and bounded:
-            act = visible_targets(sc, pool, centre.positions, radius)
+            act = visible_targets(sc, pool, centre.positions, radius, footprint_order=order)
         else:
             act = np.arange(pool.n)
         n_active.append(int(act.size))
@@ -835,7 +877,7 @@ class NLPRefinePlanner(Planner):
         return out
 
 
-__all__ = ["prior_guide_targets", "visible_targets", "random_flyable_positions", "perturbed_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
+__all__ = ["prior_guide_targets", "visible_targets", "footprint_reach", "CUTOFF_TAIL", "random_flyable_positions", "perturbed_flyable_positions", "repair_positions", "repair_plan", "refine", "RefineSettings", "RefineResult", "make_flyable",
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 

@@ -428,23 +428,58 @@ def test_trust_region_bounds_the_move_and_history_is_monotone(park):
     assert res4.score >= res.score - 1e-12 or res4.score >= res4.warm_score
 
 
-def test_cutoff_drops_only_targets_no_path_in_the_region_can_see(park):
-    from solvers.nlp import perturbed_flyable_positions, visible_targets
+@pytest.mark.parametrize("name", ["park", "ch3"])
+def test_cutoff_is_exact_against_a_brute_force_search_of_the_box(name, park, ch3):
+    # every target visible_targets drops gets a smooth-footprint weight <= tail (so also no evaluator look) from
+    # every point of every UAV's box; every target it keeps has a point of some box within its reach (up to the
+    # brute force's grid spacing): the cut is conservative and not wider than the box needs
+    from solvers.nlp import CUTOFF_TAIL, footprint_reach, perturbed_flyable_positions, visible_targets
+    from solvers.nlp_model import default_footprint_order
 
-    sc = park
-    pr = PlanningProblem.sample(sc, n_targets=400, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=5)
-    ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
+    sc = {"park": park, "ch3": ch3}[name]
+    pr = PlanningProblem.sample(sc, n_targets=300, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=5)
+    ts, _ = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
     warm = ladder_plan(sc, use_prior=True)
-    radius = 1000.0
-    act = visible_targets(sc, ts, warm.positions, radius)
+    centre = perturbed_flyable_positions(sc, warm, 1, 2000.0, np.random.default_rng(3))[0]
+    order = default_footprint_order(sc)
+    radius = 1500.0
+    act = visible_targets(sc, ts, centre, radius)
     assert 0 < act.size < ts.n
-    # paths inside the box (moves of 300 m RMS, clipped to the box) see none of the dropped targets
-    P = perturbed_flyable_positions(sc, warm, 8, 300.0, np.random.default_rng(1))
-    P = np.clip(P, warm.positions[None] - radius, warm.positions[None] + radius)
+    cols = target_columns(sc, ts, "cdp", footprint_order=order)  # the surrogate's own footprint radii
+    U, K = centre.shape[:2]
+    r = 1.0 / np.sqrt(cols[2 * K:2 * K + U * K].reshape(U, K, ts.n))  # km
+    n = 9  # grid points per axis of each box
+    xmin, xmax, ymin, ymax = sc.bounds
+    g = np.linspace(-radius, radius, n)
+    gx, gy = np.meshgrid(g, g)
+    h = 2 * radius / (n - 1)
+    tp = ts.positions.astype(float)
+    worst = np.zeros(ts.n)  # largest footprint weight over every look from every grid point
+    slack = np.full(ts.n, np.inf)  # smallest (grid distance - reach), m
+    rho = footprint_reach(order)
+    for u in range(U):
+        for k in range(K):
+            px = np.clip(centre[u, k, 0] + gx.ravel(), xmin, xmax)
+            py = np.clip(centre[u, k, 1] + gy.ravel(), ymin, ymax)
+            d = np.hypot(px[:, None] - tp[k, None, :, 0], py[:, None] - tp[k, None, :, 1]).min(axis=0)  # (N,) m
+            rk = r[u, k] * 1000.0
+            worst = np.maximum(worst, np.exp(-math.log(2.0) * (d / rk) ** (2 * order)))
+            slack = np.minimum(slack, d - rho * rk)
     drop = np.setdiff1d(np.arange(ts.n), act)
-    r = sc.max_detection_range()
-    d = np.linalg.norm(P[:, :, :, None, :] - ts.positions[None, None, :, drop, :], axis=-1)  # (B, U, K, dropped)
-    assert d.min() > r
+    assert drop.size and worst[drop].max() <= CUTOFF_TAIL
+    assert slack[drop].min() > 0  # in particular beyond the evaluator's footprint (rho >= 1)
+    assert slack[act].max() < 1.0 + h / math.sqrt(2) + 1e-6
+
+
+def test_footprint_reach():
+    from solvers.nlp import footprint_reach
+
+    for m in (1, 2, 8):
+        rho = footprint_reach(m, 1e-9)
+        assert math.exp(-math.log(2.0) * rho ** (2 * m)) == pytest.approx(1e-9, rel=1e-9)
+    assert footprint_reach(2) == pytest.approx(2.34, abs=0.01) and footprint_reach(8) >= 1.0
+    with pytest.raises(ValueError, match="tail"):
+        footprint_reach(2, 0.6)
 
 
 def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
