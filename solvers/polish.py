@@ -129,6 +129,15 @@ class PolishSettings:
         the check sample, best first; the first that passes is accepted.
     min_z : accept a gain only when it exceeds ``min_z`` standard errors of
         the paired difference to the incumbent on the polish sample (0: off).
+    upsample : score every candidate on the grid ``upsample`` times finer
+        than the problem's (the arcs between samples are exact, so this is
+        the evaluator's score of the plan when the sensor looks ``upsample``
+        times per planning step); the polish sample is drawn on that grid.
+        1: the problem's grid.
+    resample_every : draw a new polish sample every this many rounds and
+        re-score the incumbent on it (0: one sample throughout). A move is
+        then accepted on targets its predecessors were not selected on, so
+        the accepted moves do not accumulate the noise of one sample.
     """
 
     n_targets: int = 5000
@@ -149,10 +158,16 @@ class PolishSettings:
     check_targets: int = 0
     check_top: int = 3
     min_z: float = 0.0
+    upsample: int = 1
+    resample_every: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("n_targets", "batch_size", "max_evaluations", "combine", "waypoint_every", "check_top"):
+        for name in ("n_targets", "batch_size", "max_evaluations", "combine", "waypoint_every", "check_top",
+                     "upsample"):
             _check_positive_int(name, getattr(self, name))
+        e = self.resample_every
+        if isinstance(e, bool) or not isinstance(e, (int, np.integer)) or e < 0:
+            raise ValueError(f"polish setting resample_every must be a non-negative integer, got {e!r}")
         c = self.check_targets
         if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 0:
             raise ValueError(f"polish setting check_targets must be a non-negative integer, got {c!r}")
@@ -206,7 +221,8 @@ class PolishResult:
         accepted); status : SUCCESS (stopped at the minimum step),
         MAX_ITERATIONS (evaluation budget), TIME_LIMIT, or NOT_IMPROVED (no
         move accepted, whatever the stop); score / initial_score : the
-        objective on the polish sample after / before (mean over its sets);
+        objective on the polish sample after / before (mean over its sets;
+        with ``resample_every``, both on the last sample drawn);
         evaluations : candidate plans scored (the input included); accepted :
         moves accepted (a combined candidate counts one); rounds : rounds
         run; rejected : candidates discarded unscored (outside the region or
@@ -243,13 +259,30 @@ class PolishResult:
 
 
 def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Generator,
-                  above: Sequence[TargetSet] = ()) -> TargetSet:
-    """A fresh sample of ``n_targets`` targets on the problem's grid, ids above all of the problem's ids
-    (and above those of the sets ``above``)."""
+                  above: Sequence[TargetSet] = (), scenario: Scenario | None = None) -> TargetSet:
+    """A fresh sample of ``n_targets`` targets on the problem's grid (or ``scenario``'s), ids above all of the
+    problem's ids (and above those of the sets ``above``)."""
     sets = problem.guide_sets + problem.score_sets + tuple(above)
     top = max((int(s.ids.max()) for s in sets if s.n), default=-1) + 1
     offset = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
-    return problem.scenario.sample_targets(int(n_targets), rng, id_offset=offset)
+    return (problem.scenario if scenario is None else scenario).sample_targets(int(n_targets), rng, id_offset=offset)
+
+
+def upsampled(scenario: Scenario, headings: np.ndarray, m: int) -> np.ndarray:
+    """Exact positions (..., U, (K-1) m + 1, 2) m of team headings (..., U, K) rad on the grid ``m`` times finer.
+
+    Between two samples a path is a constant-speed arc of constant turn rate,
+    so its heading is linear in time there: the finer samples lie on the
+    same arcs (:func:`trajopt_sat.paths.resample_plan` does the same per plan).
+    """
+    h = np.asarray(headings, float)
+    f = np.arange(m) / m
+    hf = (h[..., :-1, None] + np.diff(h, axis=-1)[..., None] * f).reshape(h.shape[:-1] + (-1,))
+    hf = np.concatenate([hf, h[..., -1:]], axis=-1)
+    st = starts_of(scenario)
+    xy = np.broadcast_to(st[:, :2], h.shape[:-1] + (2,))
+    speed = np.broadcast_to(scenario.team.speeds, h.shape[:-1])
+    return integrate_headings(xy, hf, speed, scenario.dt / m)
 
 
 def _turn_limits(scenario: Scenario) -> np.ndarray:
@@ -383,48 +416,62 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     sample_rng, move_rng = gen.spawn(2)
+    m_up = int(s.upsample)
+    fine = sc if m_up == 1 else sc.replace(dt=sc.dt / m_up)  # the grid candidates are scored on
+    K_fine = (K - 1) * m_up + 1
+    if fine.n_steps != K_fine:  # pragma: no cover - a duration that is a whole number of steps stays one
+        raise ValueError(f"upsample={m_up}: the finer grid has {fine.n_steps} samples, not {K_fine}")
     if targets is None:
-        sets: tuple[TargetSet, ...] = (polish_sample(problem, s.n_targets, sample_rng),)
+        sets: tuple[TargetSet, ...] = (polish_sample(problem, s.n_targets, sample_rng, scenario=fine),)
     else:
+        if s.resample_every:
+            raise ValueError("resample_every draws its own polish samples: pass no targets with it")
         sets = (targets,) if isinstance(targets, TargetSet) else tuple(targets)
         if not sets:
             raise ValueError("targets: need at least one target set")
         for i, ts in enumerate(sets):
-            if ts.n_steps != K:
-                raise ValueError(f"targets[{i}] have {ts.n_steps} steps, the problem's grid has {K}")
+            if ts.n_steps != K_fine:
+                raise ValueError(f"targets[{i}] have {ts.n_steps} steps, the {'problem' if m_up == 1 else 'scoring'}"
+                                 f"'s grid has {K_fine}")
     n_targets = int(sum(ts.n for ts in sets))
     need_info = problem.objective.metric != "CDP"
     check_sets: tuple[TargetSet, ...] = ()
     if s.check_targets:
-        check_sets = (polish_sample(problem, s.check_targets, gen.spawn(1)[0], above=sets),)
+        check_sets = (polish_sample(problem, s.check_targets, gen.spawn(1)[0], above=sets, scenario=fine),)
 
     n_groups = max(2, min(Z_GROUPS, min(ts.n for ts in sets))) if s.min_z > 0 else 1
 
-    def scores(pos: np.ndarray, sets=sets) -> tuple[np.ndarray, np.ndarray]:
-        """(B,) scores and (B, n_groups) the part of each score due to each group of targets (target i in
-        group i mod n_groups); the losses of UAVs to threats are in the score, not in the groups."""
+    def scores(pos: np.ndarray, hd: np.ndarray, sets=None) -> tuple[np.ndarray, np.ndarray]:
+        """(B,) scores of positions (B, U, K, 2) with headings (B, U, K) and (B, n_groups) the part of each
+        score due to each group of targets (target i in group i mod n_groups); the losses of UAVs to threats
+        are in the score, not in the groups. sets : None for the current polish sample."""
+        sets = sample[0] if sets is None else sets
         if termination is not None:
             termination.spend(pos.shape[0] * len(sets))
+        if m_up > 1:
+            pos = upsampled(sc, hd, m_up)
         tot = np.zeros(pos.shape[0])
         grp = np.zeros((pos.shape[0], n_groups))
         for ts in sets:
             g = np.arange(ts.n) % n_groups
-            r = score_batch(pos, sc, ts, objective=problem.objective, seed=problem.seed, information=need_info,
+            r = score_batch(pos, fine, ts, objective=problem.objective, seed=problem.seed, information=need_info,
                             groups=g, n_groups=n_groups)
             tot += r.score(problem.objective)
             grp += r.detections / r.n_targets.sum() if problem.objective.metric == "CDP" else r.g
         return tot / len(sets), grp / len(sets)
 
-    def score(pos: np.ndarray, sets=sets) -> np.ndarray:
-        return scores(pos, sets)[0]
+    sample = [sets]  # the current polish sample (replaced every ``resample_every`` rounds)
+
+    def score(pos: np.ndarray, hd: np.ndarray, sets=None) -> np.ndarray:
+        return scores(pos, hd, sets)[0]
 
     starts = starts_of(sc)
     lim = _turn_limits(sc)
     speeds = sc.team.speeds
     inc = np.clip(np.diff(plan.headings, axis=1), -lim[:, None], lim[:, None])  # (U, K-1)
-    init_all, init_grp = scores(plan.positions[None])
+    init_all, init_grp = scores(plan.positions[None], plan.headings[None])
     init_score, best_grp = float(init_all[0]), init_grp[0]
-    best_check = float(score(plan.positions[None], check_sets)[0]) if check_sets else 0.0
+    best_check = float(score(plan.positions[None], plan.headings[None], check_sets)[0]) if check_sets else 0.0
     best_score = init_score
     evaluations, accepted, rounds, rejected = 1, 0, 0, 0
     history = [init_score]
@@ -457,12 +504,21 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         if termination is not None and termination.exhausted:
             stop = termination.reason()
             break
-        lam = min(s.batch_size, s.max_evaluations - evaluations)
         base = inc if best_inc is None else best_inc
         if best_inc is None:
             base_pos, base_h = plan.positions, plan.headings
         else:
             base_pos, base_h = best_pos, best_h
+        if s.resample_every and rounds > 0 and rounds % s.resample_every == 0:
+            # a new polish sample; the incumbent is re-scored on it (one evaluation)
+            sample[0] = (polish_sample(problem, s.n_targets, sample_rng, scenario=fine),)
+            sc_new, grp_new = scores(base_pos[None], base_h[None])
+            best_score, best_grp = float(sc_new[0]), grp_new[0]
+            evaluations += 1
+            if evaluations >= s.max_evaluations:
+                stop = Status.MAX_ITERATIONS
+                break
+        lam = min(s.batch_size, s.max_evaluations - evaluations)
         deltas = np.zeros((lam, U, K - 1))
         for j in range(lam):
             u = int(move_rng.integers(U))
@@ -488,7 +544,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         rounds += 1
         cand_pos, cand_h, cand_inc, cand_sc, cand_grp = [], [], [], [], []
         if idx.size:
-            sc_ok, g_ok = scores(pos[idx])
+            sc_ok, g_ok = scores(pos[idx], hd[idx])
             cand_grp.append(g_ok)
             evaluations += idx.size
             cand_pos.append(pos[idx])
@@ -504,7 +560,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                 cok = _valid(sc, cpos)
                 rejected += int((~cok).sum())
                 if cok.any():
-                    csc, cgrp = scores(cpos[cok])
+                    csc, cgrp = scores(cpos[cok], ch[cok])
                     cand_grp.append(cgrp)
                     evaluations += int(cok.sum())
                     cand_pos.append(cpos[cok])
@@ -524,7 +580,7 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                 # the best improving candidates must also beat the incumbent on the check sample
                 top = np.argsort(-allsc, kind="stable")[:s.check_top]
                 top = top[allsc[top] > best_score + min_gain]
-                chk = score(np.concatenate(cand_pos)[top], check_sets)
+                chk = score(np.concatenate(cand_pos)[top], np.concatenate(cand_h)[top], check_sets)
                 passed = np.flatnonzero(chk > best_check)
                 if passed.size:
                     j = int(top[passed[0]])
@@ -542,6 +598,13 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
         step = min(step * s.grow, max_step) if improved else step * s.shrink
         history.append(best_score)
 
+    if best_pos is not None and s.resample_every and sample[0] is not sets:
+        # the input and the incumbent compared on the last polish sample: the result is never worse there
+        init_score = float(score(plan.positions[None], plan.headings[None])[0])
+        evaluations += 1
+        if init_score >= best_score:
+            best_pos = None
+            best_score = init_score
     if best_pos is None:
         out_plan, status = plan, Status.NOT_IMPROVED
         msg = (f"no move beat the input on the polish sample ({rounds} rounds, {evaluations} evaluations); "

@@ -204,6 +204,51 @@ def test_planner(tiny_park):
     assert check_plan(res.plan, tiny_park.vehicles, tiny_park.bounds, tol=1e-6).ok
 
 
+def test_upsampled_positions_are_the_exact_resampled_plan(tiny_park):
+    from solvers.polish import upsampled
+    from trajopt_sat.paths import resample_plan
+
+    sc = tiny_park
+    plan = polish(cdp_problem(sc), straight_plan(sc), n_targets=300, max_evaluations=60, rng=2).plan  # turns
+    fine = resample_plan(plan, sc.vehicles, 3)
+    P = upsampled(sc, plan.headings[None], 3)[0]
+    assert P.shape == fine.positions.shape and np.abs(P - fine.positions).max() < 1e-6
+    assert np.abs(upsampled(sc, plan.headings[None], 1)[0] - plan.positions).max() < 1e-6
+
+
+def test_upsample_scores_on_the_finer_grid(tiny_park):
+    from trajopt_sat.paths import resample_plan
+
+    sc = tiny_park
+    pb = cdp_problem(sc)
+    plan = straight_plan(sc)
+    fine = sc.replace(dt=sc.dt / 3)
+    r = sc.sensor.radius
+    ts = cluster(fine.sample_targets(10, np.random.default_rng(0)), beside_track(sc, plan, 0, sc.n_steps // 2, 1.4 * r))
+    res = polish(pb, plan, targets=ts, rng=1, max_evaluations=300, upsample=3)
+    assert res.initial_score == 0.0 and res.score > 0.9
+    assert res.plan.positions.shape == plan.positions.shape  # the result stays on the problem's grid
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    after = score_batch(resample_plan(res.plan, sc.vehicles, 3).positions[None], fine, ts, objective=CDP_OBJECTIVE,
+                        seed=pb.seed).cdp[0]
+    assert after == pytest.approx(res.score)
+    with pytest.raises(ValueError, match="steps"):  # targets on the problem's grid, scored on the finer one
+        polish(pb, plan, targets=pb.score_sets[0], upsample=3)
+
+
+def test_resampled_polish_is_never_worse_on_its_last_sample_and_deterministic(tiny_park):
+    sc = tiny_park
+    pb = cdp_problem(sc, seed=3)
+    plan = straight_plan(sc)
+    a = polish(pb, plan, n_targets=1500, max_evaluations=200, rng=5, resample_every=1)
+    b = polish(pb, plan, n_targets=1500, max_evaluations=200, rng=5, resample_every=1)
+    assert a.score >= a.initial_score and a.evaluations <= 200 + 1
+    assert np.array_equal(a.plan.positions, b.plan.positions) and a.history == b.history
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    with pytest.raises(ValueError, match="resample_every"):
+        polish(pb, plan, targets=pb.score_sets[0], resample_every=2)
+
+
 # ---------------------------------------------------------------------------
 # bad input
 
@@ -215,6 +260,7 @@ def test_planner(tiny_park):
     ("widths", ()), ("widths", (300.0, -1.0)), ("moves", ("wiggle",)), ("moves", ()),
     ("combine", 0), ("min_gain", -0.1), ("restarts", -1), ("waypoint_every", 0), ("waypoint_every", 1.5),
     ("check_targets", -1), ("check_targets", 2.0), ("check_top", 0), ("min_z", -1.0), ("min_z", float("nan")),
+    ("upsample", 0), ("upsample", 1.5), ("resample_every", -1), ("resample_every", True),
 ])
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
