@@ -777,9 +777,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 
 
 def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
-                 termination: Termination | None = None) -> tuple[Plan, dict]:
+                 termination: Termination | None = None, *, upsample: int = 1, moves=None) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
-    targets (0 evaluations: the plan as it is). Returns the plan and its figures for ``stats.extra``."""
+    targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
+    ``moves`` (None: the polish's default). Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
         return plan, {}
     if not _clear_of_threats(problem.scenario, plan.positions[None]):
@@ -790,8 +791,9 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
 
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
-    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations), rng=rng,
-               termination=termination)
+    extra = {} if moves is None else {"moves": tuple(moves)}
+    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations, upsample=upsample,
+                                             **extra), rng=rng, termination=termination)
     return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
                     "polish_accepted": r.accepted, "polish_time": r.wall_time}
 
@@ -808,8 +810,15 @@ def _refine_settings(o: RefineSettings) -> RefineSettings:
 
 
 def _validate_polish_options(o) -> None:
+    from .polish import PolishSettings
+
     nonnegative_int("polish_evaluations", o.polish_evaluations)
     positive_int("polish_targets", o.polish_targets)
+    positive_int("polish_upsample", o.polish_upsample)
+    try:
+        PolishSettings(moves=o.polish_moves)
+    except ValueError as exc:
+        raise ValueError(f"option polish_moves: {exc}") from None
 
 
 def _validate_refine_options(o: RefineSettings) -> None:
@@ -827,9 +836,9 @@ class NLPRefinePlanner(Planner):
 
     Options: those of :class:`RefineSettings`, ``warm``: the pattern used
     when no warm start is given (``"ladder"`` or ``"ladder-noprior"``), and
-    ``polish_evaluations`` / ``polish_targets``: an evaluator-level polish of
-    the refined plan (:func:`solvers.polish.polish`; 0 evaluations, the
-    default, skips it).
+    ``polish_evaluations`` / ``polish_targets`` / ``polish_upsample`` /
+    ``polish_moves``: an evaluator-level polish of the refined plan
+    (:func:`solvers.polish.polish`; 0 evaluations, the default, skips it).
     """
 
     name = "nlp-refine"
@@ -843,6 +852,8 @@ class NLPRefinePlanner(Planner):
         warm: str = "ladder"
         polish_evaluations: int = 0
         polish_targets: int = 10_000
+        polish_upsample: int = 1
+        polish_moves: tuple = ("shift", "swing", "turn")
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -865,8 +876,9 @@ class NLPRefinePlanner(Planner):
         settings = _refine_settings(self.options)
         settings = replace(settings, max_iter=termination.iterations(settings.max_iter))
         res = refine(problem, warm, settings, termination=termination, models=self.models)
-        plan, pol = _polish_step(problem, res.plan, self.options.polish_evaluations, self.options.polish_targets, rng,
-                                 termination)
+        o = self.options
+        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
+                                 upsample=o.polish_upsample, moves=o.polish_moves)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -911,7 +923,11 @@ class MPSONLPPlanner(Planner):
     Last, the refined plan is polished at the evaluator's level
     (:func:`solvers.polish.polish`: ``polish_evaluations`` candidate moves,
     scored on ``polish_targets`` fresh targets drawn from the scenario, a
-    larger sample than the score sets; 0 evaluations skips it). The polish
+    larger sample than the score sets; 0 evaluations skips it), with the move
+    kinds ``polish_moves`` and scored on the grid ``polish_upsample`` times
+    finer than the problem's (set it to the evaluator's looks per planning
+    step when planning on a coarser grid than the sensor looks: the main job
+    plans at 30 s and is scored at 10 s, and sets 3). The polish
     never returns a plan worse than its input on its own sample, which is the
     larger and independent one, so the final plan may score a little lower
     than the refined one on the score sets.
@@ -947,6 +963,8 @@ class MPSONLPPlanner(Planner):
         patterns: tuple = ("ladder", "trail")
         polish_evaluations: int = 1000
         polish_targets: int = 10_000
+        polish_upsample: int = 1
+        polish_moves: tuple = ("shift", "swing", "turn")
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
@@ -1026,7 +1044,8 @@ class MPSONLPPlanner(Planner):
                 results.append((name, judge.score_plan(start),
                                 refine(judge, start, _refine_settings(o), termination=termination, models=self.models)))
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
-        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination)
+        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
+                                 upsample=o.polish_upsample, moves=o.polish_moves)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

@@ -98,3 +98,13 @@ def test_run_no_planner_quick(tmp_path, capsys):
 def test_console_entry_point():
     r = subprocess.run([sys.executable, "-m", "trajopt_sat.cli", "planners"], capture_output=True, text=True)
     assert r.returncode == 0 and "ladder" in r.stdout
+
+
+def test_main_job_polishes_on_the_evaluation_grid():
+    from trajopt_sat.cli import _main_job_options, _scenario
+
+    ch3 = _scenario("ch3")  # looks every 10 s, planned at 120 samples/h (30 s)
+    assert _main_job_options("mpso-nlp", ch3, rate=120) == {
+        "polish_upsample": 3, "polish_moves": ("shift", "swing", "turn", "waypoint")}
+    assert _main_job_options("mpso", ch3, rate=120) == {}  # no polish
+    assert _main_job_options("mpso-nlp", ch3, rate=50) == {}  # 72 s: not a whole number of looks

@@ -502,6 +502,15 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
         get_planner("mpso-nlp", refine_starts=0)
     with pytest.raises(ValueError, match="confirm_targets"):
         get_planner("mpso-nlp", confirm_targets=-5)
+    # the polish scored on a finer grid, with the waypoint move: the plan stays on the problem's grid
+    c = get_planner("mpso-nlp", polish_evaluations=64, polish_upsample=2,
+                    polish_moves=("shift", "waypoint"), **opts).plan(pr, rng=3)
+    assert c.plan.positions.shape == a.plan.positions.shape
+    assert check_plan(c.plan, park.vehicles, park.bounds, tol=1e-6).ok and c.stats.extra["polish_evaluations"] > 0
+    with pytest.raises(ValueError, match="polish_upsample"):
+        get_planner("mpso-nlp", polish_upsample=0)
+    with pytest.raises(ValueError, match="polish_moves"):
+        get_planner("nlp-refine", polish_moves=("wiggle",))
 
 
 def test_polish_step_skips_a_plan_that_crosses_a_threat():

@@ -273,6 +273,28 @@ def _pattern_plan(name: str, scenario):
     return planner.plan(problem).plan
 
 
+def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
+    """The main job's options for a planner that polishes (``polish_upsample`` among its options).
+
+    It plans on a grid of ``rate`` samples per hour and is scored on the
+    scenario's own, finer grid: the polish scores its candidates on that grid
+    (``polish_upsample`` = looks per planning step) and also moves waypoints
+    (``polish_moves`` with ``"waypoint"``). Chapter 3, seeds 0 and 1, on
+    100,000 tuning targets (never the job's evaluation targets): the polish
+    gained +1.8 % and +2.0 % G1 this way against +0.7 % and +1.4 % on the
+    planning grid with the default moves.
+    """
+    from dataclasses import fields
+
+    from .planning import planner_class
+
+    known = {f.name for f in fields(planner_class(planner_name).Options)}
+    m = scenario.with_rate(rate).dt / scenario.dt
+    if "polish_upsample" not in known or abs(m - round(m)) > 1e-9 or round(m) < 1:
+        return {}
+    return {"polish_upsample": int(round(m)), "polish_moves": ("shift", "swing", "turn", "waypoint")}
+
+
 def cmd_run(args) -> int:
     """The main job: plan the built-in scenario, compare with the ladders, print the table, draw the map."""
     import matplotlib
@@ -299,6 +321,8 @@ def cmd_run(args) -> int:
         if args.quick:  # small budgets, for the options this planner has
             known = {f.name for f in fields(planner_class(args.planner).Options)}
             opts = {k: v for k, v in {"iterations": 3, "particles": 32}.items() if k in known}
+        else:
+            opts = _main_job_options(args.planner, sc, rate=120)
         res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts)
         plans.append((args.planner, plan))
     plans.append(("ladder with prior", _pattern_plan("ladder", sc)))
