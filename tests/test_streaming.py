@@ -331,3 +331,56 @@ def test_trail_routes_of_a_large_fleet_stay_inside():
     a = follow_route(v, rt, sc2.n_steps, sc2.dt, sc2.bounds)
     b = follow_route(v, rt, sc2.n_steps, sc2.dt, sc2.bounds, guard=False)
     np.testing.assert_array_equal(a.positions, b.positions)
+
+
+def test_cli_stream_errors_are_named(ladder, tmp_path, capsys):
+    """A 17-UAV plan, a scheduler that does not answer, --workers with --scheduler: one line, exit 2."""
+    from trajopt_sat.cli import main
+    from trajopt_sat.planfile import save_plan
+
+    sc, plan = ladder
+    f = save_plan(plan, tmp_path / "ladder.json")
+    assert main(["evaluate", str(f), "--targets", "10", "--runs", "1", "--workers", "2", "--scheduler",
+                 "tcp://127.0.0.1:9"]) == 2
+    assert "--workers applies to the local executor" in capsys.readouterr().err
+    # a store written by other code: named, and --recompute recomputes it
+    store = tmp_path / "store"
+    assert main(["evaluate", str(f), "--targets", "100", "--runs", "1", "--store", str(store)]) == 0
+    rec = next((store / "runs").glob("*.json"))
+    import json
+
+    d = json.loads(rec.read_text())
+    d["code"] = "0000000000000000"
+    rec.write_text(json.dumps(d))
+    capsys.readouterr()
+    assert main(["evaluate", str(f), "--targets", "100", "--runs", "1", "--store", str(store)]) == 2
+    assert "computed by other code" in capsys.readouterr().err
+    assert main(["evaluate", str(f), "--targets", "100", "--runs", "1", "--store", str(store), "--recompute"]) == 0
+
+
+def test_local_worker_processes_after_sampling_here(ladder):
+    """Worker processes start from a fork server: the compiled parallel kernels already ran in this process."""
+    from trajopt_sat.executor import LocalExecutor
+
+    sc, plan = ladder
+    stream_targets(sc, np.arange(100), 0)  # the OpenMP runtime is up in this process
+    one = target_bytes(sc) * BLOCK
+    a = evaluate_stream(plan, sc, 2 * BLOCK, runs=2, seed=2, memory=one, executor=LocalExecutor(workers=2))
+    b = evaluate_stream(plan, sc, 2 * BLOCK, runs=2, seed=2, memory=one)
+    assert a.row() == b.row()
+
+
+def test_scenario_digest_sees_the_map():
+    """A task's digest hashes a scenario by content: one terrain cell changed in the middle changes it."""
+    from trajopt_sat.executor import Task
+    from trajopt_sat.world import World
+
+    sc = builtin_scenario("ch3")
+    w = sc.world
+    t = np.array(w.terrain)
+    t[81, 81] = (t[81, 81] + 1) % 3
+    w2 = World(terrain=t, altitude=w.altitude, roads=w.roads, cell_size=w.cell_size, name=w.name)
+    sc2 = sc.replace(world=w2)
+    d1 = Task("k", stream_targets, {"scenario": sc}).digest()
+    assert d1 == Task("k", stream_targets, {"scenario": sc.replace()}).digest()
+    assert d1 != Task("k", stream_targets, {"scenario": sc2}).digest()

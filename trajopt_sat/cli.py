@@ -220,13 +220,19 @@ def cmd_evaluate(args) -> int:
     total = args.targets * args.runs
     t0 = time.perf_counter()
     info: list = []
+    from .executor import StaleResultsError, TaskError
+
     try:
-        with make_executor(args.scheduler, None if args.scheduler else workers) as ex:
+        with make_executor(args.scheduler, workers) as ex:
             e = evaluate_stream(plan, sc, total, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE,
-                                memory=memory, executor=ex, store=args.store, check=False, info=info,
-                                progress=_chunk_progress if args.progress else None)
-    except ValueError as exc:
+                                memory=memory, executor=ex, store=args.store, recompute=args.recompute,
+                                check=False, info=info, progress=_chunk_progress if args.progress else None)
+    except (ValueError, StaleResultsError) as exc:
         raise CliError(str(exc)) from None
+    except TaskError as exc:
+        raise CliError(f"{exc} (chunks finished before it are kept in --store, if given)") from None
+    except OSError as exc:  # a scheduler that does not answer
+        raise CliError(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc)) from None
     print(metrics_table([(Path(args.plan).name, e)]))
     i = info[-1]
     print(f"({args.runs} runs x {args.targets} targets, seed {args.seed}: {i.blocks} blocks of {i.block} in "
@@ -556,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--workers", type=_int_arg(1), default=None, help="local worker processes (default 1: this one)")
     e.add_argument("--scheduler", default=None, help="dask.distributed scheduler address, e.g. tcp://HOST:8786")
     e.add_argument("--store", default=None, help="keep each finished chunk here; run again with it to resume")
+    e.add_argument("--recompute", action="store_true", help="with --store: recompute chunks stored by other code")
     e.add_argument("--progress", action="store_true", help="print progress per chunk")
     e.set_defaults(func=cmd_evaluate)
 

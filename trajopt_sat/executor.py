@@ -52,6 +52,7 @@ closed) they exit instead of computing on with nobody to store the result.
 from __future__ import annotations
 
 import abc
+import dataclasses
 import hashlib
 import json
 import os
@@ -155,6 +156,15 @@ def _digest_default(obj: Any) -> Any:
         return sorted(obj, key=repr)
     if isinstance(obj, tuple):
         return list(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        # by content, field by field (arrays by their bytes): a repr shortens large arrays with "..."
+        out = {"__dataclass__": f"{type(obj).__module__}.{type(obj).__qualname__}"}
+        for f in dataclasses.fields(obj):
+            if f.compare:
+                out[f.name] = getattr(obj, f.name)
+        return out
+    if callable(obj) and hasattr(obj, "__qualname__"):
+        return {"__callable__": f"{getattr(obj, '__module__', '')}:{obj.__qualname__}"}
     return repr(obj)
 
 
@@ -334,7 +344,13 @@ class LocalExecutor(Executor):
             return
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), initializer=watch_parent,
+        # forkserver, not fork: a parent that has run a compiled parallel kernel (numba on OpenMP) cannot be
+        # forked safely; the server is a fresh interpreter that forks the workers
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
+                                          else "spawn")
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(tasks)), mp_context=ctx, initializer=watch_parent,
                                    initargs=(os.getpid(),))
         try:
             futures = {pool.submit(_execute, t.fn, t.kwargs): t for t in tasks}
@@ -425,11 +441,13 @@ def make_executor(scheduler: str | None = None, workers: int | None = None) -> E
 
 
 def watch_parent(parent_pid: int, interval: float = 1.0) -> None:
-    """In a worker process: exit when the process ``parent_pid`` is gone.
+    """In a worker process: exit when the process ``parent_pid`` (the one that started the pool) is gone.
 
-    On Linux the kernel is asked to kill the worker with its parent
-    (``PR_SET_PDEATHSIG``); everywhere a daemon thread checks every
-    ``interval`` s that the parent is still the worker's parent.
+    The workers are forked by a fork server (:class:`LocalExecutor`), whose
+    own life ends with the pool's owner: on Linux the kernel is asked to kill
+    the worker with the process that forked it (``PR_SET_PDEATHSIG``);
+    everywhere a daemon thread checks every ``interval`` s that
+    ``parent_pid`` still runs.
     """
     import signal
     import sys
@@ -443,13 +461,23 @@ def watch_parent(parent_pid: int, interval: float = 1.0) -> None:
             libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
         except (OSError, AttributeError):  # pragma: no cover - no libc: the thread below still works
             pass
-    if os.getppid() != parent_pid:  # the parent died before the worker started
+
+    def alive() -> bool:
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # pragma: no cover - a process of another user took the pid
+            return False
+        return True
+
+    if not alive():  # the owner died before the worker started
         os._exit(3)
 
     def _watch() -> None:
         while True:
             time.sleep(interval)
-            if os.getppid() != parent_pid:
+            if not alive():
                 os._exit(3)
 
     threading.Thread(target=_watch, name="watch-parent", daemon=True).start()

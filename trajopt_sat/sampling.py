@@ -167,8 +167,9 @@ def _safe_steps(x, y, cx, sy, step, inv, cell_size, H, W):
     """Steps a straight mover surely stays in its cell: one fewer than its line needs to reach an edge.
 
     Within them the next position is in the same cell, so the region and
-    terrain test would pass: skipping it changes nothing (the one step of
-    margin covers the rounding of the repeated additions).
+    terrain test would pass: skipping it changes nothing. The rounding of the
+    repeated additions is covered by counting each step one ulp (of the
+    region's extent) longer, the room two ulps shorter, and one step of margin.
     """
     if step <= 0.0:
         return np.int64(1) << np.int64(40)
@@ -178,14 +179,19 @@ def _safe_steps(x, y, cx, sy, step, inv, cell_size, H, W):
     t = np.inf
     dx = step * cx
     dy = step * sy
+    # each addition may round by up to one ulp of the coordinates: count every step one ulp longer and
+    # the room two ulps shorter, so a step of a few ulps along an axis is not under-counted
+    u = np.spacing(max(W, H) * cell_size)
     if dx > 0.0:
-        t = min(t, ((j + 1) * cell_size - x) / dx)
+        t = min(t, ((j + 1) * cell_size - x - 2 * u) / (dx + u))
     elif dx < 0.0:
-        t = min(t, (x - j * cell_size) / -dx)
+        t = min(t, (x - j * cell_size - 2 * u) / (u - dx))
     if dy > 0.0:
-        t = min(t, ((i + 1) * cell_size - y) / dy)
+        t = min(t, ((i + 1) * cell_size - y - 2 * u) / (dy + u))
     elif dy < 0.0:
-        t = min(t, (y - i * cell_size) / -dy)
+        t = min(t, (y - i * cell_size - 2 * u) / (u - dy))
+    if t < 0.0:
+        return np.int64(0)
     if not t < 1e12:
         return np.int64(1) << np.int64(40)
     return max(np.int64(0), np.int64(np.floor(t)) - np.int64(1))

@@ -54,6 +54,7 @@ import numpy as np
 from .evaluation import (G1_OBJECTIVE, Evaluation, Objective, check_scored_plan, evaluation_from_runs, kill_steps,
                          score_batch)
 from .paths import Plan
+from .looks import check_look_keys
 from .sampling import sample_targets_counter
 from .scenario import Scenario
 
@@ -84,7 +85,8 @@ def chunk_blocks(scenario: Scenario, memory: float | None = None, *, block: int 
     one = target_bytes(scenario) * block
     if memory < one:
         raise ValueError(f"memory = {memory / 2 ** 20:.1f} MiB is less than one block of {block:,} targets needs "
-                         f"on this scenario ({one / 2 ** 20:.1f} MiB): give more memory, or a smaller block")
+                         f"on this scenario ({one / 2 ** 20:.1f} MiB): give more memory (or evaluate_stream a "
+                         "smaller block)")
     return max(1, int(memory // one))
 
 
@@ -125,6 +127,11 @@ def _run_edges(n: int, runs: int) -> np.ndarray:
 _SUMS = ("G", "G1", "G2", "detections", "observations", "n")
 
 
+def release_buffers() -> None:
+    """Free this thread's reused target buffers (:func:`score_chunk` with ``keep_buffers``)."""
+    _BUFFERS.pool = {}
+
+
 def score_chunk(positions: np.ndarray, scenario: Scenario, *, n: int, runs: int, start: int, stop: int, block: int,
                 seed: int, look_seed: int, objective: Objective) -> dict:
     """Draw and score the targets ``start .. stop-1`` of the stream: partial sums per (block, run), JSON-ready.
@@ -133,7 +140,10 @@ def score_chunk(positions: np.ndarray, scenario: Scenario, *, n: int, runs: int,
     (or ``stop = n``). Returns ``{"block": [...], "run": [...], "G": [...],
     ...}``, one entry per (block, run) pair the ids cover, in that order:
     each the sum over the pair's targets in id order, so it does not depend
-    on what else the chunk holds.
+    on what else the chunk holds. The target arrays are kept for the next
+    call only in a thread where :func:`evaluate_stream` runs its chunks one
+    after another itself; elsewhere (a worker process, a Dask worker) they
+    are freed on return.
     """
     from concurrent.futures import ThreadPoolExecutor
 
@@ -166,6 +176,8 @@ def score_chunk(positions: np.ndarray, scenario: Scenario, *, n: int, runs: int,
             for k, v in zip(_SUMS, (sc.g, sc.g1, sc.g2, sc.detections, sc.observations)):
                 out[k] += v[0].tolist()
             out["n"] += sc.n_targets.tolist()
+    if not getattr(_BUFFERS, "keep", False):
+        release_buffers()
     return out
 
 
@@ -195,6 +207,7 @@ def evaluate_stream(
     block: int = BLOCK,
     executor=None,
     store=None,
+    recompute: bool = False,
     progress: Callable[[int, int], None] | None = None,
     check: bool = True,
     info: list | None = None,
@@ -209,7 +222,9 @@ def evaluate_stream(
     the order of the sums, see the module docstring). executor : a
     :class:`~trajopt_sat.executor.Executor` (default: this process, one chunk
     at a time); store : a :class:`~trajopt_sat.executor.RunStore` or a
-    folder, to keep each chunk's sums as it finishes and resume.
+    folder, to keep each chunk's sums as it finishes and resume; recompute :
+    recompute the stored chunks that other code computed (else
+    :class:`~trajopt_sat.executor.StaleResultsError`).
     progress : ``f(chunks_done, chunks)``. ``info``, a list, receives a
     :class:`StreamInfo`.
     """
@@ -225,6 +240,7 @@ def evaluate_stream(
         raise ValueError(f"n_targets must be below 2**40 (ids key the common random numbers), got {n_targets}")
     look_seed = seed if look_seed is None else look_seed
     check_scored_plan(plan, scenario, flyable=check)
+    check_look_keys(len(scenario.vehicles), len(scenario.times))
     if len(plan.times) != len(scenario.times) or not np.allclose(plan.times, scenario.times, atol=1e-6):
         raise ValueError(f"plan has {len(plan.times)} samples every {plan.dt:g} s; the scenario looks "
                          f"{len(scenario.times)} times every {scenario.dt:g} s: they must match")
@@ -236,11 +252,13 @@ def evaluate_stream(
                   kwargs=dict(positions=positions, scenario=scenario, n=n_targets, runs=runs, start=lo, stop=hi,
                               block=block, seed=int(seed), look_seed=int(look_seed), objective=objective))
              for lo, hi in zip(edges[:-1], edges[1:])]
+    inline = executor is None or (isinstance(executor, LocalExecutor) and executor.workers == 1)
     executor = executor or LocalExecutor(workers=1)
+    _BUFFERS.keep = inline  # chunks run one after another in this thread: reuse their target arrays
     done = [0]
 
-    def tick(*_):
-        done[0] += 1
+    def tick(n_done=None, *_):
+        done[0] = done[0] + 1 if n_done is None else n_done
         if progress is not None:
             progress(done[0], len(tasks))
 
@@ -248,13 +266,22 @@ def evaluate_stream(
     if store is not None:
         store = store if isinstance(store, RunStore) else RunStore(store)
         before = sum(1 for t in tasks if store.done(t.key, t.digest()))
-        results = run_tasks(tasks, store, executor, progress=tick)
+        try:
+            results = run_tasks(tasks, store, executor, progress=tick,
+                                on_code_change="recompute" if recompute else "error")
+        finally:
+            _BUFFERS.keep = False
+            release_buffers()
         computed = len(tasks) - before
     else:
         results = {}
-        for t, res, _ in executor.run(tasks):
-            results[t.key] = res
-            tick()
+        try:
+            for t, res, _ in executor.run(tasks):
+                results[t.key] = res
+                tick()
+        finally:
+            _BUFFERS.keep = False
+            release_buffers()
     rows = sorted((b, r, t.key, i) for t in tasks for i, (b, r) in
                   enumerate(zip(results[t.key]["block"], results[t.key]["run"])))
     if len({(b, r) for b, r, _, _ in rows}) != len(rows) or {b for b, *_ in rows} != set(range(n_blocks)):

@@ -103,6 +103,7 @@ def _point(kind: str, a: dict) -> dict:
 
         sc = builtin_scenario("ch3")
         plan = ladder_plan(sc, use_prior=True)
+        evaluate_stream(plan, sc, 100, seed=a["seed"])  # load the compiled kernels before the clock starts
         t0 = time.perf_counter()
         e = evaluate_stream(plan, sc, a["n"], runs=10, seed=a["seed"], memory=a["memory"])
         wall = time.perf_counter() - t0
@@ -116,6 +117,8 @@ def _point(kind: str, a: dict) -> dict:
         sc = fleet_scenario(a["vehicles"], a["hours"], samples_per_hour=120.0)
         problem = PlanningProblem.sample(sc, n_targets=500, objective=G1_OBJECTIVE, seed=a["seed"])
         planner = get_planner(a["planner"], **BUDGETS[a["planner"]])
+        starts = np.array([v.start for v in sc.vehicles], dtype=float)
+        problem.score_positions(np.repeat(starts[None, :, None, :], sc.n_steps, axis=2))  # load the kernels first
         t0 = time.perf_counter()
         r = planner.plan(problem, rng=a["seed"])
         wall = time.perf_counter() - t0
@@ -236,10 +239,9 @@ def main(argv=None) -> int:
         print(f"[{done}/{total}] {key} {wall:.1f} s", flush=True)
 
     # one point at a time: each point's wall time is measured alone
-    run_tasks(tasks, store, LocalExecutor(workers=1), progress=progress,
+    results = run_tasks(tasks, store, LocalExecutor(workers=1), progress=progress,
                         on_code_change="recompute" if args.recompute else "error")
-    everything = {k: store.get(k) for k in store.keys()}
-    summary = summarise(everything)
+    summary = summarise(results)  # this run's tasks only (an --out may hold other sweeps' records)
     atomic_write_text(out / "results.json", json.dumps(summary, indent=2))
     if not args.no_figures:
         figure(summary, out / "scaling.png")
