@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .paths import Path, wrap_angle
+from .paths import Path, _region_excess, arc_extreme_points, wrap_angle
 from .vehicles import Vehicle
 
 
@@ -31,17 +31,14 @@ def _steer_step(x, y, psi, desired, *, v, R, dmax, dt, bounds):
     near = (lx < xmin + R) | (lx > xmax - R) | (ly < ymin + R) | (ly > ymax - R)
     if np.any(near):
         desired = np.where(near, np.arctan2(0.5 * (ymin + ymax) - y, 0.5 * (xmin + xmax) - x), desired)
-    turn = np.clip(wrap_angle(desired - psi), -dmax, dmax)
+    return _arc_end(x, y, psi, np.clip(wrap_angle(desired - psi), -dmax, dmax), v, dt)
+
+
+def _arc_end(x, y, psi, turn, v, dt):
+    """The end ``x, y, psi`` of one step's constant-rate arc of length ``v*dt`` turning by ``turn`` (scalars or arrays)."""
     mid = psi + 0.5 * turn
     s = v * dt * np.sinc(turn / (2 * np.pi))
     return x + s * np.cos(mid), y + s * np.sin(mid), psi + turn
-
-
-def _arc_end(x: float, y: float, psi: float, turn: float, v: float, dt: float) -> tuple[float, float, float]:
-    """The end of one step's constant-rate arc (the step of :func:`_steer_step`)."""
-    mid = psi + 0.5 * turn
-    s = v * dt * float(np.sinc(turn / (2 * np.pi)))
-    return x + s * math.cos(mid), y + s * math.sin(mid), psi + turn
 
 
 def _viability(x: float, y: float, psi: float, R: float, bounds: tuple[float, float, float, float]) -> float:
@@ -59,19 +56,9 @@ def _viability(x: float, y: float, psi: float, R: float, bounds: tuple[float, fl
 def _arc_excess(x: float, y: float, psi: float, turn: float, v: float, dt: float,
                 bounds: tuple[float, float, float, float]) -> float:
     """How far (m) one step's arc, its end and the extremes between, goes outside ``bounds`` (<= 0: inside)."""
-    xmin, xmax, ymin, ymax = bounds
     ex, ey, _ = _arc_end(x, y, psi, turn, v, dt)
-    pts = [(ex, ey)]
-    if abs(turn) > 1e-12:
-        r = v * dt / turn
-        q = 0.5 * math.pi
-        lo, hi = min(psi, psi + turn), max(psi, psi + turn)
-        n = math.floor(lo / q) + 1
-        while n * q < hi:
-            a = n * q
-            pts.append((x + r * (math.sin(a) - math.sin(psi)), y + r * (math.cos(psi) - math.cos(a))))
-            n += 1
-    return max(max(xmin - px, px - xmax, ymin - py, py - ymax) for px, py in pts)
+    _, pts = arc_extreme_points(np.array([[x, y], [ex, ey]]), np.array([psi, psi + turn]), v, dt)
+    return float(_region_excess(np.vstack([pts, [[ex, ey]]]), bounds, 0.0)[0].max())
 
 
 def steer_to_waypoints(
