@@ -200,7 +200,7 @@ def _chunk_progress(done: int, total: int) -> None:
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, metrics_table
     from .executor import make_executor
-    from .files import available_memory, check_output, format_bytes
+    from .files import check_memory, check_output
     from .planfile import read_plan
     from .streaming import evaluate_stream
 
@@ -210,10 +210,11 @@ def cmd_evaluate(args) -> int:
         check_output(args.store, option="--store", folder=True, inputs=[args.plan])
     memory = args.memory * 2 ** 20
     workers = 1 if args.workers is None and not args.scheduler else args.workers
-    if not args.scheduler and memory * workers > 0.8 * available_memory():
-        raise CliError(f"--memory {args.memory:g} MiB for each of {workers} worker(s) needs about "
-                       f"{format_bytes(memory * workers)} of memory; {format_bytes(available_memory())} is available "
-                       "(give a smaller --memory, fewer --workers, or set TRAJOPT_SAT_MAX_MEMORY to change the cap)")
+    if not args.scheduler:
+        try:
+            check_memory(memory * workers, f"--memory {args.memory:g} MiB for each of {workers} worker(s)")
+        except ValueError as exc:
+            raise CliError(f"{exc}; or give a smaller --memory or fewer --workers") from None
     base = _scenario(args.scenario)
     plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
     plan, sc = _plan_on_scenario(plan, base)

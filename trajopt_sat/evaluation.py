@@ -303,6 +303,11 @@ class Evaluation:
         return d
 
 
+def run_edges(n: int, runs: int) -> np.ndarray:
+    """(runs + 1,) the first target index of each run when ``n`` targets are split into ``runs`` runs, in order."""
+    return np.linspace(0, n, runs + 1).astype(np.int64)
+
+
 def check_scored_plan(plan: Plan, scenario: Scenario, *, flyable: bool = True) -> None:
     """Refuse a plan the evaluator cannot score on ``scenario``: not flyable (with ``flyable``), another team
     size, or not on the scenario's look grid."""
@@ -359,7 +364,7 @@ def evaluate(
                 f"targets are on a grid of {ts.n_steps} steps (dt={ts.times[1] - ts.times[0]:.6g} s); the plan has "
                 f"{pos.shape[2]} steps (dt={plan.dt:.6g} s): they must match")
         if runs and len(sets) == 1:
-            groups = np.repeat(np.arange(runs), np.diff(np.linspace(0, ts.n, runs + 1).astype(int)))
+            groups = np.repeat(np.arange(runs), np.diff(run_edges(ts.n, runs)))
             ng = runs
         else:
             groups, ng = None, 1

@@ -52,7 +52,7 @@ from typing import Callable
 import numpy as np
 
 from .evaluation import (G1_OBJECTIVE, Evaluation, Objective, check_scored_plan, evaluation_from_runs, kill_steps,
-                         score_batch)
+                         run_edges, score_batch)
 from .paths import Plan
 from .looks import check_look_keys
 from .sampling import sample_targets_counter
@@ -119,16 +119,11 @@ def _buffers(K: int, N: int, slot: int) -> tuple[np.ndarray, np.ndarray]:
     return np.empty((K, N, 2), np.float32), np.empty((K, N), np.int8)
 
 
-def _run_edges(n: int, runs: int) -> np.ndarray:
-    """(runs + 1,) first id of each run (the split of :func:`~trajopt_sat.evaluation.evaluate`)."""
-    return np.linspace(0, n, runs + 1).astype(np.int64)
-
-
 _SUMS = ("G", "G1", "G2", "detections", "observations", "n")
 
 
 def release_buffers() -> None:
-    """Free this thread's reused target buffers (:func:`score_chunk` with ``keep_buffers``)."""
+    """Free this thread's reused target buffers (see :func:`score_chunk`)."""
     _BUFFERS.pool = {}
 
 
@@ -150,7 +145,7 @@ def score_chunk(positions: np.ndarray, scenario: Scenario, *, n: int, runs: int,
     # two halves (on block edges): the second is drawn (compiled, without the GIL) while the first is scored
     cut = start + max(1, ((stop - start) // block) // 2) * block
     parts = [(start, stop)] if cut >= stop else [(start, cut), (cut, stop)]
-    edges = _run_edges(n, runs)
+    edges = run_edges(n, runs)
     pos = np.asarray(positions, dtype=float)[None]
     out = {k: [] for k in ("block", "run") + _SUMS}
     with ThreadPoolExecutor(max_workers=1) as pool:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -80,8 +81,8 @@ def _child(kind: str, args: dict) -> dict:
     code = ("import json, sys; from studies.scaling.run import _point; "
             "print('@@' + json.dumps(_point(sys.argv[1], json.loads(sys.argv[2]))))")
     root = Path(__file__).resolve().parents[2]
-    env = dict(__import__("os").environ)
-    env["PYTHONPATH"] = str(root) + __import__("os").pathsep + env.get("PYTHONPATH", "")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
     out = subprocess.run([sys.executable, "-c", code, kind, json.dumps(args)], capture_output=True, text=True,
                          env=env, check=False)
     if out.returncode != 0:
