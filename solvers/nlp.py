@@ -901,8 +901,9 @@ class MPSONLPPlanner(Planner):
     the refinement options of ``nlp-refine`` (solver, solver_options,
     max_iter, rounds, objective, max_guide_targets, footprint_order, margin,
     smoothing, seed), and ``patterns``: pattern planners (e.g. ``"ladder"``,
-    ``"trail"``) whose plans compete with the swarm's best particle for the
-    refinement: the evaluator ranks them and the best ``refine_starts`` (3)
+    ``"trail"``, or a name with options: ``("ladder", {"quantile": 0.1})``,
+    named ``ladder(quantile=0.1)`` in the stats) whose plans compete with the
+    swarm's best particle for the refinement: the evaluator ranks them and the best ``refine_starts`` (3)
     are each refined for ``screen_iter`` (25) iterations; the best of those
     is refined with the full budget (successive halving: the plan that scores
     best is not always the best start -- on Chapter 3 the refined informed
@@ -976,9 +977,30 @@ class MPSONLPPlanner(Planner):
 
     @property
     def pattern_names(self) -> tuple[str, ...]:
-        """The ``patterns`` option as a tuple of planner names."""
+        """The planner names of the ``patterns`` option, in order."""
+        return tuple(name for name, _ in self.pattern_specs)
+
+    @property
+    def pattern_specs(self) -> tuple[tuple[str, dict], ...]:
+        """The ``patterns`` option as ``(planner name, options)`` pairs: an entry is a name or a
+        ``(name, options mapping)`` pair."""
         p = self.options.patterns
-        return (p,) if isinstance(p, str) else tuple(p or ())
+        out = []
+        for e in ((p,) if isinstance(p, str) else tuple(p or ())):
+            if isinstance(e, str):
+                out.append((e, {}))
+            elif (isinstance(e, (tuple, list)) and len(e) == 2 and isinstance(e[0], str)
+                  and isinstance(e[1], Mapping)):
+                out.append((e[0], dict(e[1])))
+            else:
+                raise ValueError(f"option patterns: each entry must be a planner name or a (name, options) pair, "
+                                 f"got {e!r}")
+        return tuple(out)
+
+    @staticmethod
+    def pattern_label(name: str, options: Mapping) -> str:
+        """``name`` or ``name(k=v, ...)``: how a pattern start is named in the result's stats."""
+        return name if not options else f"{name}({', '.join(f'{k}={v!r}' for k, v in sorted(options.items()))})"
 
     def _validate(self, o) -> None:
         _validate_refine_options(o)
@@ -986,10 +1008,14 @@ class MPSONLPPlanner(Planner):
         positive_int("refine_starts", o.refine_starts)
         nonnegative_int("screen_iter", o.screen_iter)
         nonnegative_int("confirm_targets", o.confirm_targets)
-        for name in self.pattern_names:
+        for name, popts in self.pattern_specs:
             if name not in available_planners() or not planner_class(name).is_pattern:
                 raise ValueError(f"option patterns: {name!r} is not a pattern planner (pattern planners: "
                                  f"{[n for n in available_planners() if planner_class(n).is_pattern]})")
+            try:
+                get_planner(name, **popts)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"option patterns: {self.pattern_label(name, popts)}: {exc}") from None
         if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
             raise ValueError(f"option pso_options must be a mapping, got {type(o.pso_options).__name__}")
         self._swarm()  # validates the swarm options (unknown ones raise naming them)
@@ -1014,11 +1040,12 @@ class MPSONLPPlanner(Planner):
         # the swarm's best competes with the pattern plans for the refinement
         starts: list[tuple[str, Plan]] = [("swarm", swarm.plan)]
         skipped: dict[str, str] = {}
-        for name in self.pattern_names:
+        for name, popts in self.pattern_specs:
+            label = self.pattern_label(name, popts)
             try:
-                starts.append((name, get_planner(name).plan(problem, rng=rng).plan))
+                starts.append((label, get_planner(name, **popts).plan(problem, rng=rng).plan))
             except ValueError as exc:  # the pattern does not apply to this scenario
-                skipped[name] = str(exc)
+                skipped[label] = str(exc)
         # starts are ranked, and refinements confirmed, on a fresh sample: the swarm's best was selected on the
         # score sets, so those sets over-rate it against any other plan
         if o.confirm_targets > 0:

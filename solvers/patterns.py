@@ -94,10 +94,18 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
 
 
 def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | None = None,
-                box: tuple[float, float, float, float] | None = None) -> Plan:
-    """A flyable ladder plan on ``scenario``'s grid (with or without the prior box)."""
+                box: tuple[float, float, float, float] | None = None, quantile: float = 0.05,
+                sweeps: float | None = None) -> Plan:
+    """A flyable ladder plan on ``scenario``'s grid (with or without the prior box).
+
+    quantile : the prior box is the weighted ``quantile`` to ``1 - quantile`` box (:func:`prior_box`);
+    spacing : lane spacing (m), or ``sweeps`` : lane spacing in sweep widths (2 x the mean footprint
+    radius over the box); neither: the default of :func:`ladder_routes`.
+    """
     if box is None:
-        box = prior_box(scenario) if use_prior else scenario.bounds
+        box = prior_box(scenario, quantile, 1.0 - quantile) if use_prior else scenario.bounds
+    if sweeps is not None:
+        spacing = 2.0 * sweeps * mean_footprint_radius(scenario, box)
     routes = ladder_routes(scenario, box, spacing)
     paths = tuple(
         follow_route(v, route, scenario.n_steps, scenario.dt, scenario.bounds)
@@ -107,7 +115,11 @@ def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | 
 
 
 class LadderPlanner(Planner):
-    """Ladder pattern with the prior (``use_prior=True``) or over the whole region."""
+    """Ladder pattern with the prior (``use_prior=True``) or over the whole region.
+
+    Options: ``quantile`` (the prior box between the prior's weighted ``quantile`` and ``1 - quantile``
+    quantiles in x and y; 0.05 by default), ``spacing`` (m) or ``sweeps`` (sweep widths) between lanes.
+    """
 
     name = "ladder"
     is_pattern = True
@@ -116,14 +128,26 @@ class LadderPlanner(Planner):
     class Options:
         use_prior: bool = True
         spacing: float | None = None
+        quantile: float = 0.05
+        sweeps: float | None = None
 
     def _validate(self, o) -> None:
         if o.spacing is not None and not (o.spacing > 0 and math.isfinite(o.spacing)):
             raise ValueError(f"option spacing must be positive (m), got {o.spacing!r}")
+        if isinstance(o.quantile, bool) or not isinstance(o.quantile, (int, float)) or not 0 <= o.quantile < 0.5:
+            raise ValueError(f"option quantile must be a number in [0, 0.5), got {o.quantile!r}")
+        if o.sweeps is not None and (isinstance(o.sweeps, bool) or not isinstance(o.sweeps, (int, float))
+                                     or not (o.sweeps > 0 and math.isfinite(o.sweeps))):
+            raise ValueError(f"option sweeps must be a positive number of sweep widths, got {o.sweeps!r}")
+        if o.sweeps is not None and o.spacing is not None:
+            raise ValueError(f"options spacing ({o.spacing!r}) and sweeps ({o.sweeps!r}) both set the lane "
+                             "spacing: give one")
 
     def _plan(self, problem: PlanningProblem, *, rng, warm_start, initial, termination, progress) -> PlanResult:
         t0 = time.perf_counter()
-        plan = ladder_plan(problem.scenario, use_prior=self.options.use_prior, spacing=self.options.spacing)
+        o = self.options
+        plan = ladder_plan(problem.scenario, use_prior=o.use_prior, spacing=o.spacing, quantile=float(o.quantile),
+                           sweeps=o.sweeps)
         res = self._finish(self.name, problem, plan, Status.SUCCESS, [], t0, 0, 0)
         return PlanResult(res.plan, res.status, res.score, (res.score,), res.stats)
 

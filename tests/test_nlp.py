@@ -334,6 +334,17 @@ def test_mpso_nlp_never_below_its_best_pattern():
 
     with _pytest.raises(ValueError, match="patterns"):
         get_planner("mpso-nlp", patterns=("pso",))
+    # a pattern with options: named in the result, and its options checked when the planner is made
+    res = get_planner("mpso-nlp", particles=3, iterations=1, max_iter=2, max_guide_targets=150, screen_iter=0,
+                      polish_evaluations=0, confirm_targets=0, refine_starts=3,
+                      patterns=(("ladder", {"quantile": 0.2}), "trail")).plan(prob, rng=0)
+    core = get_planner("ladder", quantile=0.2).plan(prob, rng=0)
+    assert res.score >= max(trail.score, core.score) - 1e-12
+    assert res.stats.extra["refined_starts"].count("ladder(quantile=0.2)") == 1
+    with _pytest.raises(ValueError, match=r"patterns: ladder\(quantile=0.7\).*quantile"):
+        get_planner("mpso-nlp", patterns=(("ladder", {"quantile": 0.7}),))
+    with _pytest.raises(ValueError, match="patterns: each entry"):
+        get_planner("mpso-nlp", patterns=(("ladder", 0.2),))
 
 
 def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
