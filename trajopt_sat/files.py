@@ -81,18 +81,39 @@ def output_folder(text: str) -> Path:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("folder ")) from None
 
 
+def _umask() -> int:
+    """The process's umask (read from /proc where it can be, without setting it; else set and restored)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+    m = os.umask(0o022)  # pragma: no cover
+    os.umask(m)  # pragma: no cover
+    return m  # pragma: no cover
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, prefix: str | None = None,
                        suffix: str = ".tmp") -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename).
 
     The temporary file is named ``prefix + random + suffix`` (default prefix
-    ``.NAME.``); it is removed if anything fails before the rename.
+    ``.NAME.``); it is removed if anything fails before the rename. The file
+    gets the permissions a plain ``open(path, "w")`` would give it: those of
+    the file it replaces, else ``0o666`` less the process's umask (not the
+    ``0o600`` of a temporary file).
     """
     final = Path(path)
+    try:
+        mode = final.stat().st_mode & 0o7777
+    except OSError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{final.name}." if prefix is None else prefix, suffix=suffix,
                                dir=final.parent if str(final.parent) else ".")
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), mode)
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
