@@ -388,7 +388,7 @@ class Layout:
 
 
 def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int | None = None,
-                   calibration: str = "pass", p_cap: float = 0.99) -> np.ndarray:
+                   calibration: str = "pass", p_cap: float = 0.99, looks_per_step: int = 1) -> np.ndarray:
     """Per-target parameter columns, shape (2K + 2UK, N).
 
     Rows: track x (K) and y (K) in km; ``1/r^2`` (km^-2) per (UAV, step),
@@ -410,6 +410,13 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     median height above the targets), times
     :func:`solvers.calibration.observation_scale` with ``"pass"`` (a centred
     pass counts the evaluator's expected observations).
+
+    ``looks_per_step`` m > 1: the plan is scored on a grid m times finer than
+    ``scenario``'s (the sensor looks m times per step). Each step then stands
+    for m looks, so its weight is m times the per-look weight calibrated on
+    the finer grid (``rho = m r / (v dt)``): the surrogate's sum over a
+    pass, ``m lambda_m rho/m G = lambda_m rho G``, is the finer grid's, and
+    its 50 % point is the evaluator's on that grid.
     """
     from .calibration import calibrated_hazard, observation_scale
 
@@ -417,6 +424,9 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
         footprint_order = default_footprint_order(scenario)
     if calibration not in ("pass", "look"):
         raise ValueError(f"calibration must be 'pass' or 'look', got {calibration!r}")
+    if isinstance(looks_per_step, bool) or not isinstance(looks_per_step, (int, np.integer)) or looks_per_step < 1:
+        raise ValueError(f"looks_per_step must be a positive integer, got {looks_per_step!r}")
+    m = int(looks_per_step)
     sensor = scenario.sensor
     K, N = targets.n_steps, targets.n
     U = len(scenario.vehicles)
@@ -435,12 +445,12 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
         inv_r2[u] = np.where(ok, 1.0 / np.maximum(r, 1e-6) ** 2, 1e6)
         if kind in ("cdp", "g1"):
             if calibration == "pass":
-                w = calibrated_hazard(pd, r_m / (v.speed * scenario.dt), footprint_order)
+                w = m * calibrated_hazard(pd, m * r_m / (v.speed * scenario.dt), footprint_order)
             else:
-                w = -np.log1p(-np.minimum(pd, p_cap))
+                w = -m * np.log1p(-np.minimum(pd, p_cap))
         else:
             sig = sensor.sigma(np.maximum(dalt, 0.0))
-            w = pd * (sig_ref / sig) ** 2
+            w = m * pd * (sig_ref / sig) ** 2
             if calibration == "pass":
                 w = w * observation_scale(footprint_order)
         wgt[u] = np.where(ok, w, 0.0)

@@ -16,7 +16,7 @@ from .calibration import half_point
 def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int = 8, calibration: str = "pass",
                           terrain: int = 0, on_road: bool = False, xi: tuple[float, float] = (0.0, 1.6),
                           n_targets: int = 2000, n_seeds: int = 16, bins: int = 80, radius_band: float = 0.05,
-                          rng: np.random.Generator | int = 0) -> dict:
+                          rng: np.random.Generator | int = 0, looks_per_step: int = 1) -> dict:
     """Pass profile of the evaluator and of the NLP surrogate, measured on a straight pass.
 
     One vehicle of ``scenario`` (its speed, altitude and the scenario's time
@@ -44,6 +44,11 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
     evaluator's count at the centre), ``centre_evaluator`` /
     ``centre_surrogate`` (mean of the innermost tenth of the xi range) and
     ``pd``, ``rho`` (median footprint radius over the distance per sample).
+
+    ``looks_per_step`` m > 1: the evaluator scores the same pass on the grid m
+    times finer (its looks every ``dt / m``) while the surrogate stays on
+    ``scenario``'s grid with the look weights for m looks per step: the
+    check of a plan planned on a coarse grid and scored on a finer one.
     """
     from dataclasses import replace as _replace
 
@@ -91,18 +96,31 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
                    on_road=np.full(n_targets, bool(on_road)), ids=np.arange(n_targets, dtype=np.int64),
                    speeds=np.zeros(n_targets))
     pd = float(sensor.detection_probability(np.array([terrain]), np.array([on_road]))[0])
+    mf = int(looks_per_step)
+    if mf > 1:  # the evaluator's grid: m looks per step of the surrogate's
+        sc_e = sc.replace(dt=dt / mf)
+        path_e = np.zeros((1, 1, sc_e.n_steps, 2))
+        path_e[0, 0, :, 0] = xmin + margin + v0.speed * (dt / mf) * np.arange(sc_e.n_steps)
+        path_e[0, 0, :, 1] = y0
+        pos_e = np.broadcast_to(pos[:1], (sc_e.n_steps, n_targets, 2))
+        ts_e = TargetSet(times=sc_e.times, positions=np.ascontiguousarray(pos_e),
+                         terrain=np.full((sc_e.n_steps, n_targets), int(terrain), dtype=np.int8),
+                         on_road=ts.on_road, ids=ts.ids, speeds=ts.speeds)
+    else:
+        sc_e, path_e, ts_e = sc, path, ts
     # evaluator, per target, averaged over CRN seeds
     ev = np.zeros(n_targets)
     for seed in range(n_seeds):
         for j, part in enumerate(np.array_split(np.arange(n_targets), 8)):
-            sub = ts.subset(part)
+            sub = ts_e.subset(part)
             groups = np.arange(part.size)
-            b = score_batch(path, sc, sub, objective=CDP_OBJECTIVE, seed=seed, groups=groups,
+            b = score_batch(path_e, sc_e, sub, objective=CDP_OBJECTIVE, seed=seed, groups=groups,
                             n_groups=part.size, information=False)
             ev[part] += (b.observations[0] if kind == "g2" else b.detections[0])
     ev /= n_seeds
     # surrogate: the NLP's per-target kernel on the same path
-    cols = target_columns(sc, ts, kind, footprint_order=footprint_order, calibration=calibration)
+    cols = target_columns(sc, ts, kind, footprint_order=footprint_order, calibration=calibration,
+                          looks_per_step=mf)
     nlp = TeamNLP(sc, "cdp", n_targets=n_targets, footprint_order=footprint_order, options={"max_iter": 1})
     head = np.zeros((1, K))
     w0 = nlp.layout.pack(head, path[0])
@@ -133,7 +151,7 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
         h_e, h_s = half_point(ce, smooth(e_curve) / c_e), half_point(ce, smooth(s_curve) / c_e)
     else:
         h_e, h_s = half_point(ce, smooth(e_curve)), half_point(ce, smooth(s_curve))
-    rho = float(np.median(r) / (v0.speed * dt))
+    rho = float(np.median(r) / (v0.speed * dt / mf))
     return {"xi": ce, "evaluator": e_curve, "surrogate": s_curve, "half_evaluator": h_e, "half_surrogate": h_s,
             "centre_evaluator": c_e, "centre_surrogate": c_s, "pd": pd, "rho": rho, "kind": kind,
             "footprint_order": int(footprint_order), "calibration": calibration, "n_targets": int(n_targets)}

@@ -86,6 +86,30 @@ def test_surrogate_observations_over_a_pass_match_the_evaluator(scenarios, name,
     assert r["half_surrogate"] == pytest.approx(r["half_evaluator"], rel=0.05)
 
 
+@pytest.mark.parametrize("name,terrain,road", [("park", 0, False), ("ch3", 0, False), ("ch3", 2, True),
+                                               ("ch3", 1, False)])
+def test_looks_per_step_calibrates_a_coarse_plan_to_the_finer_evaluator(scenarios, name, terrain, road):
+    """Planned at 120 samples/h, scored at 360 (the main job): with ``looks_per_step=3`` the surrogate on the
+    coarse grid matches the evaluator's pass on the fine grid (50 % point within 5 %, or the centre within
+    0.05), and where P_D < 0.9 the evaluator's fine pass differs from its coarse one (so the option matters)."""
+    sc = scenarios[(name, 120)]
+    kw = dict(kind="cdp", footprint_order=default_footprint_order(sc), terrain=terrain, on_road=road,
+              n_targets=1500, n_seeds=24, rng=1)
+    fine = straight_pass_profile(sc, looks_per_step=3, **kw)
+    if np.isnan(fine["half_evaluator"]):
+        assert fine["centre_evaluator"] < 0.5
+        assert fine["centre_surrogate"] == pytest.approx(fine["centre_evaluator"], abs=0.05)
+    else:
+        assert fine["half_surrogate"] == pytest.approx(fine["half_evaluator"], rel=0.05)
+    coarse = straight_pass_profile(sc, **kw)
+    if fine["pd"] < 0.9:
+        assert np.nan_to_num(fine["half_evaluator"]) > 1.05 * np.nan_to_num(coarse["half_evaluator"]) or \
+            fine["centre_evaluator"] > coarse["centre_evaluator"] + 0.05
+    ts = sc.sample_targets(20, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="looks_per_step"):
+        target_columns(sc, ts, "cdp", looks_per_step=0)
+
+
 def test_g1_uses_the_cdp_hazard(scenarios):
     sc = scenarios[("ch3", 120)]
     ts = sc.sample_targets(50, np.random.default_rng(0))
