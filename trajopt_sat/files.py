@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Iterable
 
@@ -81,17 +81,16 @@ def output_folder(text: str) -> Path:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("folder ")) from None
 
 
-def _umask() -> int:
-    """The process's umask (read from /proc where it can be, without setting it; else set and restored)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError):  # pragma: no cover - not Linux
-        pass
-    m = os.umask(0o022)  # pragma: no cover
-    os.umask(m)  # pragma: no cover
-    return m  # pragma: no cover
+def _create_temporary(folder: Path, prefix: str, suffix: str) -> tuple[int, str]:
+    """A new file ``folder/prefix + random + suffix`` opened for writing, created with mode 0666 so the kernel
+    applies the umask (and a folder's default ACL) exactly as for a plain ``open(path, "w")``."""
+    for _ in range(100):
+        name = os.path.join(folder, f"{prefix}{secrets.token_hex(6)}{suffix}")
+        try:
+            return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666), name
+        except FileExistsError:  # pragma: no cover - 48 random bits
+            continue
+    raise FileExistsError(f"no free temporary name like {prefix}*{suffix} in {folder}")  # pragma: no cover
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, prefix: str | None = None,
@@ -101,19 +100,24 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, prefix: str | No
     The temporary file is named ``prefix + random + suffix`` (default prefix
     ``.NAME.``); it is removed if anything fails before the rename. The file
     gets the permissions a plain ``open(path, "w")`` would give it: those of
-    the file it replaces, else ``0o666`` less the process's umask (not the
-    ``0o600`` of a temporary file).
+    the file it replaces (setuid, setgid and sticky bits cleared), else
+    ``0o666`` less the umask, applied by the kernel when the file is created
+    (not the ``0o600`` of :func:`tempfile.mkstemp`). A symbolic link is written
+    through, as a plain write does: its target is replaced and the link kept.
     """
     final = Path(path)
+    if final.is_symlink():
+        final = Path(os.path.realpath(final))
     try:
-        mode = final.stat().st_mode & 0o7777
+        mode: int | None = final.stat().st_mode & 0o777
     except OSError:
-        mode = 0o666 & ~_umask()
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}." if prefix is None else prefix, suffix=suffix,
-                               dir=final.parent if str(final.parent) else ".")
+        mode = None
+    fd, tmp = _create_temporary(final.parent if str(final.parent) else Path("."),
+                                f".{final.name}." if prefix is None else prefix, suffix)
     try:
         with os.fdopen(fd, "wb") as fh:
-            os.fchmod(fh.fileno(), mode)
+            if mode is not None:
+                os.fchmod(fh.fileno(), mode)
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
