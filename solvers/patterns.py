@@ -17,6 +17,7 @@ obeys the turn-rate limit and stays in the region.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -93,15 +94,35 @@ def ladder_routes(scenario: Scenario, box, spacing: float | None = None) -> list
     return out
 
 
+def _real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def check_ladder_options(spacing, quantile, sweeps, *, prefix: str = "") -> None:
+    """ValueError naming the field and the value unless ``spacing`` (m) and ``sweeps`` are None or positive
+    finite numbers, not both given, and ``quantile`` is a number in [0, 0.5)."""
+    if spacing is not None and not (_real(spacing) and spacing > 0 and math.isfinite(spacing)):
+        raise ValueError(f"{prefix}spacing must be a positive number of metres, got {spacing!r}")
+    if not (_real(quantile) and 0 <= quantile < 0.5):
+        raise ValueError(f"{prefix}quantile must be a number in [0, 0.5), got {quantile!r}")
+    if sweeps is not None and not (_real(sweeps) and sweeps > 0 and math.isfinite(sweeps)):
+        raise ValueError(f"{prefix}sweeps must be a positive number of sweep widths, got {sweeps!r}")
+    if sweeps is not None and spacing is not None:
+        raise ValueError(f"{prefix}spacing ({spacing!r}) and {prefix}sweeps ({sweeps!r}) both set the lane "
+                         "spacing: give one")
+
+
 def ladder_plan(scenario: Scenario, *, use_prior: bool = True, spacing: float | None = None,
                 box: tuple[float, float, float, float] | None = None, quantile: float = 0.05,
                 sweeps: float | None = None) -> Plan:
     """A flyable ladder plan on ``scenario``'s grid (with or without the prior box).
 
-    quantile : the prior box is the weighted ``quantile`` to ``1 - quantile`` box (:func:`prior_box`);
-    spacing : lane spacing (m), or ``sweeps`` : lane spacing in sweep widths (2 x the mean footprint
-    radius over the box); neither: the default of :func:`ladder_routes`.
+    quantile : the prior box is the weighted ``quantile`` to ``1 - quantile`` box (:func:`prior_box`;
+    with the prior only); spacing : lane spacing (m), or ``sweeps`` : lane spacing in sweep widths (2 x the
+    mean footprint radius over the box); neither: the default of :func:`ladder_routes`. Lanes are never
+    closer than 2.05 turn radii (:func:`ladder_routes`), whatever the spacing asked for.
     """
+    check_ladder_options(spacing, quantile, sweeps)
     if box is None:
         box = prior_box(scenario, quantile, 1.0 - quantile) if use_prior else scenario.bounds
     if sweeps is not None:
@@ -132,22 +153,13 @@ class LadderPlanner(Planner):
         sweeps: float | None = None
 
     def _validate(self, o) -> None:
-        if o.spacing is not None and not (o.spacing > 0 and math.isfinite(o.spacing)):
-            raise ValueError(f"option spacing must be positive (m), got {o.spacing!r}")
-        if isinstance(o.quantile, bool) or not isinstance(o.quantile, (int, float)) or not 0 <= o.quantile < 0.5:
-            raise ValueError(f"option quantile must be a number in [0, 0.5), got {o.quantile!r}")
-        if o.sweeps is not None and (isinstance(o.sweeps, bool) or not isinstance(o.sweeps, (int, float))
-                                     or not (o.sweeps > 0 and math.isfinite(o.sweeps))):
-            raise ValueError(f"option sweeps must be a positive number of sweep widths, got {o.sweeps!r}")
-        if o.sweeps is not None and o.spacing is not None:
-            raise ValueError(f"options spacing ({o.spacing!r}) and sweeps ({o.sweeps!r}) both set the lane "
-                             "spacing: give one")
+        check_ladder_options(o.spacing, o.quantile, o.sweeps, prefix="option ")
 
     def _plan(self, problem: PlanningProblem, *, rng, warm_start, initial, termination, progress) -> PlanResult:
         t0 = time.perf_counter()
         o = self.options
         plan = ladder_plan(problem.scenario, use_prior=o.use_prior, spacing=o.spacing, quantile=float(o.quantile),
-                           sweeps=o.sweeps)
+                           sweeps=None if o.sweeps is None else float(o.sweeps))
         res = self._finish(self.name, problem, plan, Status.SUCCESS, [], t0, 0, 0)
         return PlanResult(res.plan, res.status, res.score, (res.score,), res.stats)
 

@@ -69,6 +69,11 @@ def test_ladder_quantile_shrinks_the_box_and_sweeps_sets_the_lanes(ch3):
     routes = ladder_routes(ch3, b2, 2 * 2.0 * r)
     lanes = np.unique(np.round(routes[0][:, 0], 6))
     assert np.allclose(np.diff(lanes), 4.0 * r, rtol=1e-9)
+    # sweeps is that spacing in sweep widths (2 r), to the bit
+    np.testing.assert_array_equal(ladder_plan(ch3, quantile=0.2, sweeps=2.0).positions,
+                                  ladder_plan(ch3, quantile=0.2, spacing=4.0 * r).positions)
+    assert not np.array_equal(ladder_plan(ch3, quantile=0.2, sweeps=2.0).positions,
+                              ladder_plan(ch3, quantile=0.2, sweeps=3.0).positions)
 
 
 def test_ladder_options_are_checked():
@@ -80,3 +85,14 @@ def test_ladder_options_are_checked():
         get_planner("ladder", sweeps=-1.0)
     with pytest.raises(ValueError, match="spacing.*sweeps"):
         get_planner("ladder", spacing=3000.0, sweeps=2.0)
+    # the function checks the same (it is public, and the studies call it)
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("ch3", samples_per_hour=60)
+    for kw, field in (({"quantile": 0.6}, "quantile"), ({"quantile": float("nan")}, "quantile"),
+                      ({"sweeps": 0.0}, "sweeps"), ({"sweeps": -1.0}, "sweeps"), ({"spacing": float("inf")}, "spacing"),
+                      ({"spacing": True}, "spacing"), ({"spacing": 3000.0, "sweeps": 2.0}, "both")):
+        with pytest.raises(ValueError, match=field):
+            ladder_plan(sc, **kw)
+    # numpy numbers are numbers
+    assert get_planner("ladder", quantile=np.float32(0.1), sweeps=np.int64(2)).options.sweeps == 2
