@@ -985,6 +985,9 @@ class MPSONLPPlanner(Planner):
         """The ``patterns`` option as ``(planner name, options)`` pairs: an entry is a name or a
         ``(name, options mapping)`` pair."""
         p = self.options.patterns
+        if isinstance(p, Mapping):
+            raise ValueError(f"option patterns must be a sequence of planner names or (name, options) pairs, got a "
+                             f"mapping {dict(p)!r}: write [(name, options), ...]")
         out = []
         for e in ((p,) if isinstance(p, str) else tuple(p or ())):
             if isinstance(e, str):
@@ -999,8 +1002,13 @@ class MPSONLPPlanner(Planner):
 
     @staticmethod
     def pattern_label(name: str, options: Mapping) -> str:
-        """``name`` or ``name(k=v, ...)``: how a pattern start is named in the result's stats."""
-        return name if not options else f"{name}({', '.join(f'{k}={v!r}' for k, v in sorted(options.items()))})"
+        """``name`` or ``name(k=v; ...)``: how a pattern start is named in the result's stats (no comma: the stats
+        join the starts with commas)."""
+        def text(v):
+            return repr(v.item() if isinstance(v, np.generic) else v)
+
+        return name if not options else \
+            f"{name}({'; '.join(f'{k}={text(v)}' for k, v in sorted(options.items(), key=lambda kv: str(kv[0])))})"
 
     def _validate(self, o) -> None:
         _validate_refine_options(o)

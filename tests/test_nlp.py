@@ -345,6 +345,13 @@ def test_mpso_nlp_never_below_its_best_pattern():
         get_planner("mpso-nlp", patterns=(("ladder", {"quantile": 0.7}),))
     with _pytest.raises(ValueError, match="patterns: each entry"):
         get_planner("mpso-nlp", patterns=(("ladder", 0.2),))
+    with _pytest.raises(ValueError, match="patterns must be a sequence.*mapping"):
+        get_planner("mpso-nlp", patterns={"ladder": {"quantile": 0.1}})
+    # a label never holds the comma that joins the starts in the stats
+    from solvers.nlp import MPSONLPPlanner
+
+    lab = MPSONLPPlanner.pattern_label("ladder", {"sweeps": np.float64(1.5), "quantile": 0.1})
+    assert lab == "ladder(quantile=0.1; sweeps=1.5)" and "," not in lab
 
 
 def test_mpso_nlp_swarm_uses_the_waypoint_attraction_unless_told() -> None:
