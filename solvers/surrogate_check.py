@@ -57,6 +57,8 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
 
     from .nlp_model import TeamNLP, target_columns
 
+    if isinstance(looks_per_step, bool) or not isinstance(looks_per_step, (int, np.integer)) or looks_per_step < 1:
+        raise ValueError(f"looks_per_step must be a positive integer, got {looks_per_step!r}")
     gen = np.random.default_rng(rng)
     v0 = scenario.vehicles[0]
     xmin, xmax, ymin, ymax = scenario.bounds

@@ -87,7 +87,7 @@ def test_surrogate_observations_over_a_pass_match_the_evaluator(scenarios, name,
 
 
 @pytest.mark.parametrize("name,terrain,road", [("park", 0, False), ("ch3", 0, False), ("ch3", 2, True),
-                                               ("ch3", 1, False)])
+                                               ("ch3", 1, False), ("ch3", 2, False)])
 def test_looks_per_step_calibrates_a_coarse_plan_to_the_finer_evaluator(scenarios, name, terrain, road):
     """Planned at 120 samples/h, scored at 360 (the main job): with ``looks_per_step=3`` the surrogate on the
     coarse grid matches the evaluator's pass on the fine grid (50 % point within 5 %, or the centre within
@@ -108,6 +108,24 @@ def test_looks_per_step_calibrates_a_coarse_plan_to_the_finer_evaluator(scenario
     ts = sc.sample_targets(20, np.random.default_rng(0))
     with pytest.raises(ValueError, match="looks_per_step"):
         target_columns(sc, ts, "cdp", looks_per_step=0)
+
+
+def test_looks_per_step_weights_are_m_times_the_finer_grids(scenarios):
+    """The weight rows directly: m x the hazard calibrated at m times the samples per radius; g2 scales by m."""
+    sc = scenarios[("ch3", 120)]
+    ts = sc.sample_targets(40, np.random.default_rng(3))
+    K, U = ts.n_steps, len(sc.vehicles)
+    order = default_footprint_order(sc)
+    w3 = target_columns(sc, ts, "cdp", footprint_order=order, looks_per_step=3)[2 * K + U * K:]
+    pd = sc.sensor.detection_probability(ts.terrain, ts.on_road_steps)
+    alt = sc.world.altitude_at(ts.positions.reshape(-1, 2).astype(float)).reshape(K, ts.n)
+    for u, v in enumerate(sc.vehicles):
+        r = sc.sensor.detection_range(v.altitude - alt)
+        want = np.where(r > 1e-3, 3 * calibrated_hazard(pd, 3 * r / (v.speed * sc.dt), order), 0.0)
+        np.testing.assert_allclose(w3[u * K:(u + 1) * K], want, rtol=1e-12, atol=0)
+    g1 = target_columns(sc, ts, "g2", footprint_order=order)[2 * K + U * K:]
+    g3 = target_columns(sc, ts, "g2", footprint_order=order, looks_per_step=3)[2 * K + U * K:]
+    np.testing.assert_allclose(g3, 3 * g1, rtol=1e-12)
 
 
 def test_g1_uses_the_cdp_hazard(scenarios):
