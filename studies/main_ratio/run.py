@@ -1,0 +1,136 @@
+"""The main job's ``mpso-nlp`` plan on Chapter 3 against the informed ladder, on tuning targets.
+
+Rows: (variant, seed). Every row plans as ``trajopt-sat run --seed S`` does
+(Chapter 3 at 120 samples/h, the main job's options -- the polish scored at
+the evaluator's 10 s looks with the waypoint move -- and the variant's
+changes), upsamples the plan exactly to the scenario's 360 samples/h and
+scores it and the informed ladder with :func:`trajopt_sat.evaluation.evaluate`
+(100 runs) on 100,000 *tuning* targets: their own seed stream and ids, used
+neither in planning nor by the main job's evaluation, so defaults can be
+chosen on them without touching the figure the main job reports.
+
+Variants (``VARIANTS``): options of ``mpso-nlp`` on top of the main job's,
+plus ``n_targets`` (the size of each of the problem's three guide and three
+score sets, 500 in the main job) and ``rate`` (the planning grid, samples/h).
+
+Outputs in ``--out DIR``: ``runs/<key>.json`` as each finishes (resumable,
+:class:`trajopt_sat.executor.RunStore`), ``results.json`` and ``table.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from trajopt_sat.files import output_folder
+
+VARIANTS: dict[str, dict] = {
+    "defaults": {},
+    "nlp-200": {"max_iter": 200},
+    "confirm-20k": {"confirm_targets": 20_000},
+    "swarm-256": {"particles": 256},
+    "swarm-5it": {"iterations": 5},
+    "sets-1000": {"n_targets": 1000, "max_guide_targets": 3000},
+    "plan-360": {"rate": 360},
+    "central-ladders": {"patterns": ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}],
+                                     ["ladder", {"quantile": 0.1}], ["ladder", {"quantile": 0.15}], "trail"]},
+    "central-ladders-full": {"screen_iter": 0,
+                             "patterns": ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}],
+                                          ["ladder", {"quantile": 0.1}], ["ladder", {"quantile": 0.15}], "trail"]},
+}
+N_TUNING = 100_000
+RUNS = 100
+
+
+def _key(label: str, seed: int) -> str:
+    return f"ch3__{label}__s{seed}"
+
+
+def _patterns(p):
+    return None if p is None else tuple(e if isinstance(e, str) else (e[0], dict(e[1])) for e in p)
+
+
+def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
+    """One row: plan with the main job's options and the variant's, score it and the ladder on tuning targets."""
+    from trajopt_sat.cli import _main_job_options, _pattern_plan, _plan_with, _scenario
+    from trajopt_sat.evaluation import evaluate
+
+    extra = dict(VARIANTS[label])
+    n_targets = int(extra.pop("n_targets", 100 if quick else 500))
+    rate = float(extra.pop("rate", 120))
+    if "patterns" in extra:
+        extra["patterns"] = _patterns(extra["patterns"])
+    sc = _scenario("ch3")
+    opts = _main_job_options("mpso-nlp", sc, rate=rate)
+    if quick:
+        opts.update(particles=4, iterations=1, max_iter=5, polish_evaluations=16, confirm_targets=500,
+                    polish_targets=500)
+    opts.update(extra)
+    t0 = time.perf_counter()
+    res, plan, full = _plan_with("mpso-nlp", "ch3", rate=rate, seed=seed, options=opts, quiet=True,
+                                 n_targets=n_targets)
+    wall = time.perf_counter() - t0
+    n = 2_000 if quick else N_TUNING
+    runs = 10 if quick else RUNS
+    ts = full.sample_targets(n, np.random.default_rng([seed, 0x7E57]), id_offset=90_000_000)
+    e = evaluate(plan, full, ts, runs=runs, seed=seed + 1)
+    lad = evaluate(_pattern_plan("ladder", full), full, ts, runs=runs, seed=seed + 1)
+    d = e.per_run["G1"] / lad.per_run["G1"]
+    return {"key": _key(label, seed), "variant": label, "seed": seed, "options": VARIANTS[label],
+            "G1": e.G1, "ladder_G1": lad.G1, "ratio": e.G1 / lad.G1,
+            "ratio_se": float(np.std(d, ddof=1) / np.sqrt(d.size)), "wall_time": wall,
+            "refined_from": res.stats.extra.get("refined_from"), "status": res.status.value}
+
+
+def _table(rows: list[dict]) -> str:
+    out = [f"{'variant':22} {'seed':>4} {'G1':>11} {'ladder G1':>11} {'ratio':>7} {'+-':>6} {'wall s':>7}  refined from",
+           "-" * 90]
+    for r in rows:
+        out.append(f"{r['variant']:22} {r['seed']:>4} {r['G1']:>11.4g} {r['ladder_G1']:>11.4g} {r['ratio']:>7.3f} "
+                   f"{r['ratio_se']:>6.3f} {r['wall_time']:>7.1f}  {r['refined_from']}")
+    return "\n".join(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m studies.main_ratio", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny budgets and samples, one seed, two variants")
+    ap.add_argument("--out", type=output_folder, default="results/main_ratio", help="output directory (resumable)")
+    ap.add_argument("--seeds", type=int, default=2, help="planning seeds 0..N-1")
+    ap.add_argument("--only", nargs="+", default=None, choices=sorted(VARIANTS), help="variants to run")
+    ap.add_argument("--recompute", action="store_true",
+                    help="recompute stored rows that other code computed (default: refuse to mix them)")
+    a = ap.parse_args(argv)
+    if a.seeds < 1:
+        ap.error(f"--seeds must be >= 1, got {a.seeds}")
+    from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, run_tasks
+
+    out = Path(a.out)
+    seeds = range(1 if a.quick else a.seeds)
+    labels = a.only or (["defaults", "nlp-200"] if a.quick else list(VARIANTS))
+    tasks = [Task(_key(label, seed), run_row, {"label": label, "seed": seed, "quick": a.quick})
+             for label in labels for seed in seeds]
+    store = RunStore(out)
+
+    def progress(done: int, total: int, key: str, wall: float) -> None:
+        row = store.get(key)
+        print(f"[{done}/{total}] {key}: G1 x{row['ratio']:.3f} the informed ladder ({row['wall_time']:.1f} s)",
+              flush=True)
+
+    try:
+        results = run_tasks(tasks, store, LocalExecutor(1), progress=progress,
+                            on_code_change="recompute" if a.recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = [results[k] for k in sorted(results)]
+    (out / "results.json").write_text(json.dumps({"rows": rows}, indent=1))
+    t = _table(rows)
+    (out / "table.txt").write_text(t + "\n")
+    print(t)
+    return 0
