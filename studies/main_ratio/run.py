@@ -20,8 +20,6 @@ Outputs in ``--out DIR``: ``runs/<key>.json`` as each finishes (resumable,
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -108,29 +106,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {a.seeds}")
-    from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, run_tasks
+    from trajopt_sat.executor import Task
 
-    out = Path(a.out)
+    from studies.rows import run_rows
+
     seeds = range(1 if a.quick else a.seeds)
     labels = a.only or (["defaults", "nlp-200"] if a.quick else list(VARIANTS))
     tasks = [Task(_key(label, seed), run_row, {"label": label, "seed": seed, "quick": a.quick})
              for label in labels for seed in seeds]
-    store = RunStore(out)
-
-    def progress(done: int, total: int, key: str, wall: float) -> None:
-        row = store.get(key)
-        print(f"[{done}/{total}] {key}: G1 x{row['ratio']:.3f} the informed ladder ({row['wall_time']:.1f} s)",
-              flush=True)
-
-    try:
-        results = run_tasks(tasks, store, LocalExecutor(1), progress=progress,
-                            on_code_change="recompute" if a.recompute else "error")
-    except StaleResultsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    rows = [results[k] for k in sorted(results)]
-    (out / "results.json").write_text(json.dumps({"rows": rows}, indent=1))
-    t = _table(rows)
-    (out / "table.txt").write_text(t + "\n")
-    print(t)
-    return 0
+    return run_rows(tasks, Path(a.out),
+                    line=lambda row: f"G1 x{row['ratio']:.3f} the informed ladder ({row['wall_time']:.1f} s)",
+                    table=_table, recompute=a.recompute)

@@ -33,8 +33,6 @@ all rounds).
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -149,31 +147,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {a.seeds}")
-    from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, run_tasks
+    from trajopt_sat.executor import Task
 
-    out = Path(a.out)
+    from studies.rows import run_rows
+
     scen = ("park",) if a.quick else tuple(a.scenarios)
     seeds = range(1 if a.quick else a.seeds)
     labels = a.only or (["refine-g500", "mpso-nlp"] if a.quick else list(CONFIGS))
     tasks = [Task(_key(s, label, seed), run_row, {"scenario": s, "label": label, "seed": seed, "quick": a.quick})
              for s in scen for label in labels if not (label == "refine-prior" and s != "park") for seed in seeds]
-    store = RunStore(out)
 
-    def progress(done: int, total: int, key: str, wall: float) -> None:
-        row = store.get(key)
+    def line(row: dict) -> str:
         g = f"{100 * row['fresh_gain']:+.2f} pts" if row["scenario"] == "park" else f"x{row['fresh_ratio']:.3f}"
-        print(f"[{done}/{total}] {key}: fresh {row['fresh_start']:.5g} -> {row['fresh']:.5g} ({g}) "
-              f"{row['wall_time']:.1f} s", flush=True)
+        return f"fresh {row['fresh_start']:.5g} -> {row['fresh']:.5g} ({g}) {row['wall_time']:.1f} s"
 
-    try:
-        results = run_tasks(tasks, store, LocalExecutor(1), progress=progress,
-                            on_code_change="recompute" if a.recompute else "error")
-    except StaleResultsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    rows = [results[k] for k in sorted(results)]
-    (out / "results.json").write_text(json.dumps({"rows": rows}, indent=1))
-    t = _table(rows)
-    (out / "table.txt").write_text(t + "\n")
-    print(t)
-    return 0
+    return run_rows(tasks, Path(a.out), line=line, table=_table, recompute=a.recompute)
