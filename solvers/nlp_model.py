@@ -102,7 +102,7 @@ from trajopt_sat.scenario import Scenario
 from trajopt_sat.targets import TargetSet
 from trajopt_sat.tracking import ETA_DEFAULT
 
-from trajopt_sat.planning import Status, UnknownOptionError
+from trajopt_sat.planning import Status, UnknownOptionError, positive_int
 
 SCALE = 1000.0  #: metres per NLP length unit
 #: order m of the smooth footprint exp(-ln2 (d/r)^(2m)) for a definite-range sensor (P_D = 1 everywhere)
@@ -424,9 +424,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
         footprint_order = default_footprint_order(scenario)
     if calibration not in ("pass", "look"):
         raise ValueError(f"calibration must be 'pass' or 'look', got {calibration!r}")
-    if isinstance(looks_per_step, bool) or not isinstance(looks_per_step, (int, np.integer)) or looks_per_step < 1:
-        raise ValueError(f"looks_per_step must be a positive integer, got {looks_per_step!r}")
-    m = int(looks_per_step)
+    m = positive_int("looks_per_step", looks_per_step)
     sensor = scenario.sensor
     K, N = targets.n_steps, targets.n
     U = len(scenario.vehicles)

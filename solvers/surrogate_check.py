@@ -53,12 +53,12 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
     from dataclasses import replace as _replace
 
     from trajopt_sat.evaluation import CDP_OBJECTIVE, score_batch
+    from trajopt_sat.planning import positive_int
     from trajopt_sat.targets import TargetSet
 
     from .nlp_model import TeamNLP, target_columns
 
-    if isinstance(looks_per_step, bool) or not isinstance(looks_per_step, (int, np.integer)) or looks_per_step < 1:
-        raise ValueError(f"looks_per_step must be a positive integer, got {looks_per_step!r}")
+    mf = positive_int("looks_per_step", looks_per_step)
     gen = np.random.default_rng(rng)
     v0 = scenario.vehicles[0]
     xmin, xmax, ymin, ymax = scenario.bounds
@@ -98,7 +98,6 @@ def straight_pass_profile(scenario, *, kind: str = "cdp", footprint_order: int =
                    on_road=np.full(n_targets, bool(on_road)), ids=np.arange(n_targets, dtype=np.int64),
                    speeds=np.zeros(n_targets))
     pd = float(sensor.detection_probability(np.array([terrain]), np.array([on_road]))[0])
-    mf = int(looks_per_step)
     if mf > 1:  # the evaluator's grid: m looks per step of the surrogate's
         sc_e = sc.replace(dt=dt / mf)
         path_e = np.zeros((1, 1, sc_e.n_steps, 2))
