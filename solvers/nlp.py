@@ -976,11 +976,6 @@ class MPSONLPPlanner(Planner):
         super().__init__(**options)
 
     @property
-    def pattern_names(self) -> tuple[str, ...]:
-        """The planner names of the ``patterns`` option, in order."""
-        return tuple(name for name, _ in self.pattern_specs)
-
-    @property
     def pattern_specs(self) -> tuple[tuple[str, dict], ...]:
         """The ``patterns`` option as ``(planner name, options)`` pairs: an entry is a name or a
         ``(name, options mapping)`` pair."""
