@@ -16,14 +16,17 @@ comparisons are not noise), and the evaluator scoring the paths a mission
 flew against its true targets sees exactly the detections the mission saw.
 
 Two searches feed the same test :func:`detect`: :func:`find_looks`, the
-evaluator's blocked search over many candidate plans and all steps (targets
-far from a path are never touched), and the mission truth's search at one
-sample (:class:`trajopt_sat.mission.truth.Truth`).
+evaluator's compiled grid search over many candidate plans and all steps
+(targets far from a path are never tested), and the mission truth's search
+at one sample (:class:`trajopt_sat.mission.truth.Truth`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from .scenario import Scenario
 from .targets import TargetSet
@@ -105,15 +108,140 @@ def detect(sensor, world: World, targets: TargetSet, seed: int, n: np.ndarray, k
 # the evaluator's search
 
 
-def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenario, targets: TargetSet, seed: int,
-               block_seconds: float = 300.0):
-    """Every detecting look of B candidate team plans, by a blocked bounding-box search.
+@njit(cache=True, inline="always")
+def _near(sx, sy, start, ux, uy, x0, y0, cell, nx, ny, r2, p, k, sn, ob, ok_, on, od, m):
+    """The targets of the binned step within ``sqrt(r2)`` of (ux, uy): their count, written at ``m`` on
+    (``m < 0``: counted only)."""
+    cx = min(max(int(np.floor((ux - x0) / cell)), 0), nx - 1)
+    cy = min(max(int(np.floor((uy - y0) / cell)), 0), ny - 1)
+    h = 0
+    for yy in range(max(cy - 1, 0), min(cy + 2, ny)):
+        for xx in range(max(cx - 1, 0), min(cx + 2, nx)):
+            c = yy * nx + xx
+            for i in range(start[c], start[c + 1]):
+                d2 = (sx[i] - ux) ** 2 + (sy[i] - uy) ** 2
+                if d2 < r2:
+                    if m >= 0:
+                        ob[m + h] = p
+                        ok_[m + h] = k
+                        on[m + h] = sn[i]
+                        od[m + h] = d2
+                    h += 1
+    return h
+
+
+@njit(cache=True)
+def _bin(tpos, k, lox, loy, hix, hiy, x0, y0, cell, nx, ny, start, fill, tc, sn, sx, sy):
+    """Counting sort by cell of the targets at step ``k`` inside the box: cell ``c`` holds entries
+    ``start[c]:start[c + 1]`` of ``sn`` (target index), ``sx``, ``sy`` (its position as float64)."""
+    N = tpos.shape[1]
+    nc = nx * ny
+    start[:] = 0
+    for n in range(N):
+        x = np.float64(tpos[k, n, 0])
+        y = np.float64(tpos[k, n, 1])
+        if x < lox or x > hix or y < loy or y > hiy:
+            tc[n] = -1
+            continue
+        cx = min(max(int(np.floor((x - x0) / cell)), 0), nx - 1)
+        cy = min(max(int(np.floor((y - y0) / cell)), 0), ny - 1)
+        c = cy * nx + cx
+        tc[n] = c
+        start[c + 1] += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+        fill[c] = start[c]
+    for n in range(N):
+        c = tc[n]
+        if c >= 0:
+            i = fill[c]
+            sn[i] = n
+            sx[i] = np.float64(tpos[k, n, 0])
+            sy[i] = np.float64(tpos[k, n, 1])
+            fill[c] = i + 1
+
+
+@njit(cache=True)
+def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static=False):
+    """Every (path, step, target) with the target within ``r_max`` of the UAV: ``(bu, k, n, d2)``.
+
+    uav (P, K, 2) float64 (P = B*U paths), alive (P,) first step each path no
+    longer looks, tpos (K, N, 2) float32. Per step, the targets inside the box
+    of the live paths' positions (grown by ``r_max``) are binned into square
+    cells of side ``cell >= r_max`` (indices clamped to the grid, which keeps
+    neighbours neighbours) and copied in cell order, and each live path's
+    position tests the 3 x 3 cells around its own. Ordered by step, then path,
+    then cell, then target index. ``d2`` is computed as the NumPy search did,
+    from the float32 positions cast to float64. ``static``: every target is at
+    the same position at every step, so all of them are binned once, at step 0.
+    """
+    P, K = uav.shape[0], uav.shape[1]
+    N = tpos.shape[1]
+    nc = nx * ny
+    start = np.zeros(nc + 1, np.int64)
+    fill = np.zeros(nc, np.int64)
+    tc = np.empty(N, np.int64)
+    sn = np.empty(N, np.int64)
+    sx = np.empty(N, np.float64)
+    sy = np.empty(N, np.float64)
+    cap = 1024
+    ob = np.empty(cap, np.int64)
+    ok_ = np.empty(cap, np.int64)
+    on = np.empty(cap, np.int64)
+    od = np.empty(cap, np.float64)
+    m = 0
+    r2 = r_max * r_max
+    for k in range(K):
+        lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
+        for p in range(P):
+            if alive[p] > k:
+                lox = min(lox, uav[p, k, 0])
+                hix = max(hix, uav[p, k, 0])
+                loy = min(loy, uav[p, k, 1])
+                hiy = max(hiy, uav[p, k, 1])
+        if lox > hix:
+            break  # no live path from this step on (alive only falls)
+        if not static:  # the targets that can be near a live path at step k
+            _bin(tpos, k, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell, nx, ny,
+                 start, fill, tc, sn, sx, sy)
+        elif k == 0:  # every target, once
+            _bin(tpos, 0, -np.inf, -np.inf, np.inf, np.inf, x0, y0, cell, nx, ny, start, fill, tc, sn, sx, sy)
+        # two passes over the step's queries: count the hits, make room, then write them
+        hits = 0
+        for p in range(P):
+            if alive[p] > k:
+                hits += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
+                              ob, ok_, on, od, -1)
+        if m + hits > cap:
+            cap = max(2 * cap, m + hits)
+            ob2 = np.empty(cap, np.int64)
+            ok2 = np.empty(cap, np.int64)
+            on2 = np.empty(cap, np.int64)
+            od2 = np.empty(cap, np.float64)
+            ob2[:m] = ob[:m]
+            ok2[:m] = ok_[:m]
+            on2[:m] = on[:m]
+            od2[:m] = od[:m]
+            ob, ok_, on, od = ob2, ok2, on2, od2
+        for p in range(P):
+            if alive[p] > k:
+                m += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
+                           ob, ok_, on, od, m)
+    return ob[:m], ok_[:m], on[:m], od[:m]
+
+
+def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenario, targets: TargetSet, seed: int):
+    """Every detecting look of B candidate team plans.
 
     positions : (B, U, K, 2) m; alive_until : (B, U) first step each UAV no
-    longer looks. The steps are taken in blocks of ``block_seconds``; in each
-    block only the targets inside a UAV path's bounding box (grown by the
-    largest footprint radius and by how far the target can move in the
-    block) are tested.
+    longer looks. The candidates -- a live UAV within the sensor's largest
+    detection range of a target -- come from a compiled grid search per step
+    (:func:`_candidates`: targets binned into cells of that range, each UAV
+    position testing the 3 x 3 cells around it), so the work is the number of
+    targets near the paths, not of the targets in the paths' bounding boxes;
+    :func:`detect` then applies the footprint and the draws. Looks at the same
+    (plan, target, step) come in ascending UAV order, so fusing them sums in
+    the same order whatever the search.
 
     Returns arrays (plan b, UAV u, step k, target n, inverse variance
     1/sigma², 1/m²), one entry per detecting look.
@@ -122,81 +250,25 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     check_look_keys(U, K)
     if targets.n and int(targets.ids.max()) >= MAX_TARGET_ID:
         raise ValueError(f"target ids must be below 2**40 (the look keys' 40 bits), got {int(targets.ids.max())}")
-    world = scenario.world
-    sensor = scenario.sensor
-    tpos = targets.positions
-    alts = scenario.team.altitudes
-    r_max = scenario.max_detection_range()
-    # per-target slack: how far a target can move in one block
-    dt = scenario.dt
-    nb = max(1, int(round(block_seconds / dt)))
-    tspeed = targets.speeds
-    uav_flat = positions.reshape(B * U, K, 2)
-    alive_flat = alive_until.reshape(B * U)
-    out_b, out_u, out_k, out_n, out_w = [], [], [], [], []
-    for k0 in range(0, K, nb):
-        k1 = min(K, k0 + nb)
-        seg = uav_flat[:, k0:k1]
-        lo = seg.min(axis=1)  # (BU, 2)
-        hi = seg.max(axis=1)
-        slack = r_max + tspeed * dt * (k1 - k0) + 1.0  # (N,)
-        p0 = tpos[k0]
-        tx = p0[:, 0].astype(float)
-        ty = p0[:, 1].astype(float)
-        live = alive_flat > k0
-        if not live.any():
-            break
-        bu_idx = np.flatnonzero(live)
-        if bu_idx.size < 16:
-            # few UAV paths: a dense box test over all targets is cheapest
-            inbox = ((tx[None, :] >= lo[bu_idx, 0, None] - slack) & (tx[None, :] <= hi[bu_idx, 0, None] + slack)
-                     & (ty[None, :] >= lo[bu_idx, 1, None] - slack) & (ty[None, :] <= hi[bu_idx, 1, None] + slack))
-            pr, pn = np.nonzero(inbox)
-        else:
-            # many candidate plans: targets sorted by x, each UAV's x-range found by
-            # bisection (a ragged gather), then the exact box test on the few in range
-            order = np.argsort(tx, kind="stable")
-            sx = tx[order]
-            smax = float(slack.max())
-            i0 = np.searchsorted(sx, lo[bu_idx, 0] - smax, side="left")
-            i1 = np.searchsorted(sx, hi[bu_idx, 0] + smax, side="right")
-            cnt = i1 - i0
-            tot = int(cnt.sum())
-            rows = np.repeat(np.arange(bu_idx.size), cnt)
-            starts = np.repeat(i0 - (np.cumsum(cnt) - cnt), cnt)
-            cn = order[starts + np.arange(tot)]
-            sl = slack[cn]
-            rb = bu_idx[rows]
-            ok = ((tx[cn] >= lo[rb, 0] - sl) & (tx[cn] <= hi[rb, 0] + sl)
-                  & (ty[cn] >= lo[rb, 1] - sl) & (ty[cn] <= hi[rb, 1] + sl))
-            pr, pn = rows[ok], cn[ok]
-        if pr.size == 0:
-            continue
-        pbu = bu_idx[pr]
-        # distances over the block steps: (pairs, nb)
-        tp = tpos[k0:k1][:, pn, :].astype(float)  # (nb, pairs, 2)
-        up = uav_flat[pbu, k0:k1]  # (pairs, nb, 2)
-        d2 = (tp[..., 0].T - up[..., 0]) ** 2 + (tp[..., 1].T - up[..., 1]) ** 2
-        cand = d2 < r_max * r_max
-        steps_abs = np.arange(k0, k1)
-        cand &= steps_abs[None, :] < alive_flat[pbu, None]
-        ci, cs = np.nonzero(cand)
-        if ci.size == 0:
-            continue
-        n_c = pn[ci]
-        bu_c = pbu[ci]
-        k_c = k0 + cs
-        u_c = bu_c % U
-        hit, sig = detect(sensor, world, targets, seed, n_c, k_c, u_c, d2[ci, cs], alts[u_c])
-        if hit.size == 0:
-            continue
-        out_b.append(bu_c[hit] // U)
-        out_u.append(u_c[hit])
-        out_k.append(k_c[hit])
-        out_n.append(n_c[hit])
-        out_w.append(1.0 / (sig * sig))
-    if out_b:
-        return (np.concatenate(out_b), np.concatenate(out_u), np.concatenate(out_k),
-                np.concatenate(out_n), np.concatenate(out_w))
     e = np.zeros(0, dtype=np.int64)
-    return e, e, e, e, np.zeros(0)
+    if targets.n == 0 or K == 0 or B * U == 0:
+        return e, e, e, e, np.zeros(0)
+    world = scenario.world
+    r_max = float(scenario.max_detection_range())
+    x0, x1, y0, y1 = scenario.bounds
+    # cells no smaller than r_max (a hair larger, so rounding in the cell index never hides a neighbour), and
+    # at most 256 x 256 of them (a grid cleared at every step; a short range only makes the cells hold more)
+    cell = max(r_max * (1.0 + 1e-9) + 1e-6, max(x1 - x0, y1 - y0) / 256.0)
+    nx = max(1, int(math.ceil((x1 - x0) / cell)))
+    ny = max(1, int(math.ceil((y1 - y0) / cell)))
+    uav = np.ascontiguousarray(positions.reshape(B * U, K, 2), dtype=np.float64)
+    alive = np.ascontiguousarray(alive_until.reshape(B * U), dtype=np.int64)
+    tpos = np.ascontiguousarray(targets.positions)  # float32, cast to float64 per distance as before
+    # stationary targets (the lost hiker) are binned once
+    static = bool(np.all(targets.speeds == 0)) and bool((tpos == tpos[:1]).all())
+    bu, k, n, d2 = _candidates(uav, alive, tpos, r_max, float(x0), float(y0), float(cell), nx, ny, static)
+    if bu.size == 0:
+        return e, e, e, e, np.zeros(0)
+    u = bu % U
+    hit, sig = detect(scenario.sensor, world, targets, seed, n, k, u, d2, scenario.team.altitudes[u])
+    return bu[hit] // U, u[hit], k[hit], n[hit], 1.0 / (sig * sig)
