@@ -317,6 +317,10 @@ def _pattern_plan(name: str, scenario):
     return planner.plan(problem).plan
 
 
+#: the main job's polish budget: candidates scored, on a sample of this many fresh targets
+MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000}
+
+
 def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     """The main job's options for a planner that polishes (``polish_upsample`` among its options).
 
@@ -326,7 +330,9 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     (``polish_moves`` with ``"waypoint"``). Chapter 3, seeds 0 and 1, on
     100,000 tuning targets (never the job's evaluation targets): the polish
     gained +1.8 % and +2.0 % G1 this way against +0.7 % and +1.4 % on the
-    planning grid with the default moves.
+    planning grid with the default moves. It scores 2,000 candidates on
+    20,000 targets (``MAIN_JOB_POLISH``): +0.8 % and +1.0 % G1 against 1,000
+    on 10,000; more of either gained nothing more (``studies.main_ratio``).
     """
     from dataclasses import fields
 
@@ -336,7 +342,8 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     m = scenario.with_rate(rate).dt / scenario.dt
     if "polish_upsample" not in known or abs(m - round(m)) > 1e-9 or round(m) < 1:
         return {}
-    return {"polish_upsample": int(round(m)), "polish_moves": ("shift", "swing", "turn", "waypoint")}
+    return {"polish_upsample": int(round(m)), "polish_moves": ("shift", "swing", "turn", "waypoint"),
+            **MAIN_JOB_POLISH}
 
 
 def cmd_run(args) -> int:
