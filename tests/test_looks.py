@@ -26,24 +26,29 @@ def _sorted(p, k, n, d2):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_grid_search_equals_dense_search(seed):
     rng = np.random.default_rng(seed)
-    P, K, N, r = 7, 30, 400, 2500.0
+    P, K, N, r, dt = 7, 40, 400, 2500.0, 10.0
     x0, y0, side = 0.0, 0.0, 40_000.0
-    # paths and targets partly outside the grid (clamped cells), targets clustered near the paths
+    # paths and targets partly outside the grid (clamped cells), targets starting near the paths and moving
+    # at their own speeds (up to 40 m/s, some stationary)
     uav = np.cumsum(rng.normal(0, 600, (P, K, 2)), axis=1) + rng.uniform(-10_000, side + 10_000, (P, 1, 2))
-    tpos = (uav[rng.integers(0, P, N)].transpose(1, 0, 2) + rng.normal(0, 3000, (K, N, 2))).astype(np.float32)
+    speed = rng.uniform(0, 40, N) * (rng.random(N) < 0.8)
+    ang = rng.uniform(0, 2 * np.pi, N)
+    p0 = uav[rng.integers(0, P, N), rng.integers(0, K, N)] + rng.normal(0, 3000, (N, 2))
+    steps = dt * np.arange(K)[:, None, None]
+    tpos = (p0[None] + steps * (speed[:, None] * np.c_[np.cos(ang), np.sin(ang)])[None]).astype(np.float32)
     alive = rng.integers(0, K + 1, P).astype(np.int64)
     alive[0] = K
-    for cell in (r * (1 + 1e-9) + 1e-6, 1.7 * r):  # the cell the evaluator uses, and a coarser one
+    ref = _sorted(*dense_reference(uav, alive, tpos, r))
+    assert ref[0].size > 500  # not vacuous
+    for cell, nb in ((r * (1 + 1e-9) + 1e-6, 1), (r * (1 + 1e-9) + 1e-6, 7), (1.7 * r, 30), (r * 1.001, 100)):
         nx = ny = int(np.ceil(side / cell))
-        got = _sorted(*_candidates(uav, alive, tpos, r, x0, y0, cell, nx, ny))
-        ref = _sorted(*dense_reference(uav, alive, tpos, r))
-        assert ref[0].size > 500  # not vacuous
+        got = _sorted(*_candidates(uav, alive, tpos, r, x0, y0, cell, nx, ny, False, speed, dt, nb))
         for a, b in zip(got, ref):
             assert np.array_equal(a, b)  # the same looks, and d2 to the bit
     # stationary targets, binned once
     still = np.repeat(tpos[:1], K, axis=0)
     nx = ny = int(np.ceil(side / r))
-    got = _sorted(*_candidates(uav, alive, still, r, x0, y0, r * 1.0001, nx, ny, True))
+    got = _sorted(*_candidates(uav, alive, still, r, x0, y0, r * 1.0001, nx, ny, True, np.zeros(N), dt, 7))
     ref = _sorted(*dense_reference(uav, alive, still, r))
     assert ref[0].size > 500
     for a, b in zip(got, ref):
@@ -59,7 +64,7 @@ def test_boundary_distances_are_found():
     rad = np.concatenate([np.full(64, r * (1 - 1e-7)), np.full(64, r * (1 + 1e-7))])
     pts = np.c_[ux + rad * np.tile(np.cos(ang), 2), uy + rad * np.tile(np.sin(ang), 2)].astype(np.float32)
     uav = np.array([[[ux, uy]]])
-    got = _candidates(uav, np.array([1]), pts[None], r, 0.0, 0.0, cell, 20, 20)
+    got = _candidates(uav, np.array([1]), pts[None], r, 0.0, 0.0, cell, 20, 20, False, np.zeros(len(pts)), 1.0, 1)
     ref = dense_reference(uav, np.array([1]), pts[None], r)
     assert np.array_equal(np.sort(got[2]), np.sort(ref[2]))
     assert 50 <= got[2].size <= 78  # the inner ring (rounded to float32) in, the outer ring out
@@ -85,3 +90,12 @@ def test_looks_at_one_step_come_in_uav_order(ch3_short):
     # and the scores do not depend on how the plans are batched
     two = score_batch(np.concatenate([pos, pos[:, ::-1]]), sc, ts, seed=3)
     assert two.g1[0, 0] == pytest.approx(score_batch(pos, sc, ts, seed=3).g1[0, 0], rel=1e-12)
+
+
+def test_stationary_sets_are_recognised():
+    from trajopt_sat.looks import _still
+
+    p = np.repeat(np.random.default_rng(1).uniform(0, 1e4, (1, 50, 2)).astype(np.float32), 12, axis=0)
+    assert _still(p)
+    p[11, 49, 1] += 0.5  # one target moves at the last step
+    assert not _still(p)

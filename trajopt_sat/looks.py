@@ -131,29 +131,41 @@ def _near(sx, sy, start, ux, uy, x0, y0, cell, nx, ny, r2, p, k, sn, ob, ok_, on
 
 
 @njit(cache=True)
-def _bin(tpos, k, lox, loy, hix, hiy, x0, y0, cell, nx, ny, start, fill, tc, sn, sx, sy):
-    """Counting sort by cell of the targets at step ``k`` inside the box: cell ``c`` holds entries
-    ``start[c]:start[c + 1]`` of ``sn`` (target index), ``sx``, ``sy`` (its position as float64)."""
-    N = tpos.shape[1]
+def _still(tpos):
+    """Whether every target is at its step-0 position at every step (without a (K, N, 2) temporary)."""
+    for k in range(1, tpos.shape[0]):
+        for n in range(tpos.shape[1]):
+            if tpos[k, n, 0] != tpos[0, n, 0] or tpos[k, n, 1] != tpos[0, n, 1]:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _bin(tpos, k, sel, nsel, lox, loy, hix, hiy, x0, y0, cell, nx, ny, start, fill, tc, sn, sx, sy):
+    """Counting sort by cell of the targets ``sel[:nsel]`` (ascending) at step ``k`` inside the box: cell
+    ``c`` holds entries ``start[c]:start[c + 1]`` of ``sn`` (target index), ``sx``, ``sy`` (its position as
+    float64)."""
     nc = nx * ny
     start[:] = 0
-    for n in range(N):
+    for j in range(nsel):
+        n = sel[j]
         x = np.float64(tpos[k, n, 0])
         y = np.float64(tpos[k, n, 1])
         if x < lox or x > hix or y < loy or y > hiy:
-            tc[n] = -1
+            tc[j] = -1
             continue
         cx = min(max(int(np.floor((x - x0) / cell)), 0), nx - 1)
         cy = min(max(int(np.floor((y - y0) / cell)), 0), ny - 1)
         c = cy * nx + cx
-        tc[n] = c
+        tc[j] = c
         start[c + 1] += 1
     for c in range(nc):
         start[c + 1] += start[c]
         fill[c] = start[c]
-    for n in range(N):
-        c = tc[n]
+    for j in range(nsel):
+        c = tc[j]
         if c >= 0:
+            n = sel[j]
             i = fill[c]
             sn[i] = n
             sx[i] = np.float64(tpos[k, n, 0])
@@ -162,18 +174,22 @@ def _bin(tpos, k, lox, loy, hix, hiy, x0, y0, cell, nx, ny, start, fill, tc, sn,
 
 
 @njit(cache=True)
-def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static=False):
+def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, dt, nb):
     """Every (path, step, target) with the target within ``r_max`` of the UAV: ``(bu, k, n, d2)``.
 
     uav (P, K, 2) float64 (P = B*U paths), alive (P,) first step each path no
-    longer looks, tpos (K, N, 2) float32. Per step, the targets inside the box
-    of the live paths' positions (grown by ``r_max``) are binned into square
-    cells of side ``cell >= r_max`` (indices clamped to the grid, which keeps
-    neighbours neighbours) and copied in cell order, and each live path's
-    position tests the 3 x 3 cells around its own. Ordered by step, then path,
-    then cell, then target index. ``d2`` is computed as the NumPy search did,
-    from the float32 positions cast to float64. ``static``: every target is at
-    the same position at every step, so all of them are binned once, at step 0.
+    longer looks, tpos (K, N, 2) float32, tspeed (N,) m/s, dt the step (s).
+    The steps go in blocks of ``nb``: per block the targets that can come
+    within ``r_max`` of a live path in it (their block-start position inside
+    the paths' box grown by ``r_max`` and the target's own reach in the
+    block); per step those inside the live paths' box (grown by ``r_max``)
+    are binned into square cells of side ``cell >= r_max`` (indices clamped
+    to the grid, which keeps neighbours neighbours) and copied in cell order;
+    each live path's position tests the 3 x 3 cells around its own. Ordered
+    by step, then path, then cell, then target index. ``d2`` is computed as
+    the NumPy search did, from the float32 positions cast to float64.
+    ``static``: every target is at the same position at every step, so all of
+    them are binned once, at step 0.
     """
     P, K = uav.shape[0], uav.shape[1]
     N = tpos.shape[1]
@@ -184,6 +200,8 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static=False):
     sn = np.empty(N, np.int64)
     sx = np.empty(N, np.float64)
     sy = np.empty(N, np.float64)
+    sel = np.arange(N)
+    nsel = N
     cap = 1024
     ob = np.empty(cap, np.int64)
     ok_ = np.empty(cap, np.int64)
@@ -191,42 +209,63 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static=False):
     od = np.empty(cap, np.float64)
     m = 0
     r2 = r_max * r_max
-    for k in range(K):
-        lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
+    for k0 in range(0, K, nb):
+        k1 = min(K, k0 + nb)
+        bx0, by0, bx1, by1 = np.inf, np.inf, -np.inf, -np.inf
         for p in range(P):
-            if alive[p] > k:
-                lox = min(lox, uav[p, k, 0])
-                hix = max(hix, uav[p, k, 0])
-                loy = min(loy, uav[p, k, 1])
-                hiy = max(hiy, uav[p, k, 1])
-        if lox > hix:
-            break  # no live path from this step on (alive only falls)
-        if not static:  # the targets that can be near a live path at step k
-            _bin(tpos, k, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell, nx, ny,
-                 start, fill, tc, sn, sx, sy)
-        elif k == 0:  # every target, once
-            _bin(tpos, 0, -np.inf, -np.inf, np.inf, np.inf, x0, y0, cell, nx, ny, start, fill, tc, sn, sx, sy)
-        # two passes over the step's queries: count the hits, make room, then write them
-        hits = 0
-        for p in range(P):
-            if alive[p] > k:
-                hits += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
-                              ob, ok_, on, od, -1)
-        if m + hits > cap:
-            cap = max(2 * cap, m + hits)
-            ob2 = np.empty(cap, np.int64)
-            ok2 = np.empty(cap, np.int64)
-            on2 = np.empty(cap, np.int64)
-            od2 = np.empty(cap, np.float64)
-            ob2[:m] = ob[:m]
-            ok2[:m] = ok_[:m]
-            on2[:m] = on[:m]
-            od2[:m] = od[:m]
-            ob, ok_, on, od = ob2, ok2, on2, od2
-        for p in range(P):
-            if alive[p] > k:
-                m += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
-                           ob, ok_, on, od, m)
+            for k in range(k0, min(k1, alive[p])):
+                bx0 = min(bx0, uav[p, k, 0])
+                bx1 = max(bx1, uav[p, k, 0])
+                by0 = min(by0, uav[p, k, 1])
+                by1 = max(by1, uav[p, k, 1])
+        if bx0 > bx1:
+            break  # no live path from this block on (alive only falls)
+        if not static:
+            nsel = 0
+            for n in range(N):
+                g = r_max + tspeed[n] * dt * (k1 - k0) + 1.0
+                x = np.float64(tpos[k0, n, 0])
+                y = np.float64(tpos[k0, n, 1])
+                if bx0 - g <= x <= bx1 + g and by0 - g <= y <= by1 + g:
+                    sel[nsel] = n
+                    nsel += 1
+        for k in range(k0, k1):
+            lox, loy, hix, hiy = np.inf, np.inf, -np.inf, -np.inf
+            for p in range(P):
+                if alive[p] > k:
+                    lox = min(lox, uav[p, k, 0])
+                    hix = max(hix, uav[p, k, 0])
+                    loy = min(loy, uav[p, k, 1])
+                    hiy = max(hiy, uav[p, k, 1])
+            if lox > hix:
+                break
+            if not static:  # the block's targets that can be near a live path at step k
+                _bin(tpos, k, sel, nsel, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell, nx,
+                     ny, start, fill, tc, sn, sx, sy)
+            elif k == 0:  # every target, once
+                _bin(tpos, 0, sel, N, -np.inf, -np.inf, np.inf, np.inf, x0, y0, cell, nx, ny, start, fill, tc,
+                     sn, sx, sy)
+            # two passes over the step's queries: count the hits, make room, then write them
+            hits = 0
+            for p in range(P):
+                if alive[p] > k:
+                    hits += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
+                                  ob, ok_, on, od, -1)
+            if m + hits > cap:
+                cap = max(2 * cap, m + hits)
+                ob2 = np.empty(cap, np.int64)
+                ok2 = np.empty(cap, np.int64)
+                on2 = np.empty(cap, np.int64)
+                od2 = np.empty(cap, np.float64)
+                ob2[:m] = ob[:m]
+                ok2[:m] = ok_[:m]
+                on2[:m] = on[:m]
+                od2[:m] = od[:m]
+                ob, ok_, on, od = ob2, ok2, on2, od2
+            for p in range(P):
+                if alive[p] > k:
+                    m += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
+                               ob, ok_, on, od, m)
     return ob[:m], ok_[:m], on[:m], od[:m]
 
 
@@ -265,8 +304,11 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     alive = np.ascontiguousarray(alive_until.reshape(B * U), dtype=np.int64)
     tpos = np.ascontiguousarray(targets.positions)  # float32, cast to float64 per distance as before
     # stationary targets (the lost hiker) are binned once
-    static = bool(np.all(targets.speeds == 0)) and bool((tpos == tpos[:1]).all())
-    bu, k, n, d2 = _candidates(uav, alive, tpos, r_max, float(x0), float(y0), float(cell), nx, ny, static)
+    static = bool(np.all(targets.speeds == 0)) and _still(tpos)
+    speeds = np.ascontiguousarray(targets.speeds, dtype=np.float64)
+    nb = max(1, int(round(300.0 / scenario.dt)))  # blocks of 5 min
+    bu, k, n, d2 = _candidates(uav, alive, tpos, r_max, float(x0), float(y0), float(cell), nx, ny, static,
+                               speeds, float(scenario.dt), nb)
     if bu.size == 0:
         return e, e, e, e, np.zeros(0)
     u = bu % U
