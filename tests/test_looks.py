@@ -23,10 +23,11 @@ def _sorted(p, k, n, d2):
     return p[o], k[o], n[o], d2[o]
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_grid_search_equals_dense_search(seed):
+@pytest.mark.parametrize("seed, P", [(0, 3), (1, 12), (2, 12)])
+def test_grid_search_equals_dense_search(seed, P):
+    """Up to 8 paths the block's targets are tested one by one, beyond that through the grid."""
     rng = np.random.default_rng(seed)
-    P, K, N, r, dt = 7, 40, 400, 2500.0, 10.0
+    K, N, r, dt = 40, 400, 2500.0, 10.0
     x0, y0, side = 0.0, 0.0, 40_000.0
     # paths and targets partly outside the grid (clamped cells), targets starting near the paths and moving
     # at their own speeds (up to 40 m/s, some stationary)

@@ -174,6 +174,38 @@ def _bin(tpos, k, sel, nsel, lox, loy, hix, hiy, x0, y0, cell, nx, ny, start, fi
 
 
 @njit(cache=True)
+def _grow(ob, ok_, on, od, m, cap):
+    """The candidate arrays with room for ``cap`` entries, the first ``m`` kept."""
+    ob2 = np.empty(cap, np.int32)
+    ok2 = np.empty(cap, np.int32)
+    on2 = np.empty(cap, np.int32)
+    od2 = np.empty(cap, np.float64)
+    ob2[:m] = ob[:m]
+    ok2[:m] = ok_[:m]
+    on2[:m] = on[:m]
+    od2[:m] = od[:m]
+    return ob2, ok2, on2, od2
+
+
+@njit(cache=True, inline="always")
+def _direct(tpos, k, sel, nsel, ux, uy, r2, p, ob, ok_, on, od, m):
+    """The targets ``sel[:nsel]`` within ``sqrt(r2)`` of (ux, uy) at step ``k``, tested one by one: their
+    count, written at ``m`` on (``m < 0``: counted only)."""
+    h = 0
+    for j in range(nsel):
+        n = sel[j]
+        d2 = (np.float64(tpos[k, n, 0]) - ux) ** 2 + (np.float64(tpos[k, n, 1]) - uy) ** 2
+        if d2 < r2:
+            if m >= 0:
+                ob[m + h] = p
+                ok_[m + h] = k
+                on[m + h] = n
+                od[m + h] = d2
+            h += 1
+    return h
+
+
+@njit(cache=True)
 def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, dt, nb):
     """Every (path, step, target) with the target within ``r_max`` of the UAV: ``(bu, k, n, d2)``.
 
@@ -189,7 +221,9 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
     by step, then path, then cell, then target index. ``d2`` is computed as
     the NumPy search did, from the float32 positions cast to float64.
     ``static``: every target is at the same position at every step, so all of
-    them are binned once, at step 0.
+    them are binned once, at step 0. With at most 8 paths nothing is binned:
+    each path tests the block's targets one by one (ordered by step, path,
+    target index).
     """
     P, K = uav.shape[0], uav.shape[1]
     N = tpos.shape[1]
@@ -203,12 +237,13 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
     sel = np.arange(N)
     nsel = N
     cap = 1024
-    ob = np.empty(cap, np.int64)
-    ok_ = np.empty(cap, np.int64)
-    on = np.empty(cap, np.int64)
+    ob = np.empty(cap, np.int32)
+    ok_ = np.empty(cap, np.int32)
+    on = np.empty(cap, np.int32)
     od = np.empty(cap, np.float64)
     m = 0
     r2 = r_max * r_max
+    direct = P <= 8  # few paths: test each of the block's targets against each path, no binning
     for k0 in range(0, K, nb):
         k1 = min(K, k0 + nb)
         bx0, by0, bx1, by1 = np.inf, np.inf, -np.inf, -np.inf
@@ -220,7 +255,7 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
                 by1 = max(by1, uav[p, k, 1])
         if bx0 > bx1:
             break  # no live path from this block on (alive only falls)
-        if not static:
+        if direct or not static:
             nsel = 0
             for n in range(N):
                 g = r_max + tspeed[n] * dt * (k1 - k0) + 1.0
@@ -239,6 +274,18 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
                     hiy = max(hiy, uav[p, k, 1])
             if lox > hix:
                 break
+            if direct:
+                hits = 0
+                for p in range(P):
+                    if alive[p] > k:
+                        hits += _direct(tpos, k, sel, nsel, uav[p, k, 0], uav[p, k, 1], r2, p, ob, ok_, on, od, -1)
+                if m + hits > cap:
+                    cap = max(2 * cap, m + hits)
+                    ob, ok_, on, od = _grow(ob, ok_, on, od, m, cap)
+                for p in range(P):
+                    if alive[p] > k:
+                        m += _direct(tpos, k, sel, nsel, uav[p, k, 0], uav[p, k, 1], r2, p, ob, ok_, on, od, m)
+                continue
             if not static:  # the block's targets that can be near a live path at step k
                 _bin(tpos, k, sel, nsel, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell, nx,
                      ny, start, fill, tc, sn, sx, sy)
@@ -253,20 +300,16 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
                                   ob, ok_, on, od, -1)
             if m + hits > cap:
                 cap = max(2 * cap, m + hits)
-                ob2 = np.empty(cap, np.int64)
-                ok2 = np.empty(cap, np.int64)
-                on2 = np.empty(cap, np.int64)
-                od2 = np.empty(cap, np.float64)
-                ob2[:m] = ob[:m]
-                ok2[:m] = ok_[:m]
-                on2[:m] = on[:m]
-                od2[:m] = od[:m]
-                ob, ok_, on, od = ob2, ok2, on2, od2
+                ob, ok_, on, od = _grow(ob, ok_, on, od, m, cap)
             for p in range(P):
                 if alive[p] > k:
                     m += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
                                ob, ok_, on, od, m)
     return ob[:m], ok_[:m], on[:m], od[:m]
+
+
+#: candidates passed to :func:`detect` at a time
+_DETECT_CHUNK = 1 << 18
 
 
 def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenario, targets: TargetSet, seed: int):
@@ -312,5 +355,12 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     if bu.size == 0:
         return e, e, e, e, np.zeros(0)
     u = bu % U
-    hit, sig = detect(scenario.sensor, world, targets, seed, n, k, u, d2, scenario.team.altitudes[u])
-    return bu[hit] // U, u[hit], k[hit], n[hit], 1.0 / (sig * sig)
+    hits, sigs = [], []
+    for c0 in range(0, bu.size, _DETECT_CHUNK):  # in chunks: detect's work arrays stay small
+        c = slice(c0, c0 + _DETECT_CHUNK)
+        hit, sig = detect(scenario.sensor, world, targets, seed, n[c], k[c], u[c], d2[c], scenario.team.altitudes[u[c]])
+        hits.append(hit + c0)
+        sigs.append(sig)
+    hit, sig = np.concatenate(hits), np.concatenate(sigs)
+    bu, k, n = bu[hit].astype(np.int64), k[hit].astype(np.int64), n[hit].astype(np.int64)
+    return bu // U, bu % U, k, n, 1.0 / (sig * sig)
