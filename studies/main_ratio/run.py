@@ -28,23 +28,27 @@ import numpy as np
 
 from trajopt_sat.files import output_folder
 
+#: the main job's polish budget before ``trajopt_sat.cli.MAIN_JOB_POLISH``: the rows measured then carry it
+BEFORE = {"polish_targets": 10_000, "polish_evaluations": 1000}
+_CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {"quantile": 0.1}],
+            ["ladder", {"quantile": 0.15}], "trail"]
+
 VARIANTS: dict[str, dict] = {
     "defaults": {},
-    "nlp-200": {"max_iter": 200},
-    "confirm-20k": {"confirm_targets": 20_000},
-    "swarm-256": {"particles": 256},
-    "swarm-5it": {"iterations": 5},
-    "sets-1000": {"n_targets": 1000, "max_guide_targets": 3000},
-    "plan-360": {"rate": 360},
-    "polish-10k-1000": {"polish_targets": 10_000, "polish_evaluations": 1000},
+    "confirm-20k-now": {"confirm_targets": 20_000},
+    "polish-10k-1000": dict(BEFORE),
     "polish-40k-1000": {"polish_targets": 40_000, "polish_evaluations": 1000},
     "polish-20k-4000": {"polish_targets": 20_000, "polish_evaluations": 4000},
     "polish-40k-3000": {"polish_targets": 40_000, "polish_evaluations": 3000},
-    "central-ladders": {"patterns": ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}],
-                                     ["ladder", {"quantile": 0.1}], ["ladder", {"quantile": 0.15}], "trail"]},
-    "central-ladders-full": {"screen_iter": 0,
-                             "patterns": ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}],
-                                          ["ladder", {"quantile": 0.1}], ["ladder", {"quantile": 0.15}], "trail"]},
+    # measured with the polish of the time (BEFORE)
+    "nlp-200": {**BEFORE, "max_iter": 200},
+    "confirm-20k": {**BEFORE, "confirm_targets": 20_000},
+    "swarm-256": {**BEFORE, "particles": 256},
+    "swarm-5it": {**BEFORE, "iterations": 5},
+    "sets-1000": {**BEFORE, "n_targets": 1000, "max_guide_targets": 3000},
+    "plan-360": {**BEFORE, "rate": 360},
+    "central-ladders": {**BEFORE, "patterns": _CENTRAL},
+    "central-ladders-full": {**BEFORE, "screen_iter": 0, "patterns": _CENTRAL},
 }
 N_TUNING = 100_000
 RUNS = 100
@@ -70,10 +74,10 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
         extra["patterns"] = _patterns(extra["patterns"])
     sc = _scenario("ch3")
     opts = _main_job_options("mpso-nlp", sc, rate=rate)
-    if quick:
+    opts.update(extra)
+    if quick:  # tiny budgets, whatever the variant's
         opts.update(particles=4, iterations=1, max_iter=5, polish_evaluations=16, confirm_targets=500,
                     polish_targets=500)
-    opts.update(extra)
     t0 = time.perf_counter()
     res, plan, full = _plan_with("mpso-nlp", "ch3", rate=rate, seed=seed, options=opts, quiet=True,
                                  n_targets=n_targets)
