@@ -90,7 +90,7 @@ def test_looks_at_one_step_come_in_uav_order(ch3_short):
     assert np.all(u[same] < u[same + 1])
     # and the scores do not depend on how the plans are batched
     two = score_batch(np.concatenate([pos, pos[:, ::-1]]), sc, ts, seed=3)
-    assert two.g1[0, 0] == pytest.approx(score_batch(pos, sc, ts, seed=3).g1[0, 0], rel=1e-12)
+    assert two.g1[0, 0] == score_batch(pos, sc, ts, seed=3).g1[0, 0]  # to the bit
 
 
 def test_stationary_sets_are_recognised():
@@ -100,3 +100,89 @@ def test_stationary_sets_are_recognised():
     assert _still(p)
     p[11, 49, 1] += 0.5  # one target moves at the last step
     assert not _still(p)
+
+
+def _reference_looks(pos, alive, sc, ts, seed):
+    """find_looks by a dense search: every candidate within the largest range, then the same detect()."""
+    from trajopt_sat.looks import detect
+
+    B, U, K, _ = pos.shape
+    p, k, n, d2 = dense_reference(pos.reshape(B * U, K, 2), alive.reshape(-1), ts.positions,
+                                  sc.max_detection_range())
+    u = p % U
+    hit, sig = detect(sc.sensor, sc.world, ts, seed, n, k, u, d2, sc.team.altitudes[u])
+    return p[hit] // U, u[hit], k[hit], n[hit], 1.0 / sig ** 2
+
+
+def _as_set(looks):
+    b, u, k, n, w = looks
+    o = np.lexsort((u, k, n, b))
+    return tuple(np.asarray(x)[o] for x in (b, u, k, n, w))
+
+
+@pytest.mark.parametrize("B", [1, 4, 9])  # 2, 8 (one by one) and 18 paths (the grid)
+@pytest.mark.parametrize("stationary", [False, True])
+def test_find_looks_equals_dense_search(ch3_short, B, stationary):
+    """The whole of find_looks (its grid, its stationary test, its detect chunks) against a dense search, with
+    paths partly outside the region and some UAVs lost early; looks at one (plan, target, step) in UAV order."""
+    from dataclasses import replace
+
+    import trajopt_sat.looks as looks
+    from solvers.patterns import ladder_plan
+
+    sc = ch3_short
+    ts = sc.sample_targets(8000, 6)
+    if stationary:
+        ts = replace(ts, positions=np.repeat(ts.positions[:1], sc.n_steps, axis=0),
+                     terrain=np.repeat(ts.terrain[:1], sc.n_steps, axis=0), speeds=np.zeros(ts.n))
+    rng = np.random.default_rng(B)
+    base = ladder_plan(sc).positions
+    pos = base[None] + np.cumsum(rng.normal(0, 400, (B,) + base.shape), axis=2)
+    pos[0] = base
+    pos[0, 1] = base[0]  # UAV 2 of plan 0 flies UAV 1's track: shared looks
+    alive = np.full((B, base.shape[0]), sc.n_steps)
+    alive[-1, 0] = 7 if B > 1 else sc.n_steps
+    ref = _as_set(_reference_looks(pos, alive, sc, ts, 5))
+    assert ref[0].size > 100
+    old_chunk = looks._DETECT_CHUNK
+    try:
+        for chunk in (old_chunk, 97):  # detect over one chunk and over many
+            looks._DETECT_CHUNK = chunk
+            got = looks.find_looks(pos, alive, sc, ts, 5)
+            for a, r in zip(_as_set(got), ref):
+                assert np.array_equal(a, r)
+    finally:
+        looks._DETECT_CHUNK = old_chunk
+    b, u, k, n, w = got
+    key = (b * ts.n + n) * sc.n_steps + k
+    o = np.argsort(key, kind="stable")
+    same = np.flatnonzero(key[o][1:] == key[o][:-1])
+    assert same.size > 0 and np.all(u[o][same] < u[o][same + 1])
+
+
+def test_other_position_dtypes_give_the_same_looks(ch3_short):
+    """Positions in float64, big-endian float32 or long double: the looks of the float32 set's values."""
+    from dataclasses import replace
+
+    from solvers.patterns import ladder_plan
+
+    sc = ch3_short
+    ts = sc.sample_targets(5000, 2)
+    pos = ladder_plan(sc).positions[None]
+    alive = np.full((1, pos.shape[1]), sc.n_steps)
+    ref = _as_set(find_looks(pos, alive, sc, ts, 1))
+    assert ref[0].size > 50
+    for dt in (np.float64, ">f4", np.longdouble):
+        got = _as_set(find_looks(pos, alive, sc, replace(ts, positions=ts.positions.astype(dt)), 1))
+        for a, r in zip(got, ref):
+            assert np.array_equal(a, r)
+
+
+def test_nothing_to_find(ch3_short):
+    from solvers.patterns import ladder_plan
+
+    sc = ch3_short
+    ts = sc.sample_targets(200, 3)
+    pos = np.repeat(ladder_plan(sc).positions[None], 10, axis=0)
+    dead = find_looks(pos, np.zeros((10, pos.shape[1]), dtype=np.int64), sc, ts, 1)  # every UAV lost at step 0
+    assert all(x.size == 0 for x in dead)

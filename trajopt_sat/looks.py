@@ -345,7 +345,10 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
     ny = max(1, int(math.ceil((y1 - y0) / cell)))
     uav = np.ascontiguousarray(positions.reshape(B * U, K, 2), dtype=np.float64)
     alive = np.ascontiguousarray(alive_until.reshape(B * U), dtype=np.int64)
-    tpos = np.ascontiguousarray(targets.positions)  # float32, cast to float64 per distance as before
+    tpos = targets.positions  # float32 as sampled: cast to float64 per distance, as the NumPy search did
+    if tpos.dtype != np.float32 or not tpos.dtype.isnative:
+        tpos = tpos.astype(np.float64)  # any other dtype: the values the NumPy search used
+    tpos = np.ascontiguousarray(tpos)
     # stationary targets (the lost hiker) are binned once
     static = bool(np.all(targets.speeds == 0)) and _still(tpos)
     speeds = np.ascontiguousarray(targets.speeds, dtype=np.float64)
