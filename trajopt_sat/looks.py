@@ -16,7 +16,7 @@ comparisons are not noise), and the evaluator scoring the paths a mission
 flew against its true targets sees exactly the detections the mission saw.
 
 Two searches feed the same test :func:`detect`: :func:`find_looks`, the
-evaluator's compiled grid search over many candidate plans and all steps
+evaluator's compiled search over many candidate plans and all steps
 (targets far from a path are never tested), and the mission truth's search
 at one sample (:class:`trajopt_sat.mission.truth.Truth`).
 """
@@ -205,6 +205,15 @@ def _direct(tpos, k, sel, nsel, ux, uy, r2, p, ob, ok_, on, od, m):
     return h
 
 
+@njit(cache=True, inline="always")
+def _query(direct, tpos, k, sel, nsel, sx, sy, start, sn, ux, uy, x0, y0, cell, nx, ny, r2, p, ob, ok_, on, od, m):
+    """The candidates of one UAV position at step ``k``: tested one by one (``direct``) or through the
+    step's bins; their count, written at ``m`` on (``m < 0``: counted only)."""
+    if direct:
+        return _direct(tpos, k, sel, nsel, ux, uy, r2, p, ob, ok_, on, od, m)
+    return _near(sx, sy, start, ux, uy, x0, y0, cell, nx, ny, r2, p, k, sn, ob, ok_, on, od, m)
+
+
 @njit(cache=True)
 def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, dt, nb):
     """Every (path, step, target) with the target within ``r_max`` of the UAV: ``(bu, k, n, d2)``.
@@ -274,37 +283,26 @@ def _candidates(uav, alive, tpos, r_max, x0, y0, cell, nx, ny, static, tspeed, d
                     hiy = max(hiy, uav[p, k, 1])
             if lox > hix:
                 break
-            if direct:
-                hits = 0
-                for p in range(P):
-                    if alive[p] > k:
-                        hits += _direct(tpos, k, sel, nsel, uav[p, k, 0], uav[p, k, 1], r2, p, ob, ok_, on, od, -1)
-                if m + hits > cap:
-                    cap = max(2 * cap, m + hits)
-                    ob, ok_, on, od = _grow(ob, ok_, on, od, m, cap)
-                for p in range(P):
-                    if alive[p] > k:
-                        m += _direct(tpos, k, sel, nsel, uav[p, k, 0], uav[p, k, 1], r2, p, ob, ok_, on, od, m)
-                continue
-            if not static:  # the block's targets that can be near a live path at step k
-                _bin(tpos, k, sel, nsel, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell, nx,
-                     ny, start, fill, tc, sn, sx, sy)
-            elif k == 0:  # every target, once
-                _bin(tpos, 0, sel, N, -np.inf, -np.inf, np.inf, np.inf, x0, y0, cell, nx, ny, start, fill, tc,
-                     sn, sx, sy)
+            if not direct:  # (direct: nothing binned, each position tests the block's targets)
+                if not static:  # the block's targets that can be near a live path at step k
+                    _bin(tpos, k, sel, nsel, lox - r_max, loy - r_max, hix + r_max, hiy + r_max, x0, y0, cell,
+                         nx, ny, start, fill, tc, sn, sx, sy)
+                elif k == 0:  # every target, once
+                    _bin(tpos, 0, sel, N, -np.inf, -np.inf, np.inf, np.inf, x0, y0, cell, nx, ny, start, fill,
+                         tc, sn, sx, sy)
             # two passes over the step's queries: count the hits, make room, then write them
             hits = 0
             for p in range(P):
                 if alive[p] > k:
-                    hits += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
-                                  ob, ok_, on, od, -1)
+                    hits += _query(direct, tpos, k, sel, nsel, sx, sy, start, sn, uav[p, k, 0], uav[p, k, 1], x0,
+                                   y0, cell, nx, ny, r2, p, ob, ok_, on, od, -1)
             if m + hits > cap:
                 cap = max(2 * cap, m + hits)
                 ob, ok_, on, od = _grow(ob, ok_, on, od, m, cap)
             for p in range(P):
                 if alive[p] > k:
-                    m += _near(sx, sy, start, uav[p, k, 0], uav[p, k, 1], x0, y0, cell, nx, ny, r2, p, k, sn,
-                               ob, ok_, on, od, m)
+                    m += _query(direct, tpos, k, sel, nsel, sx, sy, start, sn, uav[p, k, 0], uav[p, k, 1], x0, y0,
+                                cell, nx, ny, r2, p, ob, ok_, on, od, m)
     return ob[:m], ok_[:m], on[:m], od[:m]
 
 
@@ -317,11 +315,13 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
 
     positions : (B, U, K, 2) m; alive_until : (B, U) first step each UAV no
     longer looks. The candidates -- a live UAV within the sensor's largest
-    detection range of a target -- come from a compiled grid search per step
-    (:func:`_candidates`: targets binned into cells of that range, each UAV
-    position testing the 3 x 3 cells around it), so the work is the number of
-    targets near the paths, not of the targets in the paths' bounding boxes;
-    :func:`detect` then applies the footprint and the draws. Looks at the same
+    detection range of a target -- come from a compiled search
+    (:func:`_candidates`: per 5-minute block the targets that can reach a live
+    path; with more than 8 paths those binned per step into cells of that
+    range, each UAV position testing the 3 x 3 cells around it), so the work
+    is the number of targets near the paths, not of the targets in the paths'
+    bounding boxes; :func:`detect` then applies the footprint and the draws,
+    in chunks of :data:`_DETECT_CHUNK` candidates. Looks at the same
     (plan, target, step) come in ascending UAV order, so fusing them sums in
     the same order whatever the search.
 
@@ -365,5 +365,5 @@ def find_looks(positions: np.ndarray, alive_until: np.ndarray, scenario: Scenari
         hits.append(hit + c0)
         sigs.append(sig)
     hit, sig = np.concatenate(hits), np.concatenate(sigs)
-    bu, k, n = bu[hit].astype(np.int64), k[hit].astype(np.int64), n[hit].astype(np.int64)
-    return bu // U, bu % U, k, n, 1.0 / (sig * sig)
+    return ((bu[hit] // U).astype(np.int64), u[hit].astype(np.int64), k[hit].astype(np.int64),
+            n[hit].astype(np.int64), 1.0 / (sig * sig))
