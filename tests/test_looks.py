@@ -18,9 +18,10 @@ def dense_reference(uav, alive, tpos, r_max):
     return p, k, n, d2[p, k, n]
 
 
-def _sorted(p, k, n, d2):
-    o = np.lexsort((n, k, p))
-    return p[o], k[o], n[o], d2[o]
+def _sorted(arrays, keys=3):
+    """``arrays`` in one canonical order: sorted by the first ``keys`` of them (first one first)."""
+    o = np.lexsort(tuple(np.asarray(a) for a in arrays[:keys][::-1]))
+    return tuple(np.asarray(a)[o] for a in arrays)
 
 
 @pytest.mark.parametrize("seed, P", [(0, 3), (1, 12), (2, 12)])
@@ -39,18 +40,18 @@ def test_grid_search_equals_dense_search(seed, P):
     tpos = (p0[None] + steps * (speed[:, None] * np.c_[np.cos(ang), np.sin(ang)])[None]).astype(np.float32)
     alive = rng.integers(0, K + 1, P).astype(np.int64)
     alive[0] = K
-    ref = _sorted(*dense_reference(uav, alive, tpos, r))
+    ref = _sorted(dense_reference(uav, alive, tpos, r))
     assert ref[0].size > 500  # not vacuous
     for cell, nb in ((r * (1 + 1e-9) + 1e-6, 1), (r * (1 + 1e-9) + 1e-6, 7), (1.7 * r, 30), (r * 1.001, 100)):
         nx = ny = int(np.ceil(side / cell))
-        got = _sorted(*_candidates(uav, alive, tpos, r, x0, y0, cell, nx, ny, False, speed, dt, nb))
+        got = _sorted(_candidates(uav, alive, tpos, r, x0, y0, cell, nx, ny, False, speed, dt, nb))
         for a, b in zip(got, ref):
             assert np.array_equal(a, b)  # the same looks, and d2 to the bit
     # stationary targets, binned once
     still = np.repeat(tpos[:1], K, axis=0)
     nx = ny = int(np.ceil(side / r))
-    got = _sorted(*_candidates(uav, alive, still, r, x0, y0, r * 1.0001, nx, ny, True, np.zeros(N), dt, 7))
-    ref = _sorted(*dense_reference(uav, alive, still, r))
+    got = _sorted(_candidates(uav, alive, still, r, x0, y0, r * 1.0001, nx, ny, True, np.zeros(N), dt, 7))
+    ref = _sorted(dense_reference(uav, alive, still, r))
     assert ref[0].size > 500
     for a, b in zip(got, ref):
         assert np.array_equal(a, b)
@@ -114,12 +115,6 @@ def _reference_looks(pos, alive, sc, ts, seed):
     return p[hit] // U, u[hit], k[hit], n[hit], 1.0 / sig ** 2
 
 
-def _as_set(looks):
-    b, u, k, n, w = looks
-    o = np.lexsort((u, k, n, b))
-    return tuple(np.asarray(x)[o] for x in (b, u, k, n, w))
-
-
 @pytest.mark.parametrize("B", [1, 4, 9])  # 2, 8 (one by one) and 18 paths (the grid)
 @pytest.mark.parametrize("stationary", [False, True])
 def test_find_looks_equals_dense_search(ch3_short, B, stationary):
@@ -142,14 +137,14 @@ def test_find_looks_equals_dense_search(ch3_short, B, stationary):
     pos[0, 1] = base[0]  # UAV 2 of plan 0 flies UAV 1's track: shared looks
     alive = np.full((B, base.shape[0]), sc.n_steps)
     alive[-1, 0] = 7 if B > 1 else sc.n_steps
-    ref = _as_set(_reference_looks(pos, alive, sc, ts, 5))
+    ref = _sorted(_reference_looks(pos, alive, sc, ts, 5), 4)
     assert ref[0].size > 100
     old_chunk = looks._DETECT_CHUNK
     try:
         for chunk in (old_chunk, 97):  # detect over one chunk and over many
             looks._DETECT_CHUNK = chunk
             got = looks.find_looks(pos, alive, sc, ts, 5)
-            for a, r in zip(_as_set(got), ref):
+            for a, r in zip(_sorted(got, 4), ref):
                 assert np.array_equal(a, r)
     finally:
         looks._DETECT_CHUNK = old_chunk
@@ -170,10 +165,10 @@ def test_other_position_dtypes_give_the_same_looks(ch3_short):
     ts = sc.sample_targets(5000, 2)
     pos = ladder_plan(sc).positions[None]
     alive = np.full((1, pos.shape[1]), sc.n_steps)
-    ref = _as_set(find_looks(pos, alive, sc, ts, 1))
+    ref = _sorted(find_looks(pos, alive, sc, ts, 1), 4)
     assert ref[0].size > 50
     for dt in (np.float64, ">f4", np.longdouble):
-        got = _as_set(find_looks(pos, alive, sc, replace(ts, positions=ts.positions.astype(dt)), 1))
+        got = _sorted(find_looks(pos, alive, sc, replace(ts, positions=ts.positions.astype(dt)), 1), 4)
         for a, r in zip(got, ref):
             assert np.array_equal(a, r)
 

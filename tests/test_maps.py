@@ -34,27 +34,19 @@ def park() -> World:
     return generate_park_map()
 
 
-def _same(a: World, b: World) -> bool:
+def _same(a: World, b: World, tol: float = 0.0) -> bool:
+    """The same map: terrain, masks, roads' count, cell size and name equal, altitudes and road vertices
+    equal within ``tol`` m (0: to the bit). A map regenerated under another NumPy/SciPy build or CPU differs
+    from the stored one in the last bits (seen: 9e-13 m)."""
+    def near(x, y):
+        return x.shape == y.shape and (np.array_equal(x, y) if tol == 0 else np.allclose(x, y, rtol=0.0, atol=tol))
+
     return (
         np.array_equal(a.terrain, b.terrain)
-        and np.array_equal(a.altitude, b.altitude)
+        and near(a.altitude, b.altitude)
         and np.array_equal(a.road_mask, b.road_mask)
         and len(a.roads) == len(b.roads)
-        and all(np.array_equal(r, s) for r, s in zip(a.roads, b.roads))
-        and a.cell_size == b.cell_size
-        and a.name == b.name
-    )
-
-
-def _close(a: World, b: World, tol: float = 1e-9) -> bool:
-    """As :func:`_same`, with altitudes and road vertices equal within ``tol`` m: a map regenerated under
-    another NumPy/SciPy build or CPU differs from the stored one in the last bits (seen: 9e-13 m)."""
-    return (
-        np.array_equal(a.terrain, b.terrain)
-        and np.allclose(a.altitude, b.altitude, rtol=0.0, atol=tol)
-        and np.array_equal(a.road_mask, b.road_mask)
-        and len(a.roads) == len(b.roads)
-        and all(r.shape == s.shape and np.allclose(r, s, rtol=0.0, atol=tol) for r, s in zip(a.roads, b.roads))
+        and all(near(r, s) for r, s in zip(a.roads, b.roads))
         and a.cell_size == b.cell_size
         and a.name == b.name
     )
@@ -220,7 +212,7 @@ def test_write_builtin_maps(tmp_path):
     assert sorted(p.name for p in paths) == ["ch3_map.npz", "park_map.npz"]
     for p in paths:
         assert p.stat().st_size < 1_000_000
-        assert _close(World.load(p), builtin_map(p.name.split("_")[0]))
+        assert _same(World.load(p), builtin_map(p.name.split("_")[0]), tol=1e-9)
 
 
 # ------------------------------------------------------------------ plots
