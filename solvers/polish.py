@@ -19,7 +19,19 @@ smooth raised-cosine perturbation over a window of steps of one UAV:
   ``A`` metres in a random direction, and the UAV is flown from the waypoint
   before the run through the moved and the remaining waypoints by the
   pursuit steering of :func:`trajopt_sat.vehicles.steer_to_waypoints`
-  (the track before that waypoint is kept).
+  (the track before that waypoint is kept);
+* ``"loop"`` (not in the default selection) -- a whole loop at a constant
+  turn rate (1, 1.5 or 2 times the tightest loop's duration) is inserted
+  at a step, so the UAV loiters there and flies the rest of its track
+  later (its last samples are dropped); or, at random instead, the track
+  is cut from a step to where its turns first add up to a whole turn, if
+  the cut's chord is within ``|A|`` plus a turn radius: the rest of the
+  track comes earlier with its headings kept, and the freed samples at
+  the end circle at the turn limit. These moves change *when* the track
+  is flown, which the bump moves cannot: on G1, seeing a target for longer
+  is worth more than one pass (with Chapter 3's tracker and 3 m looks
+  every 10 s, a 10-minute stare from the start adds up to 1.7 times the
+  information of a one-minute pass).
 
 Every candidate is re-integrated exactly from the start state
 (:func:`trajopt_sat.paths.integrate_headings`, constant-speed arcs);
@@ -65,7 +77,7 @@ from trajopt_sat.planning import Planner, PlanningProblem, PlanResult, Status, T
 from .nlp_model import starts_of
 from .waypoints import waypoint_steps
 
-MOVES = ("shift", "swing", "turn", "waypoint")
+MOVES = ("shift", "swing", "turn", "waypoint", "loop")
 #: the move kinds used unless the settings say otherwise
 DEFAULT_MOVES = ("shift", "swing", "turn")
 #: target groups of the paired standard error behind ``min_z``
@@ -342,6 +354,50 @@ def _bump_increments(kind: str, amp: float, width: int, speed: float, dt: float)
     return theta * w
 
 
+#: loop sizes of the ``"loop"`` move, in multiples of the tightest loop's steps
+LOOP_SIZES = (1.0, 1.5, 2.0)
+
+
+def _loop_increments(inc: np.ndarray, c0: int, size: int, insert: bool, lim: float, max_chord: float,
+                     pos: np.ndarray) -> np.ndarray | None:
+    """Heading increments (K-1,) rad of one UAV with a whole loop inserted at, or cut from, step ``c0``.
+
+    insert : a loop of ``ceil(2 pi / lim) * LOOP_SIZES[size]`` steps at a
+        constant turn rate (the sign of the increment at ``c0``) is flown
+        from step ``c0``; the rest of the track is the same track, later by
+        the loop's duration (its last steps are dropped).
+    otherwise : the increments from ``c0`` on are cut up to where their sum
+        first reaches a whole turn; the cut steps are replaced by one step
+        turning by the remainder (or the remainder joins the next step's
+        turn, when that stays within the limit), so the rest of the track
+        keeps its headings and comes earlier, displaced by the chord of the
+        cut (None when that chord exceeds ``max_chord`` m or no whole turn
+        is reached); the freed steps at the end circle at the turn limit.
+    """
+    n_inc = inc.size
+    if insert:
+        n = int(math.ceil(2 * math.pi / lim * (1 + 1e-9) * LOOP_SIZES[size]))
+        sign = 1.0 if inc[min(c0, n_inc - 1)] >= 0 else -1.0
+        loop = np.full(n, sign * 2 * math.pi / n)
+        return np.concatenate([inc[:c0], loop, inc[c0:]])[:n_inc]
+    cum = np.cumsum(inc[c0:])
+    hit = np.flatnonzero(np.abs(cum) >= 2 * math.pi * (1 - 1e-9))
+    if hit.size == 0:
+        return None
+    w = int(hit[0])  # increments c0 .. c0 + w (w + 1 of them) make a whole turn
+    if np.hypot(*(pos[c0 + w + 1] - pos[c0])) > max_chord:
+        return None
+    rest = cum[w] - math.copysign(2 * math.pi, cum[w])
+    tail = inc[c0 + w + 1:].copy()
+    if tail.size and abs(tail[0] + rest) <= lim:  # the remainder joins the next step: w + 1 steps freed
+        tail[0] += rest
+        head = inc[:c0]
+    else:  # one step turns by the remainder: w steps freed
+        head = np.concatenate([inc[:c0], [rest]])
+    circle = np.full(n_inc - head.size - tail.size, math.copysign(lim, inc[-1]))
+    return np.concatenate([head, tail, circle])
+
+
 def _waypoint_increments(scenario: Scenario, u: int, pos: np.ndarray, head: np.ndarray, wp_steps: np.ndarray,
                          j: int, m: int, offset: np.ndarray, lim: float) -> np.ndarray:
     """Heading increments (K-1,) rad of UAV ``u`` re-steered through moved waypoints.
@@ -525,6 +581,13 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
             kind = s.moves[int(move_rng.integers(len(s.moves)))]
             w = widths[int(move_rng.integers(len(widths)))]
             amp = step * float(move_rng.standard_normal())
+            if kind == "loop":
+                c0 = int(move_rng.integers(0, K - 1))
+                d = _loop_increments(base[u], c0, int(move_rng.integers(len(LOOP_SIZES))), bool(move_rng.integers(2)),
+                                     float(lim[u]), abs(amp) + float(sc.vehicles[u].turn_radius), base_pos[u])
+                if d is not None:
+                    deltas[j, u] = d - base[u]
+                continue
             if kind == "waypoint":
                 jw = int(move_rng.integers(wp_steps.size))
                 ang = float(move_rng.uniform(0.0, 2 * np.pi))

@@ -9,7 +9,9 @@ import pytest
 
 from trajopt_sat.planning import PlanningProblem, Status
 from solvers.nlp import _clear_of_threats
-from solvers.polish import PolishPlanner, PolishSettings, polish, polish_sample
+from solvers.nlp_model import starts_of
+from solvers.polish import (LOOP_SIZES, PolishPlanner, PolishSettings, _integrate, _loop_increments, _turn_limits,
+                            polish, polish_sample)
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, score_batch
 from trajopt_sat.scenario import Threat, builtin_scenario
@@ -160,6 +162,77 @@ def test_waypoint_moves_never_worse_deterministic_and_clear_of_threats(tiny_park
     assert a.score >= a.initial_score
     assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
     assert _clear_of_threats(sc, a.plan.positions)
+
+
+def _one_uav(sc, inc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (K, 2) and headings (K,) of UAV 0 flying the heading increments ``inc``."""
+    lim = _turn_limits(sc)
+    both = np.stack([inc] + [np.zeros_like(inc)] * (len(sc.vehicles) - 1))
+    pos, hd = _integrate(sc, both[None], starts_of(sc), lim)
+    return pos[0, 0], hd[0, 0]
+
+
+def test_loop_insert_delays_the_track_and_the_cut_undoes_it():
+    sc = builtin_scenario("ch3", samples_per_hour=120).replace(duration=40 * units.MIN)
+    K, lim = sc.n_steps, float(_turn_limits(sc)[0])
+    inc = 0.3 * lim * np.sin(np.arange(K - 1) / 5.0)
+    pos, _ = _one_uav(sc, inc)
+    c0 = 10
+    for size, f in enumerate(LOOP_SIZES):
+        n = int(math.ceil(2 * math.pi / lim * (1 + 1e-9) * f))
+        ins = _loop_increments(inc, c0, size, True, lim, 0.0, pos)
+        assert ins.shape == inc.shape and np.all(np.abs(ins) <= lim)
+        assert abs(ins[c0:c0 + n].sum() - 2 * math.pi) < 1e-9  # one whole turn at a constant rate
+        p2, _ = _one_uav(sc, ins)
+        # the loop closes where it began, and the rest is the same track n steps later
+        assert np.allclose(p2[:c0 + 1], pos[:c0 + 1], atol=1e-9)
+        assert np.allclose(p2[c0 + n:], pos[c0:K - n], atol=1e-6)
+        # cutting the loop gives the track back, the freed steps circling at the limit at the end
+        cut = _loop_increments(ins, c0, size, False, lim, 1.0, p2)
+        assert np.allclose(cut[:K - 1 - n], inc[:K - 1 - n], atol=1e-9)
+        assert np.allclose(np.abs(cut[K - 1 - n:]), lim)
+        p3, _ = _one_uav(sc, cut)
+        assert np.allclose(p3[:K - n], pos[:K - n], atol=1e-6)
+
+
+def test_loop_cut_needs_a_whole_turn_within_the_chord():
+    sc = builtin_scenario("ch3", samples_per_hour=120).replace(duration=40 * units.MIN)
+    K, lim = sc.n_steps, float(_turn_limits(sc)[0])
+    gentle = 0.3 * lim * np.sin(np.arange(K - 1) / 5.0)  # never a whole turn
+    pos, _ = _one_uav(sc, gentle)
+    assert _loop_increments(gentle, 5, 0, False, lim, 1e9, pos) is None
+    # a whole turn that does not close: half at the limit, half at half the limit (a chord of km)
+    spiral = np.zeros(K - 1)
+    spiral[5:8] = lim
+    spiral[8:14] = 0.5 * lim
+    pos, _ = _one_uav(sc, spiral)
+    chord = float(np.hypot(*(pos[14] - pos[5])))
+    assert chord > 1000.0
+    assert _loop_increments(spiral, 5, 0, False, lim, 0.5 * chord, pos) is None
+    cut = _loop_increments(spiral, 5, 0, False, lim, 2 * chord, pos)
+    assert cut is not None and cut.shape == spiral.shape and np.all(np.abs(cut) <= lim)
+    # the rest of the track keeps its headings (mod 2 pi) and comes 8 or 9 steps earlier
+    h_old = np.cumsum(spiral)
+    h_new = np.cumsum(cut)
+    freed = K - 1 - np.flatnonzero(np.abs(cut) < lim * 0.999).max() - 1
+    assert freed in (8, 9)
+    assert np.allclose(np.angle(np.exp(1j * (h_new[14 - freed:K - 1 - freed] - h_old[14:]))), 0.0, atol=1e-9)
+
+
+def test_loop_moves_loiter_over_a_cluster_never_worse_and_flyable(tiny_park):
+    """On G1 a loop over a cluster on the track keeps it in view longer: the loop move finds that gain."""
+    sc = tiny_park
+    plan = straight_plan(sc)
+    pb = PlanningProblem.sample(sc, n_targets=50, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=0)
+    ts = cluster(pb.score_sets[0], plan.positions[0, 8], spread=200.0)
+    kw = dict(targets=ts, max_evaluations=200, moves=("loop",))
+    a = polish(pb, plan, rng=3, **kw)
+    b = polish(pb, plan, rng=np.random.default_rng(3), **kw)
+    assert np.array_equal(a.plan.positions, b.plan.positions) and a.history == b.history
+    assert a.accepted >= 1 and a.score > 1.05 * a.initial_score
+    assert check_plan(a.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    after = score_batch(a.plan.positions[None], sc, ts, objective=G1_OBJECTIVE, seed=pb.seed).g[0]
+    assert after == pytest.approx(a.score)
 
 
 def test_check_sample_gates_acceptance(tiny_park):
