@@ -776,27 +776,80 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 # planners
 
 
+def move_sets(moves) -> tuple[tuple[str, ...], ...]:
+    """The ``polish_moves`` option as move selections: one selection (a name or a sequence of names) or a
+    sequence of selections (run i of the polish uses selection ``i mod len``). Raises ValueError naming
+    the option."""
+    from .polish import PolishSettings
+
+    if moves is None:
+        return (PolishSettings().moves,)
+    if isinstance(moves, str):
+        sel = ((moves,),)
+    else:
+        try:
+            items = tuple(moves)
+        except TypeError:
+            raise ValueError(f"option polish_moves must be move names or a sequence of move selections, got "
+                             f"{moves!r}") from None
+        if items and all(isinstance(m, str) for m in items):
+            sel = (items,)
+        elif items and all(not isinstance(m, str) for m in items):
+            sel = tuple(tuple(m) for m in items)
+        else:
+            raise ValueError(f"option polish_moves must be move names or a sequence of move selections (not a mix), "
+                             f"got {moves!r}")
+    for m in sel:
+        try:
+            PolishSettings(moves=m)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"option polish_moves: {exc}") from None
+    return sel
+
+
 def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
-                 termination: Termination | None = None, *, upsample: int = 1, moves=None) -> tuple[Plan, dict]:
+                 termination: Termination | None = None, *, upsample: int = 1, moves=None, runs: int = 1,
+                 select_targets: int = 100_000) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
-    ``moves`` (None: the polish's default). Returns the plan and its figures for ``stats.extra``."""
+    ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
+    that many independent runs (each its own polish sample and move stream; run 0 is the single run's) and
+    :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
+    targets. Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
         return plan, {}
     if not _clear_of_threats(problem.scenario, plan.positions[None]):
         # e.g. a pattern warm start that crosses a kill radius and that no refinement beat: the polish needs a
         # threat-clear plan to move from
         return plan, {"polish_status": "skipped", "polish_message": "the plan to polish is not clear of threats"}
-    from .polish import PolishSettings, polish
+    from .polish import PolishSettings, polish, polish_best_of
 
+    sets = move_sets(moves)
+    settings = [PolishSettings(n_targets=n_targets, max_evaluations=evaluations, upsample=upsample,
+                               moves=sets[i % len(sets)]) for i in range(runs)]
+    if runs == 1:
+        if rng is None or isinstance(rng, (int, np.integer)):
+            rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
+        r = polish(problem, plan, settings[0], rng=rng, termination=termination)
+        return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
+                        "polish_accepted": r.accepted, "polish_time": r.wall_time}
+    t0 = time.perf_counter()
     if rng is None or isinstance(rng, (int, np.integer)):
-        rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
-    extra = {} if moves is None else {"moves": tuple(moves)}
-    r = polish(problem, plan, PolishSettings(n_targets=n_targets, max_evaluations=evaluations, upsample=upsample,
-                                             **extra), rng=rng, termination=termination)
-    return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
-                    "polish_accepted": r.accepted, "polish_time": r.wall_time}
-
+        base = 0 if rng is None else int(rng)
+        rngs = [np.random.default_rng([base, 0x9015] + ([i] if i else [])) for i in range(runs)]
+        select_rng = np.random.default_rng([base, 0x9015, 0x5E1EC7])
+    else:
+        *rngs, select_rng = rng.spawn(runs + 1)
+    b = polish_best_of(problem, plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
+                       termination=termination)
+    picked = b.result
+    return b.plan, {"polish_status": picked.status.value if picked is not None else "not_improved",
+                    "polish_gain": picked.gain if picked is not None else 0.0,
+                    "polish_evaluations": sum(r.evaluations for r in b.runs),
+                    "polish_accepted": picked.accepted if picked is not None else 0,
+                    "polish_time": time.perf_counter() - t0, "polish_runs": runs, "polish_picked": b.picked,
+                    "polish_select_scores": list(b.scores), "polish_select_input": b.input_score,
+                    "polish_select_targets": b.n_select}
 
 def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
@@ -810,15 +863,12 @@ def _refine_settings(o: RefineSettings) -> RefineSettings:
 
 
 def _validate_polish_options(o) -> None:
-    from .polish import PolishSettings
-
     nonnegative_int("polish_evaluations", o.polish_evaluations)
     positive_int("polish_targets", o.polish_targets)
     positive_int("polish_upsample", o.polish_upsample)
-    try:
-        PolishSettings(moves=o.polish_moves)
-    except ValueError as exc:
-        raise ValueError(f"option polish_moves: {exc}") from None
+    positive_int("polish_runs", o.polish_runs)
+    positive_int("polish_select_targets", o.polish_select_targets)
+    move_sets(o.polish_moves)
 
 
 def _validate_refine_options(o: RefineSettings) -> None:
@@ -854,6 +904,8 @@ class NLPRefinePlanner(Planner):
         polish_targets: int = 10_000
         polish_upsample: int = 1
         polish_moves: tuple = ("shift", "swing", "turn")
+        polish_runs: int = 1
+        polish_select_targets: int = 100_000
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -878,7 +930,8 @@ class NLPRefinePlanner(Planner):
         res = refine(problem, warm, settings, termination=termination, models=self.models)
         o = self.options
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
-                                 upsample=o.polish_upsample, moves=o.polish_moves)
+                                 upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
+                                 select_targets=o.polish_select_targets)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -966,6 +1019,8 @@ class MPSONLPPlanner(Planner):
         polish_targets: int = 10_000
         polish_upsample: int = 1
         polish_moves: tuple = ("shift", "swing", "turn")
+        polish_runs: int = 1
+        polish_select_targets: int = 100_000
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
@@ -1075,7 +1130,8 @@ class MPSONLPPlanner(Planner):
                                 refine(judge, start, _refine_settings(o), termination=termination, models=self.models)))
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
-                                 upsample=o.polish_upsample, moves=o.polish_moves)
+                                 upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
+                                 select_targets=o.polish_select_targets)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

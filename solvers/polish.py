@@ -686,6 +686,104 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
 
 
 # ---------------------------------------------------------------------------
+# several runs, one picked on fresh targets
+
+#: targets per chunk of a selection sample (scored chunk by chunk, to bound memory)
+SELECT_CHUNK = 20_000
+
+
+@dataclass(frozen=True, eq=False)
+class BestOfPolish:
+    """What :func:`polish_best_of` returns.
+
+    plan : the plan to use (the picked run's, or the input plan when no
+        run beat it on the selection sample); picked : the picked run's index
+        (-1: the input); scores : the selection-sample score of every run's
+        plan, in run order; input_score : the input plan's there; runs : every
+        run's :class:`PolishResult`; n_select : targets in the selection sample.
+    """
+
+    plan: Plan
+    picked: int
+    scores: tuple[float, ...]
+    input_score: float
+    runs: tuple[PolishResult, ...]
+    n_select: int
+
+    @property
+    def result(self) -> PolishResult | None:
+        """The picked run's result (None when the input was kept)."""
+        return self.runs[self.picked] if self.picked >= 0 else None
+
+
+def selection_scores(problem: PlanningProblem, plans: Sequence[Plan], n_targets: int, rng: np.random.Generator, *,
+                     upsample: int = 1, id_offset: int, termination: Termination | None = None) -> np.ndarray:
+    """(P,) objective of ``plans`` (flyable on the problem's grid) on ``n_targets`` fresh targets.
+
+    The targets are drawn on the grid ``upsample`` times finer (the plans are
+    re-integrated exactly on it, as the polish scores them), ``SELECT_CHUNK``
+    at a time with ids from ``id_offset`` on, and scored with the problem's
+    objective and common-random-number seed; the score is the mean over the
+    chunks weighted by their sizes.
+    """
+    sc = problem.scenario
+    m = int(upsample)
+    fine = sc if m == 1 else sc.replace(dt=sc.dt / m)
+    hd = np.stack([p.headings for p in plans])
+    pos = np.stack([p.positions for p in plans]) if m == 1 else upsampled(sc, hd, m)
+    need_info = problem.objective.metric != "CDP"
+    total = np.zeros(len(plans))
+    done = 0
+    while done < n_targets:
+        n = min(SELECT_CHUNK, n_targets - done)
+        ts = fine.sample_targets(n, rng, id_offset=id_offset + done)
+        if termination is not None:
+            termination.spend(len(plans))
+        r = score_batch(pos, fine, ts, objective=problem.objective, seed=problem.seed, information=need_info)
+        total += n * r.score(problem.objective)
+        done += n
+    return total / max(n_targets, 1)
+
+
+def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], *,
+                   rngs: Sequence[np.random.Generator | int], select_rng: np.random.Generator | int,
+                   select_targets: int = 100_000, termination: Termination | None = None) -> BestOfPolish:
+    """Polish ``plan`` once per entry of ``settings`` (run i with ``rngs[i]``: its own polish sample and moves)
+    and pick, on a fresh *selection sample* of ``select_targets`` targets, the best of the runs' plans and the
+    input plan.
+
+    A polish run is a stochastic local search: from one plan, runs with other
+    move streams and polish samples end at plans that differ by a few % on
+    fresh targets (Chapter 3: 1.523-1.542 times the informed ladder over
+    four runs from one refined plan), more than one run's own gain over its
+    input. The selection sample has ids above every polish sample's, so its
+    detection draws are independent of the noise the runs fitted; it is
+    scored on the finest grid of the runs (their largest ``upsample``).
+    """
+    if len(settings) < 1 or len(rngs) != len(settings):
+        raise ValueError(f"polish_best_of: need one rng per settings entry, got {len(rngs)} rngs for "
+                         f"{len(settings)} settings")
+    if isinstance(select_targets, bool) or not isinstance(select_targets, (int, np.integer)) or select_targets < 1:
+        raise ValueError(f"select_targets must be a positive integer, got {select_targets!r}")
+    runs = tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
+    sets = problem.guide_sets + problem.score_sets
+    top = max((int(t.ids.max()) for t in sets if t.n), default=-1) + 1
+    # above the polish samples (polish_sample's offset plus the largest sample) and any check sample after them
+    floor = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
+    floor += max(st.n_targets for st in settings) + max(st.check_targets for st in settings)
+    offset = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000
+    gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
+    up = max(int(st.upsample) for st in settings)
+    sc_all = selection_scores(problem, [plan] + [r.plan for r in runs], int(select_targets), gen, upsample=up,
+                              id_offset=offset, termination=termination)
+    input_score, scores = float(sc_all[0]), tuple(float(x) for x in sc_all[1:])
+    j = int(np.argmax(sc_all[1:]))
+    picked = j if scores[j] > input_score else -1
+    return BestOfPolish(runs[j].plan if picked >= 0 else plan, picked, scores, input_score, runs,
+                        int(select_targets))
+
+
+# ---------------------------------------------------------------------------
 # planner
 
 
@@ -728,4 +826,5 @@ class PolishPlanner(Planner):
                             accepted=pr.accepted)
 
 
-__all__ = ["MOVES", "PolishSettings", "PolishResult", "PolishPlanner", "polish", "polish_sample"]
+__all__ = ["MOVES", "PolishSettings", "PolishResult", "PolishPlanner", "polish", "polish_sample", "BestOfPolish",
+           "polish_best_of", "selection_scores"]

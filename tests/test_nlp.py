@@ -14,7 +14,7 @@ from solvers.nlp import (DEFAULT_MODELS, RefineSettings, random_flyable_position
 from solvers.nlp_model import TeamNLP, canonical_status, sinc_half, starts_of, target_columns
 from solvers.patterns import ladder_plan
 from trajopt_sat import units
-from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE
+from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, score_batch
 from trajopt_sat.scenario import Threat, builtin_scenario
 from trajopt_sat.paths import Plan, check_plan
 from trajopt_sat.steering import steer_to_waypoints
@@ -529,6 +529,57 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
         get_planner("mpso-nlp", polish_upsample=0)
     with pytest.raises(ValueError, match="polish_moves"):
         get_planner("nlp-refine", polish_moves=("wiggle",))
+
+
+def test_polish_moves_option_takes_one_selection_or_one_per_run():
+    from solvers.nlp import move_sets
+
+    assert move_sets(None) == (("shift", "swing", "turn"),)
+    assert move_sets("loop") == (("loop",),)
+    assert move_sets(("shift", "loop")) == (("shift", "loop"),)
+    assert move_sets([["shift"], ("swing", "loop"), ["turn"]]) == (("shift",), ("swing", "loop"), ("turn",))
+    for bad in (("shift", ["loop"]), ("wiggle",), [["shift"], ["wiggle"]], 3, ()):
+        with pytest.raises(ValueError, match="polish_moves"):
+            move_sets(bad)
+    with pytest.raises(ValueError, match="polish_runs"):
+        get_planner("mpso-nlp", polish_runs=0)
+    with pytest.raises(ValueError, match="polish_select_targets"):
+        get_planner("nlp-refine", polish_select_targets=0)
+    with pytest.raises(ValueError, match="polish_moves"):
+        get_planner("mpso-nlp", polish_moves=[["shift"], ["wiggle"]])
+
+
+def test_polish_runs_pick_the_best_on_the_selection_sample(park):
+    from solvers.nlp import _polish_step
+    from solvers.polish import PolishSettings, polish, selection_scores
+
+    sc = park.with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    lad = ladder_plan(sc, use_prior=True)
+    # one run: exactly the polish with the planner's stream
+    one, info1 = _polish_step(pr, lad, 40, 300, 5, moves=("shift", "loop"))
+    ref = polish(pr, lad, PolishSettings(n_targets=300, max_evaluations=40, moves=("shift", "loop")),
+                 rng=np.random.default_rng([5, 0x9015]))
+    np.testing.assert_array_equal(one.positions, ref.plan.positions)
+    assert "polish_runs" not in info1
+    # three runs, the moves cycled over them: run 0 is the one run; the pick is the best on the selection sample
+    kw = dict(moves=[("shift",), ("shift", "loop")], runs=3, select_targets=900)
+    plan, info = _polish_step(pr, lad, 40, 300, 5, **kw)
+    again, info_b = _polish_step(pr, lad, 40, 300, 5, **kw)
+    np.testing.assert_array_equal(plan.positions, again.positions)
+    info.pop("polish_time"), info_b.pop("polish_time")
+    assert info == info_b and info["polish_runs"] == 3 and len(info["polish_select_scores"]) == 3
+    best = max(info["polish_select_scores"])
+    j = info["polish_picked"]
+    assert (j == -1 and info["polish_select_input"] >= best) or (
+        info["polish_select_scores"][j] == best and best > info["polish_select_input"])
+    assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    # the selection sample: drawn in chunks with ids from the offset on, scored by the evaluator
+    rng = np.random.default_rng(9)
+    got = selection_scores(pr, [lad, plan], 500, rng, id_offset=50_000_000)
+    ts = sc.sample_targets(500, np.random.default_rng(9), id_offset=50_000_000)
+    want = score_batch(np.stack([lad.positions, plan.positions]), sc, ts, objective=CDP_OBJECTIVE, seed=pr.seed).cdp
+    np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
 def test_polish_step_skips_a_plan_that_crosses_a_threat():
