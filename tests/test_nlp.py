@@ -525,6 +525,12 @@ def test_mpso_nlp_polish_step_reports_and_stays_flyable(park):
                     polish_moves=("shift", "waypoint"), **opts).plan(pr, rng=3)
     assert c.plan.positions.shape == a.plan.positions.shape
     assert check_plan(c.plan, park.vehicles, park.bounds, tol=1e-6).ok and c.stats.extra["polish_evaluations"] > 0
+    # two runs, the second with the loop move, the better kept on a selection sample
+    d = get_planner("mpso-nlp", polish_evaluations=32, polish_upsample=2, polish_runs=2, polish_select_targets=600,
+                    polish_moves=[("shift", "waypoint"), ("shift", "loop")], **opts).plan(pr, rng=3)
+    ex = d.stats.extra
+    assert ex["polish_runs"] == 2 and len(ex["polish_select_scores"]) == 2 and ex["polish_evaluations"] == 64
+    assert ex["polish_picked"] in (-1, 0, 1) and check_plan(d.plan, park.vehicles, park.bounds, tol=1e-6).ok
     with pytest.raises(ValueError, match="polish_upsample"):
         get_planner("mpso-nlp", polish_upsample=0)
     with pytest.raises(ValueError, match="polish_moves"):

@@ -317,8 +317,10 @@ def _pattern_plan(name: str, scenario):
     return planner.plan(problem).plan
 
 
-#: the main job's polish budget: candidates scored, on a sample of this many fresh targets
-MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000}
+#: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, and runs
+MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2}
+#: the main job's polish moves, one selection per run: the bump and waypoint moves, then those and the loop move
+MAIN_JOB_MOVES = (("shift", "swing", "turn", "waypoint"), ("shift", "swing", "turn", "waypoint", "loop"))
 
 
 def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
@@ -332,7 +334,11 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     gained +1.8 % and +2.0 % G1 this way against +0.7 % and +1.4 % on the
     planning grid with the default moves. It scores 2,000 candidates on
     20,000 targets (``MAIN_JOB_POLISH``): +0.8 % and +1.0 % G1 against 1,000
-    on 10,000; more of either gained nothing more (``studies.main_ratio``).
+    on 10,000; more of either gained nothing more. It runs twice, the second
+    run also with the loop move (``MAIN_JOB_MOVES``), and keeps the better
+    plan on 100,000 fresh selection targets: over planning seeds 0-3, +1.1 %
+    G1 on the mean against the first run alone, never lower
+    (``studies.main_ratio``).
     """
     from dataclasses import fields
 
@@ -342,8 +348,7 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     m = scenario.with_rate(rate).dt / scenario.dt
     if "polish_upsample" not in known or abs(m - round(m)) > 1e-9 or round(m) < 1:
         return {}
-    return {"polish_upsample": int(round(m)), "polish_moves": ("shift", "swing", "turn", "waypoint"),
-            **MAIN_JOB_POLISH}
+    return {"polish_upsample": int(round(m)), "polish_moves": MAIN_JOB_MOVES, **MAIN_JOB_POLISH}
 
 
 def cmd_run(args) -> int:

@@ -28,18 +28,24 @@ import numpy as np
 
 from trajopt_sat.files import output_folder
 
-#: the main job's polish budget before ``trajopt_sat.cli.MAIN_JOB_POLISH``: the rows measured then carry it
-BEFORE = {"polish_targets": 10_000, "polish_evaluations": 1000}
+#: the main job's polish before two runs (``trajopt_sat.cli.MAIN_JOB_POLISH``): the rows measured then carry it
+SINGLE = {"polish_runs": 1, "polish_moves": ["shift", "swing", "turn", "waypoint"]}
+#: the main job's polish budget before 2,000 candidates on 20,000 targets: the rows measured then carry it
+BEFORE = {**SINGLE, "polish_targets": 10_000, "polish_evaluations": 1000}
 _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {"quantile": 0.1}],
             ["ladder", {"quantile": 0.15}], "trail"]
 
 VARIANTS: dict[str, dict] = {
     "defaults": {},
-    "confirm-20k-now": {"confirm_targets": 20_000},
+    "polish-4runs": {"polish_runs": 4},
+    "polish-loop-1run": {"polish_runs": 1, "polish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
+    # measured with one polish run (SINGLE)
+    "polish-1run": dict(SINGLE),
+    "confirm-20k-now": {**SINGLE, "confirm_targets": 20_000},
     "polish-10k-1000": dict(BEFORE),
-    "polish-40k-1000": {"polish_targets": 40_000, "polish_evaluations": 1000},
-    "polish-20k-4000": {"polish_targets": 20_000, "polish_evaluations": 4000},
-    "polish-40k-3000": {"polish_targets": 40_000, "polish_evaluations": 3000},
+    "polish-40k-1000": {**SINGLE, "polish_targets": 40_000, "polish_evaluations": 1000},
+    "polish-20k-4000": {**SINGLE, "polish_targets": 20_000, "polish_evaluations": 4000},
+    "polish-40k-3000": {**SINGLE, "polish_targets": 40_000, "polish_evaluations": 3000},
     # measured with the polish of the time (BEFORE)
     "nlp-200": {**BEFORE, "max_iter": 200},
     "confirm-20k": {**BEFORE, "confirm_targets": 20_000},
@@ -77,7 +83,7 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
     opts.update(extra)
     if quick:  # tiny budgets, whatever the variant's
         opts.update(particles=4, iterations=1, max_iter=5, polish_evaluations=16, confirm_targets=500,
-                    polish_targets=500)
+                    polish_targets=500, polish_select_targets=2000)
     t0 = time.perf_counter()
     res, plan, full = _plan_with("mpso-nlp", "ch3", rate=rate, seed=seed, options=opts, quiet=True,
                                  n_targets=n_targets)
@@ -91,7 +97,9 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
     return {"key": _key(label, seed), "variant": label, "seed": seed, "options": VARIANTS[label],
             "G1": e.G1, "ladder_G1": lad.G1, "ratio": e.G1 / lad.G1,
             "ratio_se": float(np.std(d, ddof=1) / np.sqrt(d.size)), "wall_time": wall,
-            "refined_from": res.stats.extra.get("refined_from"), "status": res.status.value}
+            "refined_from": res.stats.extra.get("refined_from"), "status": res.status.value,
+            "polish_picked": res.stats.extra.get("polish_picked"),
+            "polish_select_scores": res.stats.extra.get("polish_select_scores")}
 
 
 def _table(rows: list[dict]) -> str:
