@@ -809,13 +809,14 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
 
 def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
                  termination: Termination | None = None, *, upsample: int = 1, moves=None, runs: int = 1,
-                 select_targets: int = 100_000) -> tuple[Plan, dict]:
+                 select_targets: int = 100_000, workers: int = 1) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
     ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
     that many independent runs (each its own polish sample and move stream; run 0 is the single run's) and
     :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
-    targets. Returns the plan and its figures for ``stats.extra``."""
+    targets, the runs spread over ``workers`` processes (the result does not depend on it). Returns the plan
+    and its figures for ``stats.extra``."""
     if evaluations <= 0:
         return plan, {}
     if not _clear_of_threats(problem.scenario, plan.positions[None]):
@@ -841,7 +842,7 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     else:
         *rngs, select_rng = rng.spawn(runs + 1)
     b = polish_best_of(problem, plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
-                       termination=termination)
+                       termination=termination, workers=workers)
     picked = b.result
     return b.plan, {"polish_status": picked.status.value if picked is not None else "not_improved",
                     "polish_gain": picked.gain if picked is not None else 0.0,
@@ -868,6 +869,7 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_upsample", o.polish_upsample)
     positive_int("polish_runs", o.polish_runs)
     positive_int("polish_select_targets", o.polish_select_targets)
+    positive_int("polish_workers", o.polish_workers)
     move_sets(o.polish_moves)
 
 
@@ -888,7 +890,12 @@ class NLPRefinePlanner(Planner):
     when no warm start is given (``"ladder"`` or ``"ladder-noprior"``), and
     ``polish_evaluations`` / ``polish_targets`` / ``polish_upsample`` /
     ``polish_moves``: an evaluator-level polish of the refined plan
-    (:func:`solvers.polish.polish`; 0 evaluations, the default, skips it).
+    (:func:`solvers.polish.polish`; 0 evaluations, the default, skips it);
+    ``polish_runs`` / ``polish_select_targets`` / ``polish_workers``: that
+    many independent polish runs (``polish_moves`` may give one move
+    selection per run, cycled), the best of them and the refined plan kept
+    on a fresh selection sample, the runs spread over that many processes
+    (:func:`solvers.polish.polish_best_of`).
     """
 
     name = "nlp-refine"
@@ -906,6 +913,7 @@ class NLPRefinePlanner(Planner):
         polish_moves: tuple = ("shift", "swing", "turn")
         polish_runs: int = 1
         polish_select_targets: int = 100_000
+        polish_workers: int = 1
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -931,7 +939,7 @@ class NLPRefinePlanner(Planner):
         o = self.options
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
-                                 select_targets=o.polish_select_targets)
+                                 select_targets=o.polish_select_targets, workers=o.polish_workers)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -985,6 +993,11 @@ class MPSONLPPlanner(Planner):
     never returns a plan worse than its input on its own sample, which is the
     larger and independent one, so the final plan may score a little lower
     than the refined one on the score sets.
+    ``polish_runs`` > 1 polishes that many times independently (each run its
+    own polish sample and move stream, ``polish_moves`` cycled over the runs
+    when it gives several selections) and keeps the best of the runs and
+    the refined plan on ``polish_select_targets`` fresh targets; the runs
+    go to ``polish_workers`` processes (the same plan for any number).
 
     The swarm (128 particles, 3 iterations by default) repairs its 16 best
     particles of each step by the NLP and the others geometrically
@@ -1021,6 +1034,7 @@ class MPSONLPPlanner(Planner):
         polish_moves: tuple = ("shift", "swing", "turn")
         polish_runs: int = 1
         polish_select_targets: int = 100_000
+        polish_workers: int = 1
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
@@ -1131,7 +1145,7 @@ class MPSONLPPlanner(Planner):
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
-                                 select_targets=o.polish_select_targets)
+                                 select_targets=o.polish_select_targets, workers=o.polish_workers)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

@@ -745,9 +745,40 @@ def selection_scores(problem: PlanningProblem, plans: Sequence[Plan], n_targets:
     return total / max(n_targets, 1)
 
 
+def _polish_run(problem: PlanningProblem, plan: Plan, settings: PolishSettings, rng,
+                seconds: float | None, evaluations: int | None) -> tuple[PolishResult, int]:
+    """One polish run in a worker process, under its own budget; returns the result and the evaluations spent."""
+    from trajopt_sat.planning import Budget
+
+    term = Termination(Budget(seconds=seconds, evaluations=evaluations))
+    return polish(problem, plan, settings, rng=rng, termination=term), term.evaluations
+
+
+def _parallel_runs(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], rngs, workers: int,
+                   termination: Termination | None) -> tuple[PolishResult, ...]:
+    from trajopt_sat.executor import LocalExecutor, Task
+
+    seconds = evaluations = None
+    if termination is not None:
+        left = termination.remaining_seconds()
+        seconds = None if math.isinf(left) else max(left, 1e-3)
+        ev = termination.remaining_evaluations()
+        evaluations = None if math.isinf(ev) else max(int(ev) // len(settings), 0)
+    tasks = [Task(f"polish/{i}", _polish_run, {"problem": problem, "plan": plan, "settings": st, "rng": r,
+                                               "seconds": seconds, "evaluations": evaluations})
+             for i, (st, r) in enumerate(zip(settings, rngs))]
+    out: dict[str, PolishResult] = {}
+    for task, (res, spent), _ in LocalExecutor(workers).run(tasks):
+        out[task.key] = res
+        if termination is not None:
+            termination.spend(spent)
+    return tuple(out[t.key] for t in tasks)
+
+
 def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], *,
                    rngs: Sequence[np.random.Generator | int], select_rng: np.random.Generator | int,
-                   select_targets: int = 100_000, termination: Termination | None = None) -> BestOfPolish:
+                   select_targets: int = 100_000, termination: Termination | None = None,
+                   workers: int = 1) -> BestOfPolish:
     """Polish ``plan`` once per entry of ``settings`` (run i with ``rngs[i]``: its own polish sample and moves)
     and pick, on a fresh *selection sample* of ``select_targets`` targets, the best of the runs' plans and the
     input plan.
@@ -759,13 +790,25 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     input. The selection sample has ids above every polish sample's, so its
     detection draws are independent of the noise the runs fitted; it is
     scored on the finest grid of the runs (their largest ``upsample``).
+
+    workers : the runs are spread over this many local processes
+        (:class:`trajopt_sat.executor.LocalExecutor`); the result does not
+        depend on it. A ``termination`` with limits gives each process its
+        remaining seconds and an equal share of its remaining evaluations,
+        and is charged what the runs spent.
     """
     if len(settings) < 1 or len(rngs) != len(settings):
         raise ValueError(f"polish_best_of: need one rng per settings entry, got {len(rngs)} rngs for "
                          f"{len(settings)} settings")
     if isinstance(select_targets, bool) or not isinstance(select_targets, (int, np.integer)) or select_targets < 1:
         raise ValueError(f"select_targets must be a positive integer, got {select_targets!r}")
-    runs = tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    workers = min(int(workers), len(settings))
+    if workers == 1 or (termination is not None and termination.exhausted):
+        runs = tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
+    else:
+        runs = _parallel_runs(problem, plan, settings, rngs, workers, termination)
     sets = problem.guide_sets + problem.score_sets
     top = max((int(t.ids.max()) for t in sets if t.n), default=-1) + 1
     # above the polish samples (polish_sample's offset plus the largest sample) and any check sample after them

@@ -580,6 +580,18 @@ def test_polish_runs_pick_the_best_on_the_selection_sample(park):
     assert (j == -1 and info["polish_select_input"] >= best) or (
         info["polish_select_scores"][j] == best and best > info["polish_select_input"])
     assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    # the runs in two processes: the same plan and figures
+    par, info_p = _polish_step(pr, lad, 40, 300, 5, workers=2, **kw)
+    info_p.pop("polish_time")
+    np.testing.assert_array_equal(plan.positions, par.positions)
+    assert info_p == info
+    # a budget with limits: each process gets its share, the caller is charged what they spent
+    from trajopt_sat.planning import Budget
+
+    term = Budget(evaluations=20).start()
+    _, info_t = _polish_step(pr, lad, 400, 300, 5, termination=term, workers=2, **kw)
+    assert 3 <= info_t["polish_evaluations"] <= 3 * 40 < 3 * 400
+    assert term.evaluations >= info_t["polish_evaluations"]
     # the selection sample: drawn in chunks with ids from the offset on, scored by the evaluator
     rng = np.random.default_rng(9)
     got = selection_scores(pr, [lad, plan], 500, rng, id_offset=50_000_000)

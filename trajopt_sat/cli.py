@@ -348,7 +348,12 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     m = scenario.with_rate(rate).dt / scenario.dt
     if "polish_upsample" not in known or abs(m - round(m)) > 1e-9 or round(m) < 1:
         return {}
-    return {"polish_upsample": int(round(m)), "polish_moves": MAIN_JOB_MOVES, **MAIN_JOB_POLISH}
+    import os
+
+    runs = MAIN_JOB_POLISH["polish_runs"]
+    # the runs in parallel where there are cores for them: the plan is the same either way
+    return {"polish_upsample": int(round(m)), "polish_moves": MAIN_JOB_MOVES, **MAIN_JOB_POLISH,
+            "polish_workers": max(1, min(runs, os.cpu_count() or 1))}
 
 
 def cmd_run(args) -> int:
