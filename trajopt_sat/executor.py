@@ -112,9 +112,10 @@ class Task:
 
     key : non-empty string, unique within a run (e.g. ``"eval/ladder/03"``).
     fn : a module-level callable (picklable by reference, so it can run in
-        another process or on a Dask worker); it must return a JSON value
-        (dict, list, str, number, bool, None) and be deterministic in its
-        kwargs.
+        another process or on a Dask worker), deterministic in its kwargs;
+        it must return a JSON value (dict, list, str, number, bool, None)
+        when its result is stored (:func:`run_tasks`), and any picklable
+        value when an executor's ``run`` is used directly.
     kwargs : picklable keyword arguments.
     """
 
