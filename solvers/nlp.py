@@ -809,14 +809,15 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
 
 def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
                  termination: Termination | None = None, *, upsample: int = 1, moves=None, runs: int = 1,
-                 select_targets: int = 100_000, workers: int = 1) -> tuple[Plan, dict]:
+                 select_targets: int = 100_000, workers: int = 1, finish: int = 0) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
     ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
     that many independent runs (each its own polish sample and move stream; run 0 is the single run's) and
     :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
-    targets, the runs spread over ``workers`` processes (the result does not depend on it). Returns the plan
-    and its figures for ``stats.extra``."""
+    targets, the runs spread over ``workers`` processes (the result does not depend on it). ``finish`` > 0:
+    one more run of that many candidates with the loop move alone, from the picked plan, kept only if it beats
+    it on the selection sample. Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
         return plan, {}
     if not _clear_of_threats(problem.scenario, plan.positions[None]):
@@ -828,7 +829,7 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     sets = move_sets(moves)
     settings = [PolishSettings(n_targets=n_targets, max_evaluations=evaluations, upsample=upsample,
                                moves=sets[i % len(sets)]) for i in range(runs)]
-    if runs == 1:
+    if runs == 1 and finish <= 0:
         if rng is None or isinstance(rng, (int, np.integer)):
             rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
         r = polish(problem, plan, settings[0], rng=rng, termination=termination)
@@ -839,18 +840,23 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
         base = 0 if rng is None else int(rng)
         rngs = [np.random.default_rng([base, 0x9015] + ([i] if i else [])) for i in range(runs)]
         select_rng = np.random.default_rng([base, 0x9015, 0x5E1EC7])
+        finish_rng = np.random.default_rng([base, 0x9015, 0xF1])
     else:
-        *rngs, select_rng = rng.spawn(runs + 1)
+        *rngs, select_rng, finish_rng = rng.spawn(runs + 2)
+    fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample, moves=("loop",)) \
+        if finish > 0 else None
     b = polish_best_of(problem, plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
-                       termination=termination, workers=workers)
+                       termination=termination, workers=workers, finish=fin, finish_rng=finish_rng)
     picked = b.result
+    extra = {} if fin is None else {"polish_finish_score": b.finish_score, "polish_finish_kept": b.finish_kept,
+                                    "polish_finish_accepted": b.finish.accepted}
     return b.plan, {"polish_status": picked.status.value if picked is not None else "not_improved",
                     "polish_gain": picked.gain if picked is not None else 0.0,
-                    "polish_evaluations": sum(r.evaluations for r in b.runs),
+                    "polish_evaluations": sum(r.evaluations for r in b.runs) + (b.finish.evaluations if fin else 0),
                     "polish_accepted": picked.accepted if picked is not None else 0,
                     "polish_time": time.perf_counter() - t0, "polish_runs": runs, "polish_picked": b.picked,
                     "polish_select_scores": list(b.scores), "polish_select_input": b.input_score,
-                    "polish_select_targets": b.n_select}
+                    "polish_select_targets": b.n_select, **extra}
 
 def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
@@ -870,6 +876,7 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_runs", o.polish_runs)
     positive_int("polish_select_targets", o.polish_select_targets)
     positive_int("polish_workers", o.polish_workers)
+    nonnegative_int("polish_finish", o.polish_finish)
     move_sets(o.polish_moves)
 
 
@@ -895,7 +902,9 @@ class NLPRefinePlanner(Planner):
     many independent polish runs (``polish_moves`` may give one move
     selection per run, cycled), the best of them and the refined plan kept
     on a fresh selection sample, the runs spread over that many processes
-    (:func:`solvers.polish.polish_best_of`).
+    (:func:`solvers.polish.polish_best_of`); ``polish_finish``: candidates
+    of a last run with the loop move alone from the kept plan, itself kept
+    only if it also wins on the selection sample (0: none).
     """
 
     name = "nlp-refine"
@@ -914,6 +923,7 @@ class NLPRefinePlanner(Planner):
         polish_runs: int = 1
         polish_select_targets: int = 100_000
         polish_workers: int = 1
+        polish_finish: int = 0
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -939,7 +949,8 @@ class NLPRefinePlanner(Planner):
         o = self.options
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
-                                 select_targets=o.polish_select_targets, workers=o.polish_workers)
+                                 select_targets=o.polish_select_targets, workers=o.polish_workers,
+                                 finish=o.polish_finish)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -998,6 +1009,10 @@ class MPSONLPPlanner(Planner):
     when it gives several selections) and keeps the best of the runs and
     the refined plan on ``polish_select_targets`` fresh targets; the runs
     go to ``polish_workers`` processes (the same plan for any number).
+    ``polish_finish`` > 0 adds a last run of that many candidates with the
+    loop move alone from the kept plan (it cuts a whole turn the runs left,
+    or inserts a loop), itself kept only if it also wins on the selection
+    sample.
 
     The swarm (128 particles, 3 iterations by default) repairs its 16 best
     particles of each step by the NLP and the others geometrically
@@ -1035,6 +1050,7 @@ class MPSONLPPlanner(Planner):
         polish_runs: int = 1
         polish_select_targets: int = 100_000
         polish_workers: int = 1
+        polish_finish: int = 0
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
@@ -1145,7 +1161,8 @@ class MPSONLPPlanner(Planner):
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
-                                 select_targets=o.polish_select_targets, workers=o.polish_workers)
+                                 select_targets=o.polish_select_targets, workers=o.polish_workers,
+                                 finish=o.polish_finish)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

@@ -24,10 +24,11 @@ smooth raised-cosine perturbation over a window of steps of one UAV:
   turn rate (1, 1.5 or 2 times the tightest loop's duration) is inserted
   at a step, so the UAV loiters there and flies the rest of its track
   later (its last samples are dropped); or, at random instead, the track
-  is cut from a step to where its turns first add up to a whole turn, if
-  the cut's chord is within ``|A|`` plus a turn radius: the rest of the
-  track comes earlier with its headings kept, and the freed samples at
-  the end circle at the turn limit. These moves change *when* the track
+  is cut from a step to where its turns first add up to a whole turn (a
+  step drawn among those whose cut has a chord within the step length
+  ``A`` plus a turn radius; a loop is inserted when there is none): the
+  rest of the track comes earlier with its headings kept, and the freed
+  samples at the end circle at the turn limit. These moves change *when* the track
   is flown, which the bump moves cannot: on G1, seeing a target for longer
   is worth more than one pass (with Chapter 3's tracker and 3 m looks
   every 10 s, a 10-minute stare from the start adds up to 1.7 times the
@@ -60,6 +61,7 @@ is never worse than the input on the polish sample.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, fields
@@ -398,6 +400,18 @@ def _loop_increments(inc: np.ndarray, c0: int, size: int, insert: bool, lim: flo
     return np.concatenate([head, tail, circle])
 
 
+def _loop_cuts(inc: np.ndarray, pos: np.ndarray, max_chord: float) -> np.ndarray:
+    """Steps ``c0`` from which the increments ``inc`` (K-1,) first add up to a whole turn within a chord of
+    ``max_chord`` m of the track ``pos`` (K, 2): where the ``"loop"`` move can cut (ascending)."""
+    cum = np.concatenate([[0.0], np.cumsum(inc)])
+    out = []
+    for c0 in range(inc.size):
+        hit = np.flatnonzero(np.abs(cum[c0 + 1:] - cum[c0]) >= 2 * math.pi * (1 - 1e-9))
+        if hit.size and np.hypot(*(pos[c0 + hit[0] + 1] - pos[c0])) <= max_chord:
+            out.append(c0)
+    return np.asarray(out, dtype=np.int64)
+
+
 def _waypoint_increments(scenario: Scenario, u: int, pos: np.ndarray, head: np.ndarray, wp_steps: np.ndarray,
                          j: int, m: int, offset: np.ndarray, lim: float) -> np.ndarray:
     """Heading increments (K-1,) rad of UAV ``u`` re-steered through moved waypoints.
@@ -576,15 +590,21 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
                 break
         lam = min(s.batch_size, s.max_evaluations - evaluations)
         deltas = np.zeros((lam, U, K - 1))
+        cuts: dict[int, np.ndarray] = {}  # per UAV, the steps a loop cut can start from (this round's incumbent)
         for j in range(lam):
             u = int(move_rng.integers(U))
             kind = s.moves[int(move_rng.integers(len(s.moves)))]
             w = widths[int(move_rng.integers(len(widths)))]
             amp = step * float(move_rng.standard_normal())
             if kind == "loop":
-                c0 = int(move_rng.integers(0, K - 1))
-                d = _loop_increments(base[u], c0, int(move_rng.integers(len(LOOP_SIZES))), bool(move_rng.integers(2)),
-                                     float(lim[u]), abs(amp) + float(sc.vehicles[u].turn_radius), base_pos[u])
+                size, insert = int(move_rng.integers(len(LOOP_SIZES))), bool(move_rng.integers(2))
+                chord = step + float(sc.vehicles[u].turn_radius)
+                if not insert:
+                    if u not in cuts:
+                        cuts[u] = _loop_cuts(base[u], base_pos[u], chord)
+                    insert = cuts[u].size == 0  # nothing to cut: insert a loop instead
+                c0 = int(move_rng.integers(0, K - 1)) if insert else int(cuts[u][move_rng.integers(cuts[u].size)])
+                d = _loop_increments(base[u], c0, size, insert, float(lim[u]), chord, base_pos[u])
                 if d is not None:
                     deltas[j, u] = d - base[u]
                 continue
@@ -697,10 +717,15 @@ class BestOfPolish:
     """What :func:`polish_best_of` returns.
 
     plan : the plan to use (the picked run's, or the input plan when no
-        run beat it on the selection sample); picked : the picked run's index
-        (-1: the input); scores : the selection-sample score of every run's
-        plan, in run order; input_score : the input plan's there; runs : every
-        run's :class:`PolishResult`; n_select : targets in the selection sample.
+        run beat it on the selection sample, or the finish run's when it was
+        kept); picked : the picked run's index (-1: the input); scores : the
+        selection-sample score of every run's plan, in run order;
+        input_score : the input plan's there; runs : every run's
+        :class:`PolishResult`; n_select : targets in the selection sample;
+        finish : the finish run's result (None: no finish run);
+        finish_score : its plan's selection-sample score (None: no finish
+        run, or it found no gain on its own sample); finish_kept : whether
+        its plan is the one to use.
     """
 
     plan: Plan
@@ -709,6 +734,9 @@ class BestOfPolish:
     input_score: float
     runs: tuple[PolishResult, ...]
     n_select: int
+    finish: PolishResult | None = None
+    finish_score: float | None = None
+    finish_kept: bool = False
 
     @property
     def result(self) -> PolishResult | None:
@@ -778,7 +806,8 @@ def _parallel_runs(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
 def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], *,
                    rngs: Sequence[np.random.Generator | int], select_rng: np.random.Generator | int,
                    select_targets: int = 100_000, termination: Termination | None = None,
-                   workers: int = 1) -> BestOfPolish:
+                   workers: int = 1, finish: PolishSettings | None = None,
+                   finish_rng: np.random.Generator | int | None = None) -> BestOfPolish:
     """Polish ``plan`` once per entry of ``settings`` (run i with ``rngs[i]``: its own polish sample and moves)
     and pick, on a fresh *selection sample* of ``select_targets`` targets, the best of the runs' plans and the
     input plan.
@@ -796,6 +825,12 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
         depend on it. A ``termination`` with limits gives each process its
         remaining seconds and an equal share of its remaining evaluations,
         and is charged what the runs spent.
+    finish : settings of one more polish run (with ``finish_rng``) from the
+        picked plan, kept only if it beats that plan on the same selection
+        sample: e.g. the loop move alone, which cuts a wasted whole turn the
+        runs left in a plan and brings the rest of its track earlier
+        (Chapter 3, seed 1: a turn in the transit leg; 1.500 -> 1.542 times
+        the ladder on tuning targets, 300 evaluations).
     """
     if len(settings) < 1 or len(rngs) != len(settings):
         raise ValueError(f"polish_best_of: need one rng per settings entry, got {len(rngs)} rngs for "
@@ -813,17 +848,28 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     top = max((int(t.ids.max()) for t in sets if t.n), default=-1) + 1
     # above the polish samples (polish_sample's offset plus the largest sample) and any check sample after them
     floor = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
-    floor += max(st.n_targets for st in settings) + max(st.check_targets for st in settings)
+    every = list(settings) + ([finish] if finish is not None else [])
+    floor += max(st.n_targets for st in every) + max(st.check_targets for st in every)
     offset = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000
     gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
-    up = max(int(st.upsample) for st in settings)
+    gen0 = copy.deepcopy(gen)  # to draw the same selection sample again for the finish
+    up = max(int(st.upsample) for st in every)
     sc_all = selection_scores(problem, [plan] + [r.plan for r in runs], int(select_targets), gen, upsample=up,
                               id_offset=offset, termination=termination)
     input_score, scores = float(sc_all[0]), tuple(float(x) for x in sc_all[1:])
     j = int(np.argmax(sc_all[1:]))
     picked = j if scores[j] > input_score else -1
-    return BestOfPolish(runs[j].plan if picked >= 0 else plan, picked, scores, input_score, runs,
-                        int(select_targets))
+    best = runs[j].plan if picked >= 0 else plan
+    fin, fin_score, kept = None, None, False
+    if finish is not None:
+        fin = polish(problem, best, finish, rng=finish_rng, termination=termination)
+        if fin.improved:
+            fin_score = float(selection_scores(problem, [fin.plan], int(select_targets), copy.deepcopy(gen0),
+                                               upsample=up, id_offset=offset, termination=termination)[0])
+            kept = fin_score > max(input_score, scores[j])
+            if kept:
+                best = fin.plan
+    return BestOfPolish(best, picked, scores, input_score, runs, int(select_targets), fin, fin_score, kept)
 
 
 # ---------------------------------------------------------------------------

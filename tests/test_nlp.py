@@ -585,6 +585,18 @@ def test_polish_runs_pick_the_best_on_the_selection_sample(park):
     info_p.pop("polish_time")
     np.testing.assert_array_equal(plan.positions, par.positions)
     assert info_p == info
+    # a last run with the loop move alone, kept only if it also wins on the selection sample
+    fin, info_f = _polish_step(pr, lad, 40, 300, 5, finish=60, **kw)
+    assert info_f["polish_select_scores"] == info["polish_select_scores"]  # the same runs and selection sample
+    best = max(info["polish_select_scores"] + [info["polish_select_input"]])
+    if info_f["polish_finish_kept"]:
+        assert info_f["polish_finish_score"] > best and not np.array_equal(fin.positions, plan.positions)
+    else:
+        assert np.array_equal(fin.positions, plan.positions)
+        assert info_f["polish_finish_score"] is None or info_f["polish_finish_score"] <= best
+    assert check_plan(fin, sc.vehicles, sc.bounds, tol=1e-6).ok
+    with pytest.raises(ValueError, match="polish_finish"):
+        get_planner("mpso-nlp", polish_finish=-1)
     # a budget with limits: each process gets its share, the caller is charged what they spent
     from trajopt_sat.planning import Budget
 

@@ -10,8 +10,8 @@ import pytest
 from trajopt_sat.planning import PlanningProblem, Status
 from solvers.nlp import _clear_of_threats
 from solvers.nlp_model import starts_of
-from solvers.polish import (LOOP_SIZES, PolishPlanner, PolishSettings, _integrate, _loop_increments, _turn_limits,
-                            polish, polish_sample)
+from solvers.polish import (LOOP_SIZES, PolishPlanner, PolishSettings, _integrate, _loop_cuts, _loop_increments,
+                            _turn_limits, polish, polish_sample)
 from trajopt_sat import units
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, score_batch
 from trajopt_sat.scenario import Threat, builtin_scenario
@@ -193,6 +193,14 @@ def test_loop_insert_delays_the_track_and_the_cut_undoes_it():
         assert np.allclose(np.abs(cut[K - 1 - n:]), lim)
         p3, _ = _one_uav(sc, cut)
         assert np.allclose(p3[:K - n], pos[:K - n], atol=1e-6)
+        # the cut starts the move may draw: the inserted loop's, and only steps whose cut closes within the chord
+        starts = _loop_cuts(ins, p2, 1.0)
+        assert c0 in starts
+        for c in starts:
+            assert _loop_increments(ins, int(c), size, False, lim, 1.0, p2) is not None
+        for c in sorted(set(range(K - 1)) - set(starts.tolist())):
+            assert _loop_increments(ins, c, size, False, lim, 1.0, p2) is None
+    assert _loop_cuts(inc, pos, 1e9).size == 0  # no whole turn anywhere
 
 
 def test_loop_cut_needs_a_whole_turn_within_the_chord():

@@ -317,8 +317,9 @@ def _pattern_plan(name: str, scenario):
     return planner.plan(problem).plan
 
 
-#: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, and runs
-MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2}
+#: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, runs, and
+#: the candidates of the last run with the loop move alone
+MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_finish": 300}
 #: the main job's polish moves, one selection per run: the bump and waypoint moves, then those and the loop move
 MAIN_JOB_MOVES = (("shift", "swing", "turn", "waypoint"), ("shift", "swing", "turn", "waypoint", "loop"))
 
@@ -335,10 +336,9 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     planning grid with the default moves. It scores 2,000 candidates on
     20,000 targets (``MAIN_JOB_POLISH``): +0.8 % and +1.0 % G1 against 1,000
     on 10,000; more of either gained nothing more. It runs twice, the second
-    run also with the loop move (``MAIN_JOB_MOVES``), and keeps the better
-    plan on 100,000 fresh selection targets: over planning seeds 0-3, +1.1 %
-    G1 on the mean against the first run alone, never lower
-    (``studies.main_ratio``).
+    run also with the loop move (``MAIN_JOB_MOVES``), keeps the better plan
+    on 100,000 fresh selection targets, and ends with 300 candidates of the
+    loop move alone, kept if it also wins there (``studies.main_ratio``).
     """
     from dataclasses import fields
 
