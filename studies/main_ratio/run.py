@@ -29,7 +29,7 @@ import numpy as np
 from trajopt_sat.files import output_folder
 
 #: the main job's polish before two runs (``trajopt_sat.cli.MAIN_JOB_POLISH``): the rows measured then carry it
-SINGLE = {"polish_runs": 1, "polish_moves": ["shift", "swing", "turn", "waypoint"]}
+SINGLE = {"polish_runs": 1, "polish_finish": 0, "polish_moves": ["shift", "swing", "turn", "waypoint"]}
 #: the main job's polish budget before 2,000 candidates on 20,000 targets: the rows measured then carry it
 BEFORE = {**SINGLE, "polish_targets": 10_000, "polish_evaluations": 1000}
 _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {"quantile": 0.1}],
@@ -37,8 +37,10 @@ _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {
 
 VARIANTS: dict[str, dict] = {
     "defaults": {},
-    "polish-4runs": {"polish_runs": 4},
-    "polish-loop-1run": {"polish_runs": 1, "polish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
+    "polish-2runs": {"polish_finish": 0},
+    "polish-4runs": {"polish_runs": 4, "polish_finish": 0},
+    "polish-loop-1run": {"polish_runs": 1, "polish_finish": 0,
+                         "polish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
     # measured with one polish run (SINGLE)
     "polish-1run": dict(SINGLE),
     "confirm-20k-now": {**SINGLE, "confirm_targets": 20_000},
@@ -83,7 +85,7 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
     opts.update(extra)
     if quick:  # tiny budgets, whatever the variant's
         opts.update(particles=4, iterations=1, max_iter=5, polish_evaluations=16, confirm_targets=500,
-                    polish_targets=500, polish_select_targets=2000)
+                    polish_targets=500, polish_select_targets=2000, polish_finish=min(opts.get("polish_finish", 0), 8))
     t0 = time.perf_counter()
     res, plan, full = _plan_with("mpso-nlp", "ch3", rate=rate, seed=seed, options=opts, quiet=True,
                                  n_targets=n_targets)
