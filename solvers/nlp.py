@@ -813,7 +813,8 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
     ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
-    that many independent runs (each its own polish sample and move stream; run 0 is the single run's) and
+    that many independent runs (each its own polish sample and move stream; for an integer seed, run 0 is the
+    single run's) and
     :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
     targets, the runs spread over ``workers`` processes (the result does not depend on it). ``finish`` > 0:
     one more run of that many candidates with the loop move alone, from the picked plan, kept only if it beats
@@ -850,13 +851,14 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     picked = b.result
     extra = {} if fin is None else {"polish_finish_score": b.finish_score, "polish_finish_kept": b.finish_kept,
                                     "polish_finish_accepted": b.finish.accepted}
-    return b.plan, {"polish_status": picked.status.value if picked is not None else "not_improved",
+    return b.plan, {"polish_status": (picked.status if picked is not None else Status.NOT_IMPROVED).value,
                     "polish_gain": picked.gain if picked is not None else 0.0,
                     "polish_evaluations": sum(r.evaluations for r in b.runs) + (b.finish.evaluations if fin else 0),
                     "polish_accepted": picked.accepted if picked is not None else 0,
                     "polish_time": time.perf_counter() - t0, "polish_runs": runs, "polish_picked": b.picked,
                     "polish_select_scores": list(b.scores), "polish_select_input": b.input_score,
                     "polish_select_targets": b.n_select, **extra}
+
 
 def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
