@@ -792,9 +792,12 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
         except TypeError:
             raise ValueError(f"option polish_moves must be move names or a sequence of move selections, got "
                              f"{moves!r}") from None
-        if items and all(isinstance(m, str) for m in items):
+        if not items or isinstance(moves, Mapping) or any(isinstance(m, Mapping) for m in items):
+            raise ValueError(f"option polish_moves must be move names or a sequence of move selections (not empty, "
+                             f"no mappings), got {moves!r}")
+        if all(isinstance(m, str) for m in items):
             sel = (items,)
-        elif items and all(not isinstance(m, str) for m in items):
+        elif all(not isinstance(m, str) for m in items):
             sel = tuple(tuple(m) for m in items)
         else:
             raise ValueError(f"option polish_moves must be move names or a sequence of move selections (not a mix), "
@@ -816,7 +819,8 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     that many independent runs (each its own polish sample and move stream; for an integer seed, run 0 is the
     single run's) and
     :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
-    targets, the runs spread over ``workers`` processes (the result does not depend on it). ``finish`` > 0:
+    targets, the runs spread over ``workers`` processes (without a limited ``termination`` the result does not
+    depend on it). ``finish`` > 0:
     one more run of that many candidates with the loop move alone, from the picked plan, kept only if it beats
     it on the selection sample. Returns the plan and its figures for ``stats.extra``."""
     if evaluations <= 0:
@@ -848,7 +852,7 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
         if finish > 0 else None
     b = polish_best_of(problem, plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
                        termination=termination, workers=workers, finish=fin, finish_rng=finish_rng)
-    picked = b.result
+    picked = b.finish if b.finish_kept else b.result  # the run whose plan is returned (None: the input)
     extra = {} if fin is None else {"polish_finish_score": b.finish_score, "polish_finish_kept": b.finish_kept,
                                     "polish_finish_accepted": b.finish.accepted}
     return b.plan, {"polish_status": (picked.status if picked is not None else Status.NOT_IMPROVED).value,
@@ -879,6 +883,10 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_select_targets", o.polish_select_targets)
     positive_int("polish_workers", o.polish_workers)
     nonnegative_int("polish_finish", o.polish_finish)
+    n_sel = len(move_sets(o.polish_moves))
+    if n_sel > o.polish_runs:
+        raise ValueError(f"option polish_moves gives {n_sel} move selections for polish_runs={o.polish_runs}: "
+                         f"the extra selections would never run (set polish_runs >= {n_sel})")
     move_sets(o.polish_moves)
 
 
@@ -1010,7 +1018,8 @@ class MPSONLPPlanner(Planner):
     own polish sample and move stream, ``polish_moves`` cycled over the runs
     when it gives several selections) and keeps the best of the runs and
     the refined plan on ``polish_select_targets`` fresh targets; the runs
-    go to ``polish_workers`` processes (the same plan for any number).
+    go to ``polish_workers`` processes (the same plan for any number, when
+    the budget has no evaluation limit).
     ``polish_finish`` > 0 adds a last run of that many candidates with the
     loop move alone from the kept plan (it cuts a whole turn the runs left,
     or inserts a loop), itself kept only if it also wins on the selection

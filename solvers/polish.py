@@ -599,12 +599,14 @@ def polish(problem: PlanningProblem, plan: Plan, settings: PolishSettings | None
             if kind == "loop":
                 size, insert = int(move_rng.integers(len(LOOP_SIZES))), bool(move_rng.integers(2))
                 chord = step + float(sc.vehicles[u].turn_radius)
+                # the turns as flown: an accepted bump may have stored increments beyond the limit
+                flown = np.clip(base[u], -lim[u], lim[u])
                 if not insert:
                     if u not in cuts:
-                        cuts[u] = _loop_cuts(base[u], base_pos[u], chord)
+                        cuts[u] = _loop_cuts(flown, base_pos[u], chord)
                     insert = cuts[u].size == 0  # nothing to cut: insert a loop instead
                 c0 = int(move_rng.integers(0, K - 1)) if insert else int(cuts[u][move_rng.integers(cuts[u].size)])
-                d = _loop_increments(base[u], c0, size, insert, float(lim[u]), chord, base_pos[u])
+                d = _loop_increments(flown, c0, size, insert, float(lim[u]), chord, base_pos[u])
                 if d is not None:
                     deltas[j, u] = d - base[u]
                 continue
@@ -821,10 +823,12 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     scored on the finest grid of the runs (their largest ``upsample``).
 
     workers : the runs are spread over this many local processes
-        (:class:`trajopt_sat.executor.LocalExecutor`); the result does not
-        depend on it. A ``termination`` with limits gives each process its
-        remaining seconds and an equal share of its remaining evaluations,
-        and is charged what the runs spent.
+        (:class:`trajopt_sat.executor.LocalExecutor`); without a limited
+        ``termination`` the result does not depend on it. A ``termination``
+        with limits gives each process its remaining seconds and an equal
+        share of its remaining evaluations, and is charged what the runs
+        spent (in one process the runs draw on it in turn, so the first
+        may use it all).
     finish : settings of one more polish run (with ``finish_rng``) from the
         picked plan, kept only if it beats that plan on the same selection
         sample: e.g. the loop move alone, which cuts a wasted whole turn the
@@ -846,10 +850,12 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
         runs = _parallel_runs(problem, plan, settings, rngs, workers, termination)
     sets = problem.guide_sets + problem.score_sets
     top = max((int(t.ids.max()) for t in sets if t.n), default=-1) + 1
-    # above the polish samples (polish_sample's offset plus the largest sample) and any check sample after them
-    floor = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
+    # above the polish samples (polish_sample's offset plus the largest sample) and any check sample, which
+    # polish_sample puts above them in the same way
     every = list(settings) + ([finish] if finish is not None else [])
-    floor += max(st.n_targets for st in every) + max(st.check_targets for st in every)
+    floor = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000 + max(st.n_targets for st in every)
+    if max(st.check_targets for st in every):
+        floor = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000 + max(st.check_targets for st in every)
     offset = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000
     gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
     gen0 = copy.deepcopy(gen)  # to draw the same selection sample again for the finish

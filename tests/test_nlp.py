@@ -544,7 +544,7 @@ def test_polish_moves_option_takes_one_selection_or_one_per_run():
     assert move_sets("loop") == (("loop",),)
     assert move_sets(("shift", "loop")) == (("shift", "loop"),)
     assert move_sets([["shift"], ("swing", "loop"), ["turn"]]) == (("shift",), ("swing", "loop"), ("turn",))
-    for bad in (("shift", ["loop"]), ("wiggle",), [["shift"], ["wiggle"]], 3, ()):
+    for bad in (("shift", ["loop"]), ("wiggle",), [["shift"], ["wiggle"]], 3, (), [{"shift": 1}], {"shift": 1}):
         with pytest.raises(ValueError, match="polish_moves"):
             move_sets(bad)
     with pytest.raises(ValueError, match="polish_runs"):
@@ -553,6 +553,9 @@ def test_polish_moves_option_takes_one_selection_or_one_per_run():
         get_planner("nlp-refine", polish_select_targets=0)
     with pytest.raises(ValueError, match="polish_moves"):
         get_planner("mpso-nlp", polish_moves=[["shift"], ["wiggle"]])
+    with pytest.raises(ValueError, match="polish_runs=1"):  # a selection that would never run
+        get_planner("mpso-nlp", polish_moves=[["shift"], ["loop"]])
+    get_planner("mpso-nlp", polish_moves=[["shift"], ["loop"]], polish_runs=2)
 
 
 def test_polish_runs_pick_the_best_on_the_selection_sample(park):

@@ -336,9 +336,10 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     planning grid with the default moves. It scores 2,000 candidates on
     20,000 targets (``MAIN_JOB_POLISH``): +0.8 % and +1.0 % G1 against 1,000
     on 10,000; more of either gained nothing more. It runs twice, the second
-    run also with the loop move (``MAIN_JOB_MOVES``), keeps the better plan
-    on 100,000 fresh selection targets, and ends with 300 candidates of the
-    loop move alone, kept if it also wins there (``studies.main_ratio``).
+    run also with the loop move (``MAIN_JOB_MOVES``), keeps the best of the
+    two runs' plans and the refined one on 100,000 fresh selection targets,
+    and ends with 300 candidates of the loop move alone, kept if they also
+    win there (``studies.main_ratio``).
     """
     from dataclasses import fields
 
