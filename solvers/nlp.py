@@ -834,18 +834,19 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     sets = move_sets(moves)
     settings = [PolishSettings(n_targets=n_targets, max_evaluations=evaluations, upsample=upsample,
                                moves=sets[i % len(sets)]) for i in range(runs)]
+    seeded = rng is None or isinstance(rng, (int, np.integer))
+
+    def stream(*tag: int) -> np.random.Generator:  # the polish's streams of an integer seed
+        return np.random.default_rng([0 if rng is None else int(rng), 0x9015, *tag])
+
     if runs == 1 and finish <= 0:
-        if rng is None or isinstance(rng, (int, np.integer)):
-            rng = np.random.default_rng([0 if rng is None else int(rng), 0x9015])
-        r = polish(problem, plan, settings[0], rng=rng, termination=termination)
+        r = polish(problem, plan, settings[0], rng=stream() if seeded else rng, termination=termination)
         return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
                         "polish_accepted": r.accepted, "polish_time": r.wall_time}
     t0 = time.perf_counter()
-    if rng is None or isinstance(rng, (int, np.integer)):
-        base = 0 if rng is None else int(rng)
-        rngs = [np.random.default_rng([base, 0x9015] + ([i] if i else [])) for i in range(runs)]
-        select_rng = np.random.default_rng([base, 0x9015, 0x5E1EC7])
-        finish_rng = np.random.default_rng([base, 0x9015, 0xF1])
+    if seeded:  # run 0 is the single run's stream
+        rngs = [stream(*([i] if i else [])) for i in range(runs)]
+        select_rng, finish_rng = stream(0x5E1EC7), stream(0xF1)
     else:
         *rngs, select_rng, finish_rng = rng.spawn(runs + 2)
     fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample, moves=("loop",)) \
@@ -887,7 +888,6 @@ def _validate_polish_options(o) -> None:
     if n_sel > o.polish_runs:
         raise ValueError(f"option polish_moves gives {n_sel} move selections for polish_runs={o.polish_runs}: "
                          f"the extra selections would never run (set polish_runs >= {n_sel})")
-    move_sets(o.polish_moves)
 
 
 def _validate_refine_options(o: RefineSettings) -> None:

@@ -272,13 +272,22 @@ class PolishResult:
 # helpers
 
 
+def _ids_above(top: int) -> int:
+    """The first id of a fresh sample whose ids must all exceed ``top - 1``: the next whole million after
+    ``top``, plus a million."""
+    return int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
+
+
+def _top_id(sets: Sequence[TargetSet]) -> int:
+    """One more than the largest id of ``sets`` (0 when they hold no target)."""
+    return max((int(s.ids.max()) for s in sets if s.n), default=-1) + 1
+
+
 def polish_sample(problem: PlanningProblem, n_targets: int, rng: np.random.Generator,
                   above: Sequence[TargetSet] = (), scenario: Scenario | None = None) -> TargetSet:
     """A fresh sample of ``n_targets`` targets on the problem's grid (or ``scenario``'s), ids above all of the
     problem's ids (and above those of the sets ``above``)."""
-    sets = problem.guide_sets + problem.score_sets + tuple(above)
-    top = max((int(s.ids.max()) for s in sets if s.n), default=-1) + 1
-    offset = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000
+    offset = _ids_above(_top_id(problem.guide_sets + problem.score_sets + tuple(above)))
     return (problem.scenario if scenario is None else scenario).sample_targets(int(n_targets), rng, id_offset=offset)
 
 
@@ -358,6 +367,8 @@ def _bump_increments(kind: str, amp: float, width: int, speed: float, dt: float)
 
 #: loop sizes of the ``"loop"`` move, in multiples of the tightest loop's steps
 LOOP_SIZES = (1.0, 1.5, 2.0)
+#: a heading change counted as a whole turn by the ``"loop"`` move (2 pi, less rounding)
+WHOLE_TURN = 2 * math.pi * (1 - 1e-9)
 
 
 def _loop_increments(inc: np.ndarray, c0: int, size: int, insert: bool, lim: float, max_chord: float,
@@ -383,7 +394,7 @@ def _loop_increments(inc: np.ndarray, c0: int, size: int, insert: bool, lim: flo
         loop = np.full(n, sign * 2 * math.pi / n)
         return np.concatenate([inc[:c0], loop, inc[c0:]])[:n_inc]
     cum = np.cumsum(inc[c0:])
-    hit = np.flatnonzero(np.abs(cum) >= 2 * math.pi * (1 - 1e-9))
+    hit = np.flatnonzero(np.abs(cum) >= WHOLE_TURN)
     if hit.size == 0:
         return None
     w = int(hit[0])  # increments c0 .. c0 + w (w + 1 of them) make a whole turn
@@ -404,12 +415,13 @@ def _loop_cuts(inc: np.ndarray, pos: np.ndarray, max_chord: float) -> np.ndarray
     """Steps ``c0`` from which the increments ``inc`` (K-1,) first add up to a whole turn within a chord of
     ``max_chord`` m of the track ``pos`` (K, 2): where the ``"loop"`` move can cut (ascending)."""
     cum = np.concatenate([[0.0], np.cumsum(inc)])
-    out = []
-    for c0 in range(inc.size):
-        hit = np.flatnonzero(np.abs(cum[c0 + 1:] - cum[c0]) >= 2 * math.pi * (1 - 1e-9))
-        if hit.size and np.hypot(*(pos[c0 + hit[0] + 1] - pos[c0])) <= max_chord:
-            out.append(c0)
-    return np.asarray(out, dtype=np.int64)
+    j = np.arange(inc.size)
+    # turned[c0, k]: the increments c0 .. k (k >= c0) add up to a whole turn
+    turned = (np.abs(cum[None, 1:] - cum[:-1, None]) >= WHOLE_TURN) & (j[None, :] >= j[:, None])
+    first = np.argmax(turned, axis=1)  # the last increment of the first whole turn from each step
+    c0 = np.flatnonzero(turned[j, first])
+    chord = np.hypot(*(pos[first[c0] + 1] - pos[c0]).T)
+    return c0[chord <= max_chord].astype(np.int64)
 
 
 def _waypoint_increments(scenario: Scenario, u: int, pos: np.ndarray, head: np.ndarray, wp_steps: np.ndarray,
@@ -848,15 +860,13 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
         runs = tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
     else:
         runs = _parallel_runs(problem, plan, settings, rngs, workers, termination)
-    sets = problem.guide_sets + problem.score_sets
-    top = max((int(t.ids.max()) for t in sets if t.n), default=-1) + 1
     # above the polish samples (polish_sample's offset plus the largest sample) and any check sample, which
-    # polish_sample puts above them in the same way
+    # polish_sample puts above them by the same rule
     every = list(settings) + ([finish] if finish is not None else [])
-    floor = int(math.ceil(top / 1_000_000) * 1_000_000) + 1_000_000 + max(st.n_targets for st in every)
+    floor = _ids_above(_top_id(problem.guide_sets + problem.score_sets)) + max(st.n_targets for st in every)
     if max(st.check_targets for st in every):
-        floor = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000 + max(st.check_targets for st in every)
-    offset = int(math.ceil(floor / 1_000_000) * 1_000_000) + 1_000_000
+        floor = _ids_above(floor) + max(st.check_targets for st in every)
+    offset = _ids_above(floor)
     gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
     gen0 = copy.deepcopy(gen)  # to draw the same selection sample again for the finish
     up = max(int(st.upsample) for st in every)
