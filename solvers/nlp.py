@@ -442,7 +442,7 @@ class RefineSettings:
     sets the region to half the largest move of its last iterate;
     min_trust_radius : m, stop when the region has shrunk below it;
     objective : ``"auto"`` (from the problem) or one of ``"cdp"``, ``"g1"``,
-    ``"g2"``; max_guide_targets : at most this many guide targets drawn from
+    ``"g2"``, ``"g1info"`` (:mod:`solvers.nlp_model`); max_guide_targets : at most this many guide targets drawn from
     the guide sets; guide : ``"samples"`` (the problem's guide sets) or
     ``"prior"`` (stationary targets only: the prior's cell masses,
     :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
@@ -612,15 +612,16 @@ def _padded(n: int) -> int:
     return max(250, int(math.ceil(n / 250.0)) * 250)
 
 
-def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+def _pad_columns(cols: np.ndarray, weights: np.ndarray, n_model: int, K: int, U: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Columns and weights padded to ``n_model`` with weightless targets far outside any region."""
     n = cols.shape[1]
     if n == n_model:
         return cols, weights
     pad = np.zeros((cols.shape[0], n_model - n))
     pad[:2 * K] = 1e5  # km: a hundred thousand kilometres away
-    pad[2 * K:] = cols[2 * K:, :1] if n else 1.0  # valid 1/r^2; weights 0 below
-    pad[cols.shape[0] - (cols.shape[0] - 2 * K) // 2:] = 0.0  # look weights 0
+    pad[2 * K:2 * K + U * K] = cols[2 * K:2 * K + U * K, :1] if n else 1.0  # valid 1/r^2
+    # the look (and observation) weights below stay 0
     return np.concatenate([cols, pad], axis=1), np.concatenate([weights, np.zeros(n_model - n)])
 
 
@@ -704,7 +705,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
                           footprint_order=order, margin=s.margin, smoothing=s.smoothing)
         if models.count(sc) > n_before:
             build_time += nlp.build_time
-        cols, w = _pad_columns(pool_cols[:, act], pool_w[act], n_model, K)
+        cols, w = _pad_columns(pool_cols[:, act], pool_w[act], n_model, K, len(sc.vehicles))
         w_sum = float(pool_w[act].sum())
         w = w / max(w_sum, 1e-300)
         sur_c = float(nlp.surrogate(centre.positions[None], cols, w, gradient=False)[0][0])

@@ -60,6 +60,20 @@ Objectives (chosen when the model is built):
       the rest of the mission, and later looks at a well-observed target are
       worth less.
 
+    * ``"g1info"`` (constant importance, the track's information): the
+      value is :math:`\sum_n w_n \sum_k (1 - e^{-E_{n,k}})\,\mathrm{tr}(Y_{n,k})`
+      with :math:`Y_{n,k}` the information matrix (one axis, 2 x 2; the
+      trace counts both) of the seed's CV filter fed with the expected
+      observations :math:`o_{n,k} = \sum_u (P_D/\sigma^2_{u,k,n})\,g(d_{u,k,n})`
+      (1/m^2) in information form, from :math:`Y = \mathrm{diag}(0, 1/v_0^2)`
+      (the evaluator's first-look covariance ``diag(1/w, v0^2)`` once a look
+      adds ``w``). The predict step is the rank-one Sherman-Morrison form of
+      :math:`(F Y^{-1} F^T + q g g^T)^{-1}`, finite for a singular Y, so no
+      look is ever divided by. Unlike ``"g1"`` it pays for looks at a target
+      already in track (a second pass 40 min after the first adds about
+      70 % of a first detection's G1 on Chapter 3) and for when in the
+      mission a track starts, as the evaluator does.
+
     Measured on random flyable paths, both rank paths like the evaluator's G
     (Spearman >= 0.9; ``tests/test_nlp.py``, ``studies/solver_comparison``).
     They are used to *rank* paths locally, never as a score.
@@ -130,7 +144,7 @@ def default_footprint_order(scenario: Scenario) -> int:
     pd = np.concatenate([sensor.detection_probability(codes, np.zeros(codes.size, bool)),
                          sensor.detection_probability(codes, np.ones(codes.size, bool))])
     return DEFAULT_FOOTPRINT_ORDER if bool(np.all(pd >= 1.0)) else SOFT_FOOTPRINT_ORDER
-OBJECTIVES = ("repair", "cdp", "g1", "g2")
+OBJECTIVES = ("repair", "cdp", "g1", "g2", "g1info")
 
 # ---------------------------------------------------------------------------
 # back ends and options
@@ -387,13 +401,20 @@ class Layout:
         return h, p * SCALE
 
 
+def column_rows(kind: str, U: int, K: int) -> int:
+    """Rows of one target's column for objective ``kind``: 2K + 2UK, or 2K + 3UK for ``"g1info"``."""
+    return 2 * K + (3 if kind == "g1info" else 2) * U * K
+
+
 def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footprint_order: int | None = None,
                    calibration: str = "pass", p_cap: float = 0.99, looks_per_step: int = 1) -> np.ndarray:
-    """Per-target parameter columns, shape (2K + 2UK, N).
+    """Per-target parameter columns, shape (:func:`column_rows`, N).
 
     Rows: track x (K) and y (K) in km; ``1/r^2`` (km^-2) per (UAV, step),
-    UAV-major; the per-look weight per (UAV, step). Looks the sensor cannot
-    make (UAV not above the terrain) get weight 0.
+    UAV-major; the per-look weight per (UAV, step); for ``"g1info"`` then
+    the per-look observation weight ``P_D/sigma^2`` (1/m^2) per (UAV, step),
+    times :func:`solvers.calibration.observation_scale` with ``"pass"``.
+    Looks the sensor cannot make (UAV not above the terrain) get weight 0.
 
     The look weight of ``"cdp"`` and ``"g1"`` is a detection hazard. With
     ``calibration="pass"`` (the default) it is
@@ -433,6 +454,7 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     pd = sensor.detection_probability(targets.terrain, targets.on_road_steps)  # (K, N)
     inv_r2 = np.empty((U, K, N))
     wgt = np.empty((U, K, N))
+    obs = np.zeros((U, K, N)) if kind == "g1info" else None
     dalts = scenario.team.altitudes[:, None, None] - alt  # (U, K, N)
     sig_ref = float(np.median(sensor.sigma(np.maximum(dalts, 0.0))))
     for u, v in enumerate(scenario.vehicles):
@@ -441,11 +463,16 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
         r = r_m / SCALE
         ok = r > 1e-6
         inv_r2[u] = np.where(ok, 1.0 / np.maximum(r, 1e-6) ** 2, 1e6)
-        if kind in ("cdp", "g1"):
+        if kind in ("cdp", "g1", "g1info"):
             if calibration == "pass":
                 w = m * calibrated_hazard(pd, m * r_m / (v.speed * scenario.dt), footprint_order)
             else:
                 w = -m * np.log1p(-np.minimum(pd, p_cap))
+            if kind == "g1info":
+                ow = m * pd / sensor.sigma(np.maximum(dalt, 0.0)) ** 2
+                if calibration == "pass":
+                    ow = ow * observation_scale(footprint_order)
+                obs[u] = np.where(ok, ow, 0.0)
         else:
             sig = sensor.sigma(np.maximum(dalt, 0.0))
             w = m * pd * (sig_ref / sig) ** 2
@@ -455,17 +482,49 @@ def target_columns(scenario: Scenario, targets: TargetSet, kind: str, *, footpri
     cols = np.concatenate([
         pos[..., 0] / SCALE, pos[..., 1] / SCALE,
         inv_r2.reshape(U * K, N), wgt.reshape(U * K, N),
-    ], axis=0)
+    ] + ([] if obs is None else [obs.reshape(U * K, N)]), axis=0)
     return np.ascontiguousarray(cols)
 
 
-def _target_kernel(U: int, K: int, kind: str, order: int, eta: float) -> ca.Function:
-    """SX kernel for one target: positions (2, U*K) km and its column -> hazard or value."""
+def _information_trace(o, T: float, q: float, y22: float):
+    """Per-step traces of the CV filter's information (both axes) fed with observation weights ``o`` (K,) 1/m^2.
+
+    Information form of one axis, Y = [[y11, y12], [y12, y22]], from
+    ``diag(0, y22)``; per step the predict
+    ``A = F^-T Y F^-1``, ``Y = A - q h h^T / (1 + q g^T h)`` with
+    ``h = A g``, ``g = (T^2/2, T)`` (Sherman-Morrison for the rank-one process
+    noise ``q g g^T``: finite when Y is singular), then the update
+    ``y11 += o_k`` -- the evaluator's per-axis recursion
+    (:mod:`trajopt_sat.tracking`) written on ``P^-1``. Step 0 has no predict.
+    """
+    K = o.size1()
+    y11, y12 = ca.SX(0), ca.SX(0)
+    y22 = ca.SX(y22)
+    g1, g2 = T * T / 2.0, T
+    out = []
+    for k in range(K):
+        if k:
+            a11, a12 = y11, y12 - T * y11
+            a22 = y22 - 2 * T * y12 + T * T * y11
+            h1, h2 = a11 * g1 + a12 * g2, a12 * g1 + a22 * g2
+            den = q / (1 + q * (h1 * g1 + h2 * g2))
+            y11, y12, y22 = a11 - den * h1 * h1, a12 - den * h1 * h2, a22 - den * h2 * h2
+        y11 = y11 + o[k]
+        out.append(2 * (y11 + y22))
+    return ca.vertcat(*out)
+
+
+def _target_kernel(U: int, K: int, kind: str, order: int, eta: float,
+                   tracker: tuple[float, float, float] | None = None) -> ca.Function:
+    """SX kernel for one target: positions (2, U*K) km and its column -> hazard or value.
+
+    tracker : ``(T s, q m^2/s^4, 1/v0^2 s^2/m^2)`` of the CV filter, for ``"g1info"``.
+    """
     P = ca.SX.sym("P", 2, U * K)
-    c = ca.SX.sym("c", 2 * K + 2 * U * K)
+    c = ca.SX.sym("c", column_rows(kind, U, K))
     tx, ty = c[0:K], c[K:2 * K]
     q = c[2 * K:2 * K + U * K]
-    a = c[2 * K + U * K:]
+    a = c[2 * K + U * K:2 * K + 2 * U * K]
     txr = ca.repmat(tx, U, 1)
     tyr = ca.repmat(ty, U, 1)
     d2 = (P[0, :].T - txr) ** 2 + (P[1, :].T - tyr) ** 2
@@ -481,6 +540,12 @@ def _target_kernel(U: int, K: int, kind: str, order: int, eta: float) -> ca.Func
         E = ca.cumsum(e)
         if kind == "g1":
             out = ca.sum1(1 - ca.exp(-E))
+        elif kind == "g1info":
+            look_o = c[2 * K + 2 * U * K:] * g
+            o = look_o[0:K]
+            for j in range(1, U):
+                o = o + look_o[j * K:(j + 1) * K]
+            out = ca.sum1((1 - ca.exp(-E)) * _information_trace(o, *tracker))
         else:
             out = ca.sum1(E * ca.exp(math.log(eta) * E))
     return ca.Function("target_term", [P, c], [out])
@@ -804,7 +869,7 @@ class TeamNLP:
         if self.kind == "repair":
             b.parameter("waypoints", 2 * U * len(self.wp_steps))
         else:
-            b.parameter("columns", (2 * K + 2 * U * K) * N)
+            b.parameter("columns", column_rows(self.kind, U, K) * N)
             b.parameter("weights", N)
             b.parameter("scale", 1)
         b.close()
@@ -901,11 +966,13 @@ class TeamNLP:
         ``weights``, ``scale``); with ``lifted``, the hazard variables and their defining constraints
         ``hazard``. Also the surrogate of given positions (:meth:`surrogate`) and the hazards (:meth:`hazards`)."""
         U, K, N = self.layout.U, self.layout.K, self.n_targets
-        rows = 2 * K + 2 * U * K
+        rows = column_rows(self.kind, U, K)
         cols = ca.reshape(b.param("columns"), rows, N)
         weights = b.param("weights")
         scale = b.param("scale")
-        kern = _target_kernel(U, K, self.kind, int(self.footprint_order), self.eta)
+        sc = self.scenario
+        tracker = (float(sc.dt), float(sc.accel_var), 1.0 / float(sc.velocity_prior_std) ** 2)
+        kern = _target_kernel(U, K, self.kind, int(self.footprint_order), self.eta, tracker)
         mapped = kern.map(N, self.parallel, 2) if self.parallel != "serial" else kern.map(N)
         terms = mapped(b.positions, cols).T  # (N, 1)
         if self.kind == "cdp" and self.lifted:
@@ -933,7 +1000,7 @@ class TeamNLP:
         """Parameter vector (its blocks: :attr:`parameters`).
 
         starts : (U, 3) start x m, y m, heading rad; waypoints : (U, J, 2) m
-        (repair); columns : (2K + 2UK, N) from :func:`target_columns`;
+        (repair); columns : (:func:`column_rows`, N) from :func:`target_columns`;
         weights : (N,) per-target weights; scale : objective multiplier;
         ends : (U, 2) m (end constraint).
         """

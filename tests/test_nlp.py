@@ -221,12 +221,13 @@ def test_bad_waypoints(park):
 # surrogates
 
 
-@pytest.mark.parametrize("name,objective", [("park", CDP_OBJECTIVE), ("ch3", G1_OBJECTIVE), ("ch3", G2_OBJECTIVE)])
-def test_surrogate_ranks_like_the_evaluator(name, objective):
+@pytest.mark.parametrize("name,objective,kind", [("park", CDP_OBJECTIVE, None), ("ch3", G1_OBJECTIVE, None),
+                                                 ("ch3", G2_OBJECTIVE, None), ("ch3", G1_OBJECTIVE, "g1info")])
+def test_surrogate_ranks_like_the_evaluator(name, objective, kind):
     # the optimisation grid (120 samples/h); 100 random flyable paths, 500 guide and 500 score targets
     sc = builtin_scenario(name).with_rate(120)
     pr = PlanningProblem.sample(sc, n_targets=500, n_guide=1, n_score=1, objective=objective, seed=3)
-    kind = objective_kind(objective)
+    kind = kind or objective_kind(objective)
     ts, w = guide_targets(pr, 10 ** 6, np.random.default_rng(0))
     nlp = DEFAULT_MODELS.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
     cols = target_columns(sc, ts, kind)
@@ -243,7 +244,7 @@ def test_gradients_finite_at_degenerate_points(park):
     sc = park
     pr = PlanningProblem.sample(sc, n_targets=50, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=1)
     ts, w = guide_targets(pr, 100, np.random.default_rng(0))
-    for kind in ("cdp", "g1", "g2"):
+    for kind in ("cdp", "g1", "g2", "g1info"):
         nlp = DEFAULT_MODELS.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
         cols = target_columns(sc, ts, kind)
         on = np.broadcast_to(ts.positions[:, :2].transpose(1, 0, 2).astype(float), (2, sc.n_steps, 2))[None]
@@ -251,6 +252,74 @@ def test_gradients_finite_at_degenerate_points(park):
         vals, grads = nlp.surrogate(np.concatenate([on, far]), cols, w)
         assert np.all(np.isfinite(vals)) and np.all(np.isfinite(grads))
         assert vals[0] > vals[1]
+
+
+def test_information_trace_is_the_evaluators_filter():
+    """The g1info kernel's filter (information form, Sherman-Morrison predict) against the evaluator's
+    covariance recursion (trajopt_sat.tracking.information_traces) on the same look pattern: equal to 1e-4
+    relative from the first look on; before it, only the velocity prior 2/v0^2. (The kernel predicts the
+    prior before the first look too, which adds q T^2 per step to v0^2: 2e-5 relative by step 40.)"""
+    import casadi as ca
+
+    from solvers.nlp_model import _information_trace
+    from trajopt_sat.tracking import information_traces
+
+    K, T, q, v0, r = 200, 30.0, 2.04e-8, 10.0, 9.0
+    rng = np.random.default_rng(4)
+    counts = np.zeros(K, int)
+    counts[40:46] = 1
+    counts[120:123] = rng.integers(1, 3, 3)
+    counts[170] = 2
+    o = ca.SX.sym("o", K)
+    f = ca.Function("tr", [o], [_information_trace(o, T, q, 1.0 / v0 ** 2)])
+    mine = np.asarray(f(counts / r)).ravel()
+    ref = information_traces(counts, dt=T, accel_var=q, meas_var=r, p0=np.diag([r, v0 ** 2, r, v0 ** 2]))
+    np.testing.assert_allclose(mine[:40], 2.0 / v0 ** 2, rtol=1e-4)
+    np.testing.assert_allclose(mine[40:], ref[40:], rtol=1e-4)
+
+
+def test_g1info_pays_for_a_revisit(ch3):
+    """A second pass over a target already in track: g1's value is saturated (< 1 % more), g1info's grows
+    (the evaluator's G1 of a 6-look pass and a second one 40 min later: +62 %, tracking.information_traces)."""
+    from solvers.nlp_model import column_rows
+
+    sc = ch3
+    K, U = sc.n_steps, len(sc.vehicles)
+    pr = PlanningProblem.sample(sc, n_targets=20, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=2)
+    ts, w = guide_targets(pr, 20, np.random.default_rng(0))
+    j = 0
+    tpos = ts.positions[:, j].astype(float)  # (K, 2)
+    far = np.array([sc.bounds[0], sc.bounds[2]], float)
+    def plan_over(steps):
+        P = np.broadcast_to(far, (1, U, K, 2)).copy()
+        P[0, 0, steps] = tpos[steps]
+        return P
+    one = np.arange(10, 16)
+    two = np.concatenate([one, one + K // 3])
+    vals = {}
+    for kind in ("g1", "g1info"):
+        cols = target_columns(sc, ts, kind)
+        assert cols.shape == (column_rows(kind, U, K), ts.n)
+        wj = np.zeros(ts.n)
+        wj[j] = 1.0
+        nlp = DEFAULT_MODELS.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 5})
+        v, _ = nlp.surrogate(np.concatenate([plan_over(one), plan_over(two)]), cols, wj, gradient=False)
+        vals[kind] = v
+    assert vals["g1"][1] < 1.01 * vals["g1"][0]
+    assert vals["g1info"][1] > 1.2 * vals["g1info"][0]
+
+
+def test_padded_columns_weigh_nothing():
+    from solvers.nlp import _pad_columns
+
+    K, U, n = 5, 2, 3
+    rows = 2 * K + 3 * U * K
+    cols = np.arange(rows * n, dtype=float).reshape(rows, n) + 1.0
+    out, w = _pad_columns(cols, np.ones(n), 5, K, U)
+    assert out.shape == (rows, 5) and w.tolist() == [1, 1, 1, 0, 0]
+    np.testing.assert_array_equal(out[:, :n], cols)
+    assert np.all(out[:2 * K, n:] == 1e5) and np.all(out[2 * K + U * K:, n:] == 0.0)
+    np.testing.assert_array_equal(out[2 * K:2 * K + U * K, n:], np.repeat(cols[2 * K:2 * K + U * K, :1], 2, axis=1))
 
 
 # ---------------------------------------------------------------------------

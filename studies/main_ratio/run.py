@@ -38,6 +38,12 @@ _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {
 VARIANTS: dict[str, dict] = {
     "defaults": {},
     "polish-2runs": {"polish_finish": 0},
+    "g1info": {"objective": "g1info"},
+    "no-polish": {**SINGLE, "polish_evaluations": 0},
+    "g1info-no-polish": {**SINGLE, "objective": "g1info", "polish_evaluations": 0},
+    "smooth-1e-3-no-polish": {**SINGLE, "smoothing": 1e-3, "polish_evaluations": 0},
+    "smooth-1e-2-no-polish": {**SINGLE, "smoothing": 1e-2, "polish_evaluations": 0},
+    "smooth-1e-1-no-polish": {**SINGLE, "smoothing": 1e-1, "polish_evaluations": 0},
     "polish-4runs": {"polish_runs": 4, "polish_finish": 0},
     "polish-loop-1run": {"polish_runs": 1, "polish_finish": 0,
                          "polish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
