@@ -33,7 +33,7 @@ import math
 import time
 from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -811,9 +811,10 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
     return sel
 
 
-def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targets: int, rng,
+def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluations: int, n_targets: int, rng,
                  termination: Termination | None = None, *, upsample: int = 1, moves=None, runs: int = 1,
-                 select_targets: int = 100_000, workers: int = 1, finish: int = 0) -> tuple[Plan, dict]:
+                 select_targets: int = 100_000, workers: int = 1, finish: int = 0,
+                 finish_moves=("loop",)) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
     ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
@@ -822,11 +823,17 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
     :func:`solvers.polish.polish_best_of` picks the best of them and the input on ``select_targets`` fresh
     targets, the runs spread over ``workers`` processes (without a limited ``termination`` the result does not
     depend on it). ``finish`` > 0:
-    one more run of that many candidates with the loop move alone, from the picked plan, kept only if it beats
-    it on the selection sample. Returns the plan and its figures for ``stats.extra``."""
+    one more run of that many candidates with the moves ``finish_moves`` (the loop move alone by default; its
+    own polish sample), from the picked plan, kept only if it beats it on the selection sample. ``plan`` may be several plans (at most ``runs``): the runs are cycled over them
+    and the pick is among all of them and the runs. Returns the plan and its figures for ``stats.extra``."""
+    plans = (plan,) if isinstance(plan, Plan) else tuple(plan)
+    plan = plans[0]
+    if len(plans) > 1 and (evaluations <= 0 or runs < len(plans)):
+        raise ValueError(f"polishing from {len(plans)} plans needs evaluations > 0 and runs >= {len(plans)}, got "
+                         f"evaluations={evaluations}, runs={runs}")
     if evaluations <= 0:
         return plan, {}
-    if not _clear_of_threats(problem.scenario, plan.positions[None]):
+    if not all(_clear_of_threats(problem.scenario, p.positions[None]) for p in plans):
         # e.g. a pattern warm start that crosses a kill radius and that no refinement beat: the polish needs a
         # threat-clear plan to move from
         return plan, {"polish_status": "skipped", "polish_message": "the plan to polish is not clear of threats"}
@@ -850,9 +857,9 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
         select_rng, finish_rng = stream(0x5E1EC7), stream(0xF1)
     else:
         *rngs, select_rng, finish_rng = rng.spawn(runs + 2)
-    fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample, moves=("loop",)) \
-        if finish > 0 else None
-    b = polish_best_of(problem, plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
+    fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample,
+                         moves=move_sets(finish_moves)[0]) if finish > 0 else None
+    b = polish_best_of(problem, plans if len(plans) > 1 else plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
                        termination=termination, workers=workers, finish=fin, finish_rng=finish_rng)
     picked = b.finish if b.finish_kept else b.result  # the run whose plan is returned (None: the input)
     extra = {} if fin is None else {"polish_finish_score": b.finish_score, "polish_finish_kept": b.finish_kept,
@@ -863,6 +870,8 @@ def _polish_step(problem: PlanningProblem, plan: Plan, evaluations: int, n_targe
                     "polish_accepted": picked.accepted if picked is not None else 0,
                     "polish_time": time.perf_counter() - t0, "polish_runs": runs, "polish_picked": b.picked,
                     "polish_select_scores": list(b.scores), "polish_select_input": b.input_score,
+                    **({"polish_select_inputs": list(b.input_scores), "polish_input_picked": b.input_picked}
+                       if len(plans) > 1 else {}),
                     "polish_select_targets": b.n_select, **extra}
 
 
@@ -885,6 +894,13 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_select_targets", o.polish_select_targets)
     positive_int("polish_workers", o.polish_workers)
     nonnegative_int("polish_finish", o.polish_finish)
+    try:
+        n_fin = len(move_sets(o.polish_finish_moves))
+    except ValueError as exc:
+        raise ValueError(f"option polish_finish_moves: {str(exc).removeprefix('option polish_moves: ')}") from None
+    if n_fin != 1:
+        raise ValueError(f"option polish_finish_moves must be one selection of move names, got "
+                         f"{o.polish_finish_moves!r}")
     n_sel = len(move_sets(o.polish_moves))
     if n_sel > o.polish_runs:
         raise ValueError(f"option polish_moves gives {n_sel} move selections for polish_runs={o.polish_runs}: "
@@ -914,8 +930,9 @@ class NLPRefinePlanner(Planner):
     selection per run, cycled), the best of them and the refined plan kept
     on a fresh selection sample, the runs spread over that many processes
     (:func:`solvers.polish.polish_best_of`); ``polish_finish``: candidates
-    of a last run with the loop move alone from the kept plan, itself kept
-    only if it also wins on the selection sample (0: none).
+    of a last run with the moves ``polish_finish_moves`` (the loop move
+    alone by default) from the kept plan, itself kept only if it also wins
+    on the selection sample (0: none).
     """
 
     name = "nlp-refine"
@@ -935,6 +952,7 @@ class NLPRefinePlanner(Planner):
         polish_select_targets: int = 100_000
         polish_workers: int = 1
         polish_finish: int = 0
+        polish_finish_moves: tuple = ("loop",)
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -961,7 +979,7 @@ class NLPRefinePlanner(Planner):
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
                                  select_targets=o.polish_select_targets, workers=o.polish_workers,
-                                 finish=o.polish_finish)
+                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -1022,9 +1040,16 @@ class MPSONLPPlanner(Planner):
     go to ``polish_workers`` processes (the same plan for any number, when
     the budget has no evaluation limit).
     ``polish_finish`` > 0 adds a last run of that many candidates with the
-    loop move alone from the kept plan (it cuts a whole turn the runs left,
-    or inserts a loop), itself kept only if it also wins on the selection
+    moves ``polish_finish_moves`` (by default the loop move alone: it cuts a
+    whole turn the runs left, or inserts a loop) from the kept plan, on its
+    own polish sample, itself kept only if it also wins on the selection
     sample.
+    ``extra_objectives`` (surrogate objectives, e.g. ``("g1info",)``): the
+    start that went on to the full refinement is also refined in full with
+    each of them, and the polish runs are cycled over the refined plans
+    (run 0 from the first refinement, run 1 from the next, ...); the
+    selection sample picks among all of them (so ``polish_runs`` must be at
+    least one more than the extra objectives, and the polish must run).
 
     The swarm (128 particles, 3 iterations by default) repairs its 16 best
     particles of each step by the NLP and the others geometrically
@@ -1063,9 +1088,11 @@ class MPSONLPPlanner(Planner):
         polish_select_targets: int = 100_000
         polish_workers: int = 1
         polish_finish: int = 0
+        polish_finish_moves: tuple = ("loop",)
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
+        extra_objectives: tuple = ()
 
     def __init__(self, **options: Any) -> None:
         #: the NLP models this planner (its swarm's repairs and its refinements) built, reused by its later plans
@@ -1108,6 +1135,7 @@ class MPSONLPPlanner(Planner):
         positive_int("refine_starts", o.refine_starts)
         nonnegative_int("screen_iter", o.screen_iter)
         nonnegative_int("confirm_targets", o.confirm_targets)
+        self.extra_objective_list()
         for name, popts in self.pattern_specs:
             if name not in available_planners() or not planner_class(name).is_pattern:
                 raise ValueError(f"option patterns: {name!r} is not a pattern planner (pattern planners: "
@@ -1119,6 +1147,24 @@ class MPSONLPPlanner(Planner):
         if o.pso_options is not None and not isinstance(o.pso_options, Mapping):
             raise ValueError(f"option pso_options must be a mapping, got {type(o.pso_options).__name__}")
         self._swarm()  # validates the swarm options (unknown ones raise naming them)
+
+    def extra_objective_list(self) -> tuple[str, ...]:
+        """The ``extra_objectives`` option, checked: surrogate objectives (``"auto"`` or
+        :data:`solvers.nlp_model.OBJECTIVES` but ``"repair"``), each a further full refinement to polish from."""
+        o = self.options
+        e = o.extra_objectives
+        items = (e,) if isinstance(e, str) else e
+        if isinstance(items, Mapping) or not isinstance(items, (tuple, list)):
+            raise ValueError(f"option extra_objectives must be a sequence of surrogate objectives, got {e!r}")
+        out = tuple(items)
+        for k in out:
+            if k != "auto" and k not in OBJECTIVES[1:]:
+                raise ValueError(f"option extra_objectives: {k!r} is not 'auto' or one of {OBJECTIVES[1:]}")
+        if out and (o.polish_evaluations <= 0 or o.polish_runs < 1 + len(out)):
+            raise ValueError(f"option extra_objectives gives {len(out)} more refinements to polish from: set "
+                             f"polish_evaluations > 0 and polish_runs >= {1 + len(out)} (got "
+                             f"polish_evaluations={o.polish_evaluations}, polish_runs={o.polish_runs})")
+        return out
 
     def _swarm(self) -> Planner:
         o = self.options
@@ -1166,15 +1212,21 @@ class MPSONLPPlanner(Planner):
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
             results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=termination, models=self.models)))
+            full_from = {name: first.plan}
         else:
             for name, start in ranked:
                 results.append((name, judge.score_plan(start),
                                 refine(judge, start, _refine_settings(o), termination=termination, models=self.models)))
+            full_from = {name: start for name, start in ranked}
         start_name, start_score, res = max(results, key=lambda t: t[2].score)
-        plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
+        extra = [refine(judge, full_from[start_name], replace(_refine_settings(o), objective=k),
+                        termination=termination, models=self.models) for k in self.extra_objective_list()]
+        to_polish = [res.plan] + [r.plan for r in extra]
+        plan, pol = _polish_step(problem, to_polish if extra else res.plan, o.polish_evaluations, o.polish_targets,
+                                 rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
                                  select_targets=o.polish_select_targets, workers=o.polish_workers,
-                                 finish=o.polish_finish)
+                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)
@@ -1182,14 +1234,18 @@ class MPSONLPPlanner(Planner):
         if res.status is Status.NOT_IMPROVED and not swarm.status.ok:
             status = swarm.status
         return self._finish(self.name, problem, plan, status, list(swarm.history) + [refined_score], t0,
-                            swarm.stats.evaluations + 2, swarm.stats.iterations + sum(r.iterations for *_, r in results),
+                            swarm.stats.evaluations + 2, swarm.stats.iterations + sum(r.iterations for *_, r in results)
+                            + sum(r.iterations for r in extra),
                             res.message, swarm_score=swarm.score, swarm_status=swarm.status.value,
                             refine_status=res.status.value, refined_from=start_name, refined_from_score=start_score,
                             refined_starts=",".join(n for n, *_ in results), patterns_skipped=skipped,
                             confirm_targets=o.confirm_targets,
-                            return_status=res.return_status, refine_time=sum(r.solve_time for *_, r in results),
-                            build_time=sum(r.build_time for *_, r in results),
+                            return_status=res.return_status, refine_time=sum(r.solve_time for r in [*(r for *_, r in results), *extra]),
+                            build_time=sum(r.build_time for r in [*(r for *_, r in results), *extra]),
                             surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
+                            **({"extra_objectives": list(self.extra_objective_list()),
+                                "extra_refined_scores": [r.score for r in extra],
+                                "extra_refine_status": [r.status.value for r in extra]} if extra else {}),
                             **_refine_stats(res), **pol)
 
 

@@ -739,7 +739,9 @@ class BestOfPolish:
         finish : the finish run's result (None: no finish run);
         finish_score : its plan's selection-sample score (None: no finish
         run, or it found no gain on its own sample); finish_kept : whether
-        its plan is the one to use.
+        its plan is the one to use; input_scores : every input plan's
+        selection-sample score (``input_score`` is the best of them);
+        input_picked : the index of that best input plan.
     """
 
     plan: Plan
@@ -751,6 +753,8 @@ class BestOfPolish:
     finish: PolishResult | None = None
     finish_score: float | None = None
     finish_kept: bool = False
+    input_scores: tuple[float, ...] = ()
+    input_picked: int = 0
 
     @property
     def result(self) -> PolishResult | None:
@@ -796,8 +800,8 @@ def _polish_run(problem: PlanningProblem, plan: Plan, settings: PolishSettings, 
     return polish(problem, plan, settings, rng=rng, termination=term), term.evaluations
 
 
-def _parallel_runs(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], rngs, workers: int,
-                   termination: Termination | None) -> tuple[PolishResult, ...]:
+def _parallel_runs(problem: PlanningProblem, plans: Sequence[Plan], settings: Sequence[PolishSettings], rngs,
+                   workers: int, termination: Termination | None) -> tuple[PolishResult, ...]:
     from trajopt_sat.executor import LocalExecutor, Task
 
     seconds = evaluations = None
@@ -806,8 +810,8 @@ def _parallel_runs(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
         seconds = None if math.isinf(left) else max(left, 1e-3)
         ev = termination.remaining_evaluations()
         evaluations = None if math.isinf(ev) else max(int(ev) // len(settings), 0)
-    tasks = [Task(f"polish/{i}", _polish_run, {"problem": problem, "plan": plan, "settings": st, "rng": r,
-                                               "seconds": seconds, "evaluations": evaluations})
+    tasks = [Task(f"polish/{i}", _polish_run, {"problem": problem, "plan": plans[i % len(plans)], "settings": st,
+                                               "rng": r, "seconds": seconds, "evaluations": evaluations})
              for i, (st, r) in enumerate(zip(settings, rngs))]
     out: dict[str, PolishResult] = {}
     for task, (res, spent), _ in LocalExecutor(workers).run(tasks):
@@ -817,7 +821,7 @@ def _parallel_runs(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     return tuple(out[t.key] for t in tasks)
 
 
-def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], *,
+def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settings: Sequence[PolishSettings], *,
                    rngs: Sequence[np.random.Generator | int], select_rng: np.random.Generator | int,
                    select_targets: int = 100_000, termination: Termination | None = None,
                    workers: int = 1, finish: PolishSettings | None = None,
@@ -825,6 +829,10 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     """Polish ``plan`` once per entry of ``settings`` (run i with ``rngs[i]``: its own polish sample and moves)
     and pick, on a fresh *selection sample* of ``select_targets`` targets, the best of the runs' plans and the
     input plan.
+
+    ``plan`` may be a sequence of input plans (e.g. refinements of different
+    starts or surrogates): run i then polishes ``plan[i % len(plan)]``, and
+    the pick is the best of every run's plan and every input plan.
 
     A polish run is a stochastic local search: from one plan, runs with other
     move streams and polish samples end at plans that differ by a few % on
@@ -851,15 +859,22 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     if len(settings) < 1 or len(rngs) != len(settings):
         raise ValueError(f"polish_best_of: need one rng per settings entry, got {len(rngs)} rngs for "
                          f"{len(settings)} settings")
+    plans = (plan,) if isinstance(plan, Plan) else tuple(plan)
+    if not plans or not all(isinstance(p, Plan) for p in plans):
+        raise ValueError(f"polish_best_of: plan must be a Plan or a non-empty sequence of Plans, got {plan!r}")
+    if len(plans) > len(settings):
+        raise ValueError(f"polish_best_of: {len(plans)} input plans for {len(settings)} runs: every input plan "
+                         f"needs a run")
     if isinstance(select_targets, bool) or not isinstance(select_targets, (int, np.integer)) or select_targets < 1:
         raise ValueError(f"select_targets must be a positive integer, got {select_targets!r}")
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     workers = min(int(workers), len(settings))
     if workers == 1 or (termination is not None and termination.exhausted):
-        runs = tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
+        runs = tuple(polish(problem, plans[i % len(plans)], st, rng=r, termination=termination)
+                     for i, (st, r) in enumerate(zip(settings, rngs)))
     else:
-        runs = _parallel_runs(problem, plan, settings, rngs, workers, termination)
+        runs = _parallel_runs(problem, plans, settings, rngs, workers, termination)
     # above the polish samples (polish_sample's offset plus the largest sample) and any check sample, which
     # polish_sample puts above them by the same rule
     every = list(settings) + ([finish] if finish is not None else [])
@@ -870,12 +885,15 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
     gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
     gen0 = copy.deepcopy(gen)  # to draw the same selection sample again for the finish
     up = max(int(st.upsample) for st in every)
-    sc_all = selection_scores(problem, [plan] + [r.plan for r in runs], int(select_targets), gen, upsample=up,
+    n_in = len(plans)
+    sc_all = selection_scores(problem, list(plans) + [r.plan for r in runs], int(select_targets), gen, upsample=up,
                               id_offset=offset, termination=termination)
-    input_score, scores = float(sc_all[0]), tuple(float(x) for x in sc_all[1:])
-    j = int(np.argmax(sc_all[1:]))
+    input_scores, scores = tuple(float(x) for x in sc_all[:n_in]), tuple(float(x) for x in sc_all[n_in:])
+    i_in = int(np.argmax(input_scores))
+    input_score = input_scores[i_in]
+    j = int(np.argmax(scores))
     picked = j if scores[j] > input_score else -1
-    best = runs[j].plan if picked >= 0 else plan
+    best = runs[j].plan if picked >= 0 else plans[i_in]
     fin, fin_score, kept = None, None, False
     if finish is not None:
         fin = polish(problem, best, finish, rng=finish_rng, termination=termination)
@@ -885,7 +903,8 @@ def polish_best_of(problem: PlanningProblem, plan: Plan, settings: Sequence[Poli
             kept = fin_score > max(input_score, scores[j])
             if kept:
                 best = fin.plan
-    return BestOfPolish(best, picked, scores, input_score, runs, int(select_targets), fin, fin_score, kept)
+    return BestOfPolish(best, picked, scores, input_score, runs, int(select_targets), fin, fin_score, kept,
+                        input_scores, i_in)
 
 
 # ---------------------------------------------------------------------------

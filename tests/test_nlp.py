@@ -684,6 +684,91 @@ def test_polish_runs_pick_the_best_on_the_selection_sample(park):
     np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
+def test_polish_from_several_plans_cycles_the_runs_and_picks_among_all(park):
+    """Two input plans and three runs: run i polishes plan i % 2 (run 0 is the one-plan run 0, to the bit); the
+    pick is the best of both inputs and the three runs on the selection sample; bad combinations raise."""
+    from solvers.nlp import _polish_step
+    from solvers.polish import PolishSettings, polish, polish_best_of
+
+    sc = park.with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    a = ladder_plan(sc, use_prior=True)
+    b = get_planner("trail").plan(pr, rng=0).plan
+    st = [PolishSettings(n_targets=300, max_evaluations=30, moves=("shift",)) for _ in range(3)]
+    rngs = [np.random.default_rng([5, i]) for i in range(3)]
+    res = polish_best_of(pr, [a, b], st, rngs=rngs, select_rng=11, select_targets=800)
+    for i, run in enumerate(res.runs):  # run i from plan i % 2
+        want = polish(pr, (a, b)[i % 2], st[i], rng=np.random.default_rng([5, i]))
+        np.testing.assert_array_equal(run.plan.positions, want.plan.positions)
+    assert len(res.input_scores) == 2 and res.input_score == max(res.input_scores)
+    assert res.input_picked == int(np.argmax(res.input_scores))
+    everything = list(res.input_scores) + list(res.scores)
+    picked_score = res.scores[res.picked] if res.picked >= 0 else res.input_scores[res.input_picked]
+    assert picked_score == max(everything)
+    want_plan = res.runs[res.picked].plan if res.picked >= 0 else (a, b)[res.input_picked]
+    np.testing.assert_array_equal(res.plan.positions, want_plan.positions)
+    # one input plan: the same as before (input_scores is that plan's score alone)
+    one = polish_best_of(pr, a, st[:2], rngs=[np.random.default_rng([5, i]) for i in range(2)], select_rng=11,
+                         select_targets=800)
+    assert one.input_scores == (one.input_score,) and one.input_picked == 0
+    np.testing.assert_array_equal(one.runs[0].plan.positions, res.runs[0].plan.positions)
+    with pytest.raises(ValueError, match="needs a run"):
+        polish_best_of(pr, [a, b, a], st[:2], rngs=rngs[:2], select_rng=11, select_targets=800)
+    with pytest.raises(ValueError, match="Plan"):
+        polish_best_of(pr, [], st[:1], rngs=rngs[:1], select_rng=11)
+    with pytest.raises(ValueError, match="runs >= 2"):
+        _polish_step(pr, [a, b], 30, 300, 5, runs=1)
+    plan, info = _polish_step(pr, [a, b], 30, 300, 5, runs=2, select_targets=800)
+    assert len(info["polish_select_inputs"]) == 2 and info["polish_input_picked"] in (0, 1)
+    assert check_plan(plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+
+
+def test_extra_objectives_refine_again_and_polish_from_both(ch3):
+    sc = ch3
+    pr = PlanningProblem.sample(sc, n_targets=60, n_guide=1, n_score=1, objective=G1_OBJECTIVE, seed=1)
+    opts = dict(particles=4, iterations=1, max_iter=4, screen_iter=2, confirm_targets=200, polish_evaluations=12,
+                polish_targets=200, polish_select_targets=400, patterns=("ladder",))
+    r = get_planner("mpso-nlp", extra_objectives=("g1info",), polish_runs=2, **opts).plan(pr, rng=3)
+    ex = r.stats.extra
+    assert ex["extra_objectives"] == ["g1info"] and len(ex["extra_refined_scores"]) == 1
+    assert len(ex["polish_select_inputs"]) == 2 and len(ex["polish_select_scores"]) == 2
+    assert check_plan(r.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
+    again = get_planner("mpso-nlp", extra_objectives=("g1info",), polish_runs=2, **opts).plan(pr, rng=3)
+    np.testing.assert_array_equal(r.plan.positions, again.plan.positions)
+    for bad, match in ((dict(extra_objectives=("g1info",)), "polish_runs >= 2"),
+                       (dict(extra_objectives=("repair",), polish_runs=2), "extra_objectives"),
+                       (dict(extra_objectives={"g1info": 1}, polish_runs=2), "extra_objectives"),
+                       (dict(extra_objectives=("g1info",), polish_runs=2, polish_evaluations=0), "polish_evaluations")):
+        with pytest.raises(ValueError, match=match):
+            get_planner("mpso-nlp", **bad)
+
+
+def test_the_finish_runs_the_moves_it_is_given(park, monkeypatch):
+    import solvers.polish as sp
+    from solvers.nlp import _polish_step
+
+    sc = park.with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    lad = ladder_plan(sc, use_prior=True)
+    kw = dict(moves=("shift",), runs=2, select_targets=900, finish=40)
+    base, info = _polish_step(pr, lad, 30, 300, 5, **kw)
+    calls = []
+    real = sp.polish
+
+    def spy(problem, plan, settings, **k):
+        calls.append((settings.moves, settings.max_evaluations))
+        return real(problem, plan, settings, **k)
+
+    monkeypatch.setattr(sp, "polish", spy)
+    other, info_s = _polish_step(pr, lad, 30, 300, 5, finish_moves=("swing", "turn"), **kw)
+    assert calls == [(("shift",), 30), (("shift",), 30), (("swing", "turn"), 40)]
+    assert info["polish_select_scores"] == info_s["polish_select_scores"]  # the same runs before the finish
+    assert check_plan(other, sc.vehicles, sc.bounds, tol=1e-6).ok
+    for bad in ([["shift"], ["loop"]], ("wiggle",)):
+        with pytest.raises(ValueError, match="polish_finish_moves"):
+            get_planner("mpso-nlp", polish_finish_moves=bad)
+
+
 def test_polish_step_skips_a_plan_that_crosses_a_threat():
     from solvers.nlp import _polish_step
 

@@ -39,6 +39,12 @@ VARIANTS: dict[str, dict] = {
     "defaults": {},
     "polish-2runs": {"polish_finish": 0},
     "g1info": {"objective": "g1info"},
+    "finish-2000-all": {"polish_finish": 2000, "polish_finish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
+    "also-g1info": {"extra_objectives": ["g1info"]},
+    # runs 0-3: (g1, bump moves), (g1info, bump moves), (g1, with the loop move), (g1info, with the loop move)
+    "also-g1info-4runs": {"extra_objectives": ["g1info"], "polish_runs": 4,
+                          "polish_moves": [["shift", "swing", "turn", "waypoint"]] * 2
+                          + [["shift", "swing", "turn", "waypoint", "loop"]] * 2},
     "no-polish": {**SINGLE, "polish_evaluations": 0},
     "g1info-no-polish": {**SINGLE, "objective": "g1info", "polish_evaluations": 0},
     "smooth-1e-3-no-polish": {**SINGLE, "smoothing": 1e-3, "polish_evaluations": 0},

@@ -215,7 +215,8 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
     informed ladder; the figure says which). Each case is reported for the
     pass-calibrated surrogate (the default footprint order of the scenario) and for the
     single-look calibration with order 2, against the evaluator on the same
-    guide targets and on ``n_independent`` other targets.
+    guide targets and on ``n_independent`` other targets; G1 also for the
+    ``"g1info"`` surrogate (label ``information``).
     """
     from scipy.stats import spearmanr
 
@@ -247,10 +248,13 @@ def local_rank_check(cfg: Config, out: Path | None = None, *, n_paths: int = 200
             P = perturbed_flyable_positions(sc, plan, n_paths, scale, np.random.default_rng(7))
             same = score_batch(P, sc, ts, objective=obj, seed=pr.seed, information=info).score(obj)
             indep = score_batch(P, sc, indep_t, objective=obj, seed=pr.seed, information=info).score(obj)
-            for label, order, cal in (("pass", default_footprint_order(sc), "pass"), ("look-order2", 2, "look")):
-                nlp = models.team(sc, kind=kind, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
+            forms = [("pass", default_footprint_order(sc), "pass", kind), ("look-order2", 2, "look", kind)]
+            if kind == "g1":
+                forms.append(("information", default_footprint_order(sc), "pass", "g1info"))
+            for label, order, cal, k in forms:
+                nlp = models.team(sc, kind=k, n_targets=ts.n, solver="ipopt", options={"max_iter": 1},
                                   footprint_order=order)
-                cols = target_columns(sc, ts, kind, footprint_order=order, calibration=cal)
+                cols = target_columns(sc, ts, k, footprint_order=order, calibration=cal)
                 sur, _ = nlp.surrogate(P, cols, w, gradient=False)
                 res[f"{name}:{kind}:{scale / 1000:g}km:{label}"] = {
                     "spearman": float(spearmanr(sur, same)[0]),
