@@ -814,7 +814,7 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
 def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluations: int, n_targets: int, rng,
                  termination: Termination | None = None, *, upsample: int = 1, moves=None, runs: int = 1,
                  select_targets: int = 100_000, workers: int = 1, finish: int = 0,
-                 finish_moves=("loop",)) -> tuple[Plan, dict]:
+                 finish_moves=("loop",), rounds: int = 1) -> tuple[Plan, dict]:
     """:func:`solvers.polish.polish` of ``plan`` with ``evaluations`` candidates scored on ``n_targets`` fresh
     targets (0 evaluations: the plan as it is), on the grid ``upsample`` times finer, with the move kinds
     ``moves`` (None: the polish's default; a sequence of selections: one per run, cycled). With ``runs`` > 1,
@@ -825,7 +825,10 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
     depend on it). ``finish`` > 0:
     one more run of that many candidates with the moves ``finish_moves`` (the loop move alone by default; its
     own polish sample), from the picked plan, kept only if it beats it on the selection sample. ``plan`` may be several plans (at most ``runs``): the runs are cycled over them
-    and the pick is among all of them and the runs. Returns the plan and its figures for ``stats.extra``."""
+    and the pick is among all of them and the runs. ``rounds`` > 1: that many rounds of ``runs`` runs, each
+    further round from the plan kept so far, on polish samples of its own (see
+    :func:`solvers.polish.polish_best_of`), before the finish. Returns the plan and its figures for
+    ``stats.extra``."""
     plans = (plan,) if isinstance(plan, Plan) else tuple(plan)
     plan = plans[0]
     if len(plans) > 1 and (evaluations <= 0 or runs < len(plans)):
@@ -847,7 +850,7 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
     def stream(*tag: int) -> np.random.Generator:  # the polish's streams of an integer seed
         return np.random.default_rng([0 if rng is None else int(rng), 0x9015, *tag])
 
-    if runs == 1 and finish <= 0:
+    if runs == 1 and finish <= 0 and rounds <= 1:
         r = polish(problem, plan, settings[0], rng=stream() if seeded else rng, termination=termination)
         return r.plan, {"polish_status": r.status.value, "polish_gain": r.gain, "polish_evaluations": r.evaluations,
                         "polish_accepted": r.accepted, "polish_time": r.wall_time}
@@ -855,24 +858,36 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
     if seeded:  # run 0 is the single run's stream
         rngs = [stream(*([i] if i else [])) for i in range(runs)]
         select_rng, finish_rng = stream(0x5E1EC7), stream(0xF1)
+        round_rngs = [[stream(0x40D, rd, i) for i in range(runs)] for rd in range(1, rounds)]
     else:
         *rngs, select_rng, finish_rng = rng.spawn(runs + 2)
+        round_rngs = [rng.spawn(runs) for _ in range(1, rounds)]
     fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample,
                          moves=move_sets(finish_moves)[0]) if finish > 0 else None
-    b = polish_best_of(problem, plans if len(plans) > 1 else plan, settings, rngs=rngs, select_rng=select_rng, select_targets=select_targets,
-                       termination=termination, workers=workers, finish=fin, finish_rng=finish_rng)
-    picked = b.finish if b.finish_kept else b.result  # the run whose plan is returned (None: the input)
+    b = polish_best_of(problem, plans if len(plans) > 1 else plan, settings, rngs=rngs, select_rng=select_rng,
+                       select_targets=select_targets, termination=termination, workers=workers, finish=fin,
+                       finish_rng=finish_rng, round_rngs=round_rngs)
+    picked = b.result  # the run whose plan is returned (None: the input)
+    for got, k in zip(b.rounds, b.round_picked):
+        if k >= 0:
+            picked = got[k]
+    if b.finish_kept:
+        picked = b.finish
+    more = {} if rounds <= 1 else {"polish_rounds": len(b.rounds) + 1,
+                                   "polish_round_scores": [list(x) for x in b.round_scores],
+                                   "polish_round_picked": list(b.round_picked)}
     extra = {} if fin is None else {"polish_finish_score": b.finish_score, "polish_finish_kept": b.finish_kept,
                                     "polish_finish_accepted": b.finish.accepted}
     return b.plan, {"polish_status": (picked.status if picked is not None else Status.NOT_IMPROVED).value,
                     "polish_gain": picked.gain if picked is not None else 0.0,
-                    "polish_evaluations": sum(r.evaluations for r in b.runs) + (b.finish.evaluations if fin else 0),
+                    "polish_evaluations": sum(r.evaluations for r in b.runs)
+                    + sum(r.evaluations for got in b.rounds for r in got) + (b.finish.evaluations if fin else 0),
                     "polish_accepted": picked.accepted if picked is not None else 0,
                     "polish_time": time.perf_counter() - t0, "polish_runs": runs, "polish_picked": b.picked,
                     "polish_select_scores": list(b.scores), "polish_select_input": b.input_score,
                     **({"polish_select_inputs": list(b.input_scores), "polish_input_picked": b.input_picked}
                        if len(plans) > 1 else {}),
-                    "polish_select_targets": b.n_select, **extra}
+                    "polish_select_targets": b.n_select, **more, **extra}
 
 
 def _refine_stats(res: RefineResult) -> dict:
@@ -894,6 +909,7 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_select_targets", o.polish_select_targets)
     positive_int("polish_workers", o.polish_workers)
     nonnegative_int("polish_finish", o.polish_finish)
+    positive_int("polish_rounds", o.polish_rounds)
     try:
         n_fin = len(move_sets(o.polish_finish_moves))
     except ValueError as exc:
@@ -932,7 +948,10 @@ class NLPRefinePlanner(Planner):
     (:func:`solvers.polish.polish_best_of`); ``polish_finish``: candidates
     of a last run with the moves ``polish_finish_moves`` (the loop move
     alone by default) from the kept plan, itself kept only if it also wins
-    on the selection sample (0: none).
+    on the selection sample (0: none); ``polish_rounds``: rounds of
+    ``polish_runs`` runs, each further round from the plan kept so far on
+    polish samples of its own, its best run kept if it wins on the
+    selection sample (before the finish).
     """
 
     name = "nlp-refine"
@@ -953,6 +972,7 @@ class NLPRefinePlanner(Planner):
         polish_workers: int = 1
         polish_finish: int = 0
         polish_finish_moves: tuple = ("loop",)
+        polish_rounds: int = 1
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
@@ -979,7 +999,8 @@ class NLPRefinePlanner(Planner):
         plan, pol = _polish_step(problem, res.plan, o.polish_evaluations, o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
                                  select_targets=o.polish_select_targets, workers=o.polish_workers,
-                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves)
+                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves,
+                                 rounds=o.polish_rounds)
         if progress is not None:
             progress(1, res.score)
         out = self._finish(self.name, problem, plan, res.status, [res.warm_score, res.score], t0, 2,
@@ -1039,6 +1060,10 @@ class MPSONLPPlanner(Planner):
     the refined plan on ``polish_select_targets`` fresh targets; the runs
     go to ``polish_workers`` processes (the same plan for any number, when
     the budget has no evaluation limit).
+    ``polish_rounds`` > 1 repeats the runs from the plan kept so far, each
+    round on polish samples of its own, and keeps a round's best run if it
+    wins on the selection sample: one run stalls on its own sample, a
+    further round on fresh samples goes on gaining.
     ``polish_finish`` > 0 adds a last run of that many candidates with the
     moves ``polish_finish_moves`` (by default the loop move alone: it cuts a
     whole turn the runs left, or inserts a loop) from the kept plan, on its
@@ -1089,6 +1114,7 @@ class MPSONLPPlanner(Planner):
         polish_workers: int = 1
         polish_finish: int = 0
         polish_finish_moves: tuple = ("loop",)
+        polish_rounds: int = 1
         refine_starts: int = 3
         screen_iter: int = 25
         confirm_targets: int = 5000
@@ -1226,7 +1252,8 @@ class MPSONLPPlanner(Planner):
                                  rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
                                  select_targets=o.polish_select_targets, workers=o.polish_workers,
-                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves)
+                                 finish=o.polish_finish, finish_moves=o.polish_finish_moves,
+                                 rounds=o.polish_rounds)
         refined_score = problem.score_plan(res.plan)
         if progress is not None:
             progress(len(swarm.history), refined_score)

@@ -741,7 +741,10 @@ class BestOfPolish:
         run, or it found no gain on its own sample); finish_kept : whether
         its plan is the one to use; input_scores : every input plan's
         selection-sample score (``input_score`` is the best of them);
-        input_picked : the index of that best input plan.
+        input_picked : the index of that best input plan; rounds,
+        round_scores, round_picked : the runs of every further round, their
+        selection-sample scores and the run each round kept (-1: none beat
+        the plan it started from).
     """
 
     plan: Plan
@@ -755,6 +758,9 @@ class BestOfPolish:
     finish_kept: bool = False
     input_scores: tuple[float, ...] = ()
     input_picked: int = 0
+    rounds: tuple[tuple[PolishResult, ...], ...] = ()
+    round_scores: tuple[tuple[float, ...], ...] = ()
+    round_picked: tuple[int, ...] = ()
 
     @property
     def result(self) -> PolishResult | None:
@@ -825,7 +831,8 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
                    rngs: Sequence[np.random.Generator | int], select_rng: np.random.Generator | int,
                    select_targets: int = 100_000, termination: Termination | None = None,
                    workers: int = 1, finish: PolishSettings | None = None,
-                   finish_rng: np.random.Generator | int | None = None) -> BestOfPolish:
+                   finish_rng: np.random.Generator | int | None = None,
+                   round_rngs: Sequence[Sequence[np.random.Generator | int]] = ()) -> BestOfPolish:
     """Polish ``plan`` once per entry of ``settings`` (run i with ``rngs[i]``: its own polish sample and moves)
     and pick, on a fresh *selection sample* of ``select_targets`` targets, the best of the runs' plans and the
     input plan.
@@ -849,6 +856,13 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
         share of its remaining evaluations, and is charged what the runs
         spent (in one process the runs draw on it in turn, so the first
         may use it all).
+    round_rngs : one sequence of rngs per further *round*: each round polishes
+        the plan kept so far once per entry of ``settings`` (with that
+        round's rngs, so on polish samples of its own), and keeps the best
+        run if it beats that plan on the same selection sample. A polish run
+        stalls on its own sample (twice the candidates on one sample gain
+        nothing on fresh targets), while a further round from its result on
+        fresh samples goes on gaining.
     finish : settings of one more polish run (with ``finish_rng``) from the
         picked plan, kept only if it beats that plan on the same selection
         sample: e.g. the loop move alone, which cuts a wasted whole turn the
@@ -894,17 +908,39 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     j = int(np.argmax(scores))
     picked = j if scores[j] > input_score else -1
     best = runs[j].plan if picked >= 0 else plans[i_in]
+    best_score = max(input_score, scores[j])
+    more, more_scores, more_picked = [], [], []
+    for rr in round_rngs:
+        if len(rr) != len(settings):
+            raise ValueError(f"polish_best_of: need one rng per settings entry in every round, got {len(rr)} for "
+                             f"{len(settings)} settings")
+        if termination is not None and termination.exhausted:
+            break
+        if workers == 1:
+            got = tuple(polish(problem, best, st, rng=r, termination=termination) for st, r in zip(settings, rr))
+        else:
+            got = _parallel_runs(problem, (best,), settings, rr, workers, termination)
+        sc_r = tuple(float(x) for x in selection_scores(problem, [r.plan for r in got], int(select_targets),
+                                                        copy.deepcopy(gen0), upsample=up, id_offset=offset,
+                                                        termination=termination))
+        k = int(np.argmax(sc_r))
+        keep = k if sc_r[k] > best_score else -1
+        if keep >= 0:
+            best, best_score = got[k].plan, sc_r[k]
+        more.append(got)
+        more_scores.append(sc_r)
+        more_picked.append(keep)
     fin, fin_score, kept = None, None, False
     if finish is not None:
         fin = polish(problem, best, finish, rng=finish_rng, termination=termination)
         if fin.improved:
             fin_score = float(selection_scores(problem, [fin.plan], int(select_targets), copy.deepcopy(gen0),
                                                upsample=up, id_offset=offset, termination=termination)[0])
-            kept = fin_score > max(input_score, scores[j])
+            kept = fin_score > best_score
             if kept:
                 best = fin.plan
     return BestOfPolish(best, picked, scores, input_score, runs, int(select_targets), fin, fin_score, kept,
-                        input_scores, i_in)
+                        input_scores, i_in, tuple(more), tuple(more_scores), tuple(more_picked))
 
 
 # ---------------------------------------------------------------------------

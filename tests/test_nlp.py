@@ -769,6 +769,53 @@ def test_the_finish_runs_the_moves_it_is_given(park, monkeypatch):
             get_planner("mpso-nlp", polish_finish_moves=bad)
 
 
+def test_polish_rounds_go_on_from_the_plan_kept_so_far(park, monkeypatch):
+    """Round r polishes the plan kept after round r - 1 (fresh streams), and keeps its best run only if it beats
+    that plan on the one selection sample; workers do not change the result; one round is the former polish."""
+    import solvers.polish as sp
+    from solvers.nlp import _polish_step
+
+    sc = park.with_rate(60)
+    pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
+    lad = ladder_plan(sc, use_prior=True)
+    kw = dict(moves=[("shift",), ("swing", "turn")], runs=2, select_targets=900)
+    one, info1 = _polish_step(pr, lad, 30, 300, 5, **kw)
+    starts = []
+    real = sp.polish
+
+    def spy(problem, plan, settings, **k):
+        starts.append(plan.positions.copy())
+        return real(problem, plan, settings, **k)
+
+    monkeypatch.setattr(sp, "polish", spy)
+    three, info = _polish_step(pr, lad, 30, 300, 5, rounds=3, **kw)
+    monkeypatch.setattr(sp, "polish", real)
+    assert info["polish_select_scores"] == info1["polish_select_scores"]  # round 1 is the former polish
+    assert info["polish_rounds"] == 3 and len(info["polish_round_scores"]) == 2
+    assert len(starts) == 6 and info["polish_evaluations"] == 6 * 30
+    best = max([info["polish_select_input"]] + info["polish_select_scores"])
+    kept = one.positions
+    np.testing.assert_array_equal(starts[2], kept)  # round 2 starts from round 1's plan
+    np.testing.assert_array_equal(starts[3], kept)
+    for r, (scores, k) in enumerate(zip(info["polish_round_scores"], info["polish_round_picked"])):
+        assert len(scores) == 2
+        if k >= 0:
+            assert scores[k] == max(scores) > best
+            best = scores[k]
+        else:
+            assert max(scores) <= best
+        if r == 0:  # round 3 starts from what round 2 kept
+            nxt = starts[4]
+            assert np.array_equal(nxt, kept) == (k < 0)
+    assert check_plan(three, sc.vehicles, sc.bounds, tol=1e-6).ok
+    par, info_p = _polish_step(pr, lad, 30, 300, 5, rounds=3, workers=2, **kw)
+    np.testing.assert_array_equal(par.positions, three.positions)
+    info.pop("polish_time"), info_p.pop("polish_time")
+    assert info_p == info
+    with pytest.raises(ValueError, match="polish_rounds"):
+        get_planner("mpso-nlp", polish_rounds=0)
+
+
 def test_polish_step_skips_a_plan_that_crosses_a_threat():
     from solvers.nlp import _polish_step
 

@@ -40,6 +40,9 @@ VARIANTS: dict[str, dict] = {
     "polish-2runs": {"polish_finish": 0},
     "g1info": {"objective": "g1info"},
     "finish-2000-all": {"polish_finish": 2000, "polish_finish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
+    "finish-4000-all": {"polish_finish": 4000, "polish_finish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
+    "rounds-2": {"polish_rounds": 2},
+    "rounds-3": {"polish_rounds": 3},
     "also-g1info": {"extra_objectives": ["g1info"]},
     # runs 0-3: (g1, bump moves), (g1info, bump moves), (g1, with the loop move), (g1info, with the loop move)
     "also-g1info-4runs": {"extra_objectives": ["g1info"], "polish_runs": 4,
@@ -113,7 +116,9 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
             "ratio_se": float(np.std(d, ddof=1) / np.sqrt(d.size)), "wall_time": wall,
             "refined_from": res.stats.extra.get("refined_from"), "status": res.status.value,
             "polish_picked": res.stats.extra.get("polish_picked"),
-            "polish_select_scores": res.stats.extra.get("polish_select_scores")}
+            "polish_select_scores": res.stats.extra.get("polish_select_scores"),
+            **{k: res.stats.extra[k] for k in ("polish_round_scores", "polish_round_picked", "polish_finish_kept",
+                                                "polish_finish_score") if k in res.stats.extra}}
 
 
 def _table(rows: list[dict]) -> str:
