@@ -109,7 +109,7 @@ def test_main_job_polishes_on_the_evaluation_grid():
     assert _main_job_options("mpso-nlp", ch3, rate=120) == {
         "polish_upsample": 3,
         "polish_moves": (("shift", "swing", "turn", "waypoint"), ("shift", "swing", "turn", "waypoint", "loop")),
-        "polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_finish": 300,
-        "polish_workers": min(2, os.cpu_count() or 1)}
+        "polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_rounds": 3,
+        "polish_finish": 300, "polish_workers": min(2, os.cpu_count() or 1)}
     assert _main_job_options("mpso", ch3, rate=120) == {}  # no polish
     assert _main_job_options("mpso-nlp", ch3, rate=50) == {}  # 72 s: not a whole number of looks

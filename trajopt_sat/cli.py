@@ -319,7 +319,8 @@ def _pattern_plan(name: str, scenario):
 
 #: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, runs, and
 #: the candidates of the last run with the loop move alone
-MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_finish": 300}
+MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_rounds": 3,
+                   "polish_finish": 300}
 #: the main job's polish moves, one selection per run: the bump and waypoint moves, then those and the loop move
 MAIN_JOB_MOVES = (("shift", "swing", "turn", "waypoint"), ("shift", "swing", "turn", "waypoint", "loop"))
 
@@ -338,8 +339,11 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
     on 10,000; more of either gained nothing more. It runs twice, the second
     run also with the loop move (``MAIN_JOB_MOVES``), keeps the best of the
     two runs' plans and the refined one on 100,000 fresh selection targets,
-    and ends with 300 candidates of the loop move alone, kept if they also
-    win there (``studies.main_ratio``).
+    runs two more rounds of the two runs from the plan kept so far (each
+    on polish samples of its own, its best kept if it wins on the selection
+    sample: one polish sample stalls, fresh ones go on gaining), and ends
+    with 300 candidates of the loop move alone, kept if they also win there
+    (``studies.main_ratio``).
     """
     from dataclasses import fields
 

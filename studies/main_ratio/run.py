@@ -28,24 +28,29 @@ import numpy as np
 
 from trajopt_sat.files import output_folder
 
-#: the main job's polish before two runs (``trajopt_sat.cli.MAIN_JOB_POLISH``): the rows measured then carry it
-SINGLE = {"polish_runs": 1, "polish_finish": 0, "polish_moves": ["shift", "swing", "turn", "waypoint"]}
+#: the main job's polish before three rounds (``trajopt_sat.cli.MAIN_JOB_POLISH``): one round of two runs and the
+#: loop finish; the rows measured then carry it
+ONE_ROUND = {"polish_rounds": 1, "polish_finish": 300, "polish_finish_moves": ["loop"]}
+#: the main job's polish before two runs: the rows measured then carry it
+SINGLE = {**ONE_ROUND, "polish_runs": 1, "polish_finish": 0, "polish_moves": ["shift", "swing", "turn", "waypoint"]}
 #: the main job's polish budget before 2,000 candidates on 20,000 targets: the rows measured then carry it
 BEFORE = {**SINGLE, "polish_targets": 10_000, "polish_evaluations": 1000}
+_ALL_MOVES = ["shift", "swing", "turn", "waypoint", "loop"]
 _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {"quantile": 0.1}],
             ["ladder", {"quantile": 0.15}], "trail"]
 
 VARIANTS: dict[str, dict] = {
     "defaults": {},
-    "polish-2runs": {"polish_finish": 0},
-    "g1info": {"objective": "g1info"},
-    "finish-2000-all": {"polish_finish": 2000, "polish_finish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
-    "finish-4000-all": {"polish_finish": 4000, "polish_finish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
-    "rounds-2": {"polish_rounds": 2},
-    "rounds-3": {"polish_rounds": 3},
-    "also-g1info": {"extra_objectives": ["g1info"]},
+    "polish-2runs": {**ONE_ROUND, "polish_finish": 0},
+    "g1info": {**ONE_ROUND, "objective": "g1info"},
+    "finish-2000-all": {**ONE_ROUND, "polish_finish": 2000, "polish_finish_moves": _ALL_MOVES},
+    "finish-4000-all": {**ONE_ROUND, "polish_finish": 4000, "polish_finish_moves": _ALL_MOVES},
+    "rounds-2": {**ONE_ROUND, "polish_rounds": 2},
+    "one-round": dict(ONE_ROUND),
+    "rounds-3": {**ONE_ROUND, "polish_rounds": 3},
+    "also-g1info": {**ONE_ROUND, "extra_objectives": ["g1info"]},
     # runs 0-3: (g1, bump moves), (g1info, bump moves), (g1, with the loop move), (g1info, with the loop move)
-    "also-g1info-4runs": {"extra_objectives": ["g1info"], "polish_runs": 4,
+    "also-g1info-4runs": {**ONE_ROUND, "extra_objectives": ["g1info"], "polish_runs": 4,
                           "polish_moves": [["shift", "swing", "turn", "waypoint"]] * 2
                           + [["shift", "swing", "turn", "waypoint", "loop"]] * 2},
     "no-polish": {**SINGLE, "polish_evaluations": 0},
@@ -53,8 +58,8 @@ VARIANTS: dict[str, dict] = {
     "smooth-1e-3-no-polish": {**SINGLE, "smoothing": 1e-3, "polish_evaluations": 0},
     "smooth-1e-2-no-polish": {**SINGLE, "smoothing": 1e-2, "polish_evaluations": 0},
     "smooth-1e-1-no-polish": {**SINGLE, "smoothing": 1e-1, "polish_evaluations": 0},
-    "polish-4runs": {"polish_runs": 4, "polish_finish": 0},
-    "polish-loop-1run": {"polish_runs": 1, "polish_finish": 0,
+    "polish-4runs": {**ONE_ROUND, "polish_runs": 4, "polish_finish": 0},
+    "polish-loop-1run": {**ONE_ROUND, "polish_runs": 1, "polish_finish": 0,
                          "polish_moves": ["shift", "swing", "turn", "waypoint", "loop"]},
     # measured with one polish run (SINGLE)
     "polish-1run": dict(SINGLE),
