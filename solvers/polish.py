@@ -879,6 +879,9 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     if len(plans) > len(settings):
         raise ValueError(f"polish_best_of: {len(plans)} input plans for {len(settings)} runs: every input plan "
                          f"needs a run")
+    if any(len(rr) != len(settings) for rr in round_rngs):
+        raise ValueError(f"polish_best_of: need one rng per settings entry in every round, got "
+                         f"{[len(rr) for rr in round_rngs]} for {len(settings)} settings")
     if isinstance(select_targets, bool) or not isinstance(select_targets, (int, np.integer)) or select_targets < 1:
         raise ValueError(f"select_targets must be a positive integer, got {select_targets!r}")
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
@@ -911,9 +914,6 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     best_score = max(input_score, scores[j])
     more, more_scores, more_picked = [], [], []
     for rr in round_rngs:
-        if len(rr) != len(settings):
-            raise ValueError(f"polish_best_of: need one rng per settings entry in every round, got {len(rr)} for "
-                             f"{len(settings)} settings")
         if termination is not None and termination.exhausted:
             break
         if workers == 1:

@@ -814,6 +814,11 @@ def test_polish_rounds_go_on_from_the_plan_kept_so_far(park, monkeypatch):
     assert info_p == info
     with pytest.raises(ValueError, match="polish_rounds"):
         get_planner("mpso-nlp", polish_rounds=0)
+    from solvers.polish import PolishSettings, polish_best_of
+
+    st = [PolishSettings(n_targets=100, max_evaluations=5, moves=("shift",))] * 2
+    with pytest.raises(ValueError, match="in every round"):  # checked before any run
+        polish_best_of(pr, lad, st, rngs=[1, 2], select_rng=3, round_rngs=[[4, 5], [6]])
 
 
 def test_polish_step_skips_a_plan_that_crosses_a_threat():
