@@ -442,8 +442,8 @@ class RefineSettings:
     sets the region to half the largest move of its last iterate;
     min_trust_radius : m, stop when the region has shrunk below it;
     objective : ``"auto"`` (from the problem) or one of ``"cdp"``, ``"g1"``,
-    ``"g2"``, ``"g1info"`` (:mod:`solvers.nlp_model`); max_guide_targets : at most this many guide targets drawn from
-    the guide sets; guide : ``"samples"`` (the problem's guide sets) or
+    ``"g2"``, ``"g1info"`` (:mod:`solvers.nlp_model`); max_guide_targets : at
+    most this many guide targets drawn from the guide sets; guide : ``"samples"`` (the problem's guide sets) or
     ``"prior"`` (stationary targets only: the prior's cell masses,
     :func:`prior_guide_targets`, merged in blocks of ``prior_coarsen`` cells);
     cutoff : drop, per round, the guide targets no UAV can
@@ -777,10 +777,10 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
 # planners
 
 
-def move_sets(moves) -> tuple[tuple[str, ...], ...]:
+def move_sets(moves, option: str = "polish_moves") -> tuple[tuple[str, ...], ...]:
     """The ``polish_moves`` option as move selections: one selection (a name or a sequence of names) or a
     sequence of selections (run i of the polish uses selection ``i mod len``). Raises ValueError naming
-    the option."""
+    the option (``option``: its name in the message)."""
     from .polish import PolishSettings
 
     if moves is None:
@@ -791,23 +791,23 @@ def move_sets(moves) -> tuple[tuple[str, ...], ...]:
         try:
             items = tuple(moves)
         except TypeError:
-            raise ValueError(f"option polish_moves must be move names or a sequence of move selections, got "
+            raise ValueError(f"option {option} must be move names or a sequence of move selections, got "
                              f"{moves!r}") from None
         if not items or isinstance(moves, Mapping) or any(isinstance(m, Mapping) for m in items):
-            raise ValueError(f"option polish_moves must be move names or a sequence of move selections (not empty, "
+            raise ValueError(f"option {option} must be move names or a sequence of move selections (not empty, "
                              f"no mappings), got {moves!r}")
         if all(isinstance(m, str) for m in items):
             sel = (items,)
         elif all(not isinstance(m, str) for m in items):
             sel = tuple(tuple(m) for m in items)
         else:
-            raise ValueError(f"option polish_moves must be move names or a sequence of move selections (not a mix), "
+            raise ValueError(f"option {option} must be move names or a sequence of move selections (not a mix), "
                              f"got {moves!r}")
     for m in sel:
         try:
             PolishSettings(moves=m)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"option polish_moves: {exc}") from None
+            raise ValueError(f"option {option}: {exc}") from None
     return sel
 
 
@@ -824,8 +824,9 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
     targets, the runs spread over ``workers`` processes (without a limited ``termination`` the result does not
     depend on it). ``finish`` > 0:
     one more run of that many candidates with the moves ``finish_moves`` (the loop move alone by default; its
-    own polish sample), from the picked plan, kept only if it beats it on the selection sample. ``plan`` may be several plans (at most ``runs``): the runs are cycled over them
-    and the pick is among all of them and the runs. ``rounds`` > 1: that many rounds of ``runs`` runs, each
+    own polish sample), from the picked plan, kept only if it beats it on the selection sample. ``plan`` may be
+    several plans (at most ``runs``): the runs are cycled over them and the pick is among all of them and the
+    runs. ``rounds`` > 1: that many rounds of ``runs`` runs, each
     further round from the plan kept so far, on polish samples of its own (see
     :func:`solvers.polish.polish_best_of`), before the finish. Returns the plan and its figures for
     ``stats.extra``."""
@@ -864,15 +865,10 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
         round_rngs = [rng.spawn(runs) for _ in range(1, rounds)]
     fin = PolishSettings(n_targets=n_targets, max_evaluations=finish, upsample=upsample,
                          moves=move_sets(finish_moves)[0]) if finish > 0 else None
-    b = polish_best_of(problem, plans if len(plans) > 1 else plan, settings, rngs=rngs, select_rng=select_rng,
+    b = polish_best_of(problem, plans, settings, rngs=rngs, select_rng=select_rng,
                        select_targets=select_targets, termination=termination, workers=workers, finish=fin,
                        finish_rng=finish_rng, round_rngs=round_rngs)
-    picked = b.result  # the run whose plan is returned (None: the input)
-    for got, k in zip(b.rounds, b.round_picked):
-        if k >= 0:
-            picked = got[k]
-    if b.finish_kept:
-        picked = b.finish
+    picked = b.returned  # the run whose plan is returned (None: an input plan)
     more = {} if rounds <= 1 else {"polish_rounds": len(b.rounds) + 1,
                                    "polish_round_scores": [list(x) for x in b.round_scores],
                                    "polish_round_picked": list(b.round_picked)}
@@ -910,11 +906,7 @@ def _validate_polish_options(o) -> None:
     positive_int("polish_workers", o.polish_workers)
     nonnegative_int("polish_finish", o.polish_finish)
     positive_int("polish_rounds", o.polish_rounds)
-    try:
-        n_fin = len(move_sets(o.polish_finish_moves))
-    except ValueError as exc:
-        raise ValueError(f"option polish_finish_moves: {str(exc).removeprefix('option polish_moves: ')}") from None
-    if n_fin != 1:
+    if len(move_sets(o.polish_finish_moves, "polish_finish_moves")) != 1:
         raise ValueError(f"option polish_finish_moves must be one selection of move names, got "
                          f"{o.polish_finish_moves!r}")
     n_sel = len(move_sets(o.polish_moves))
@@ -1238,18 +1230,21 @@ class MPSONLPPlanner(Planner):
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
             results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=termination, models=self.models)))
-            full_from = {name: first.plan}
+            # where each result's refinement started (a screened one: its own plan, which went no further)
+            full_from = [r.plan for *_, r in screened] + [first.plan]
         else:
             for name, start in ranked:
                 results.append((name, judge.score_plan(start),
                                 refine(judge, start, _refine_settings(o), termination=termination, models=self.models)))
-            full_from = {name: start for name, start in ranked}
-        start_name, start_score, res = max(results, key=lambda t: t[2].score)
-        extra = [refine(judge, full_from[start_name], replace(_refine_settings(o), objective=k),
-                        termination=termination, models=self.models) for k in self.extra_objective_list()]
-        to_polish = [res.plan] + [r.plan for r in extra]
-        plan, pol = _polish_step(problem, to_polish if extra else res.plan, o.polish_evaluations, o.polish_targets,
-                                 rng, termination,
+            full_from = [start for _, start in ranked]
+        i_best = max(range(len(results)), key=lambda i: results[i][2].score)
+        start_name, start_score, res = results[i_best]
+        kinds = self.extra_objective_list()
+        extra = [refine(judge, full_from[i_best], replace(_refine_settings(o), objective=k),
+                        termination=termination, models=self.models) for k in kinds]
+        refinements = [r for *_, r in results] + extra
+        plan, pol = _polish_step(problem, [res.plan] + [r.plan for r in extra], o.polish_evaluations,
+                                 o.polish_targets, rng, termination,
                                  upsample=o.polish_upsample, moves=o.polish_moves, runs=o.polish_runs,
                                  select_targets=o.polish_select_targets, workers=o.polish_workers,
                                  finish=o.polish_finish, finish_moves=o.polish_finish_moves,
@@ -1261,16 +1256,15 @@ class MPSONLPPlanner(Planner):
         if res.status is Status.NOT_IMPROVED and not swarm.status.ok:
             status = swarm.status
         return self._finish(self.name, problem, plan, status, list(swarm.history) + [refined_score], t0,
-                            swarm.stats.evaluations + 2, swarm.stats.iterations + sum(r.iterations for *_, r in results)
-                            + sum(r.iterations for r in extra),
+                            swarm.stats.evaluations + 2, swarm.stats.iterations + sum(r.iterations for r in refinements),
                             res.message, swarm_score=swarm.score, swarm_status=swarm.status.value,
                             refine_status=res.status.value, refined_from=start_name, refined_from_score=start_score,
                             refined_starts=",".join(n for n, *_ in results), patterns_skipped=skipped,
                             confirm_targets=o.confirm_targets,
-                            return_status=res.return_status, refine_time=sum(r.solve_time for r in [*(r for *_, r in results), *extra]),
-                            build_time=sum(r.build_time for r in [*(r for *_, r in results), *extra]),
+                            return_status=res.return_status, refine_time=sum(r.solve_time for r in refinements),
+                            build_time=sum(r.build_time for r in refinements),
                             surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
-                            **({"extra_objectives": list(self.extra_objective_list()),
+                            **({"extra_objectives": list(kinds),
                                 "extra_refined_scores": [r.score for r in extra],
                                 "extra_refine_status": [r.status.value for r in extra]} if extra else {}),
                             **_refine_stats(res), **pol)

@@ -70,8 +70,8 @@ Objectives (chosen when the model is built):
       adds ``w``). The predict step is the rank-one Sherman-Morrison form of
       :math:`(F Y^{-1} F^T + q g g^T)^{-1}`, finite for a singular Y, so no
       look is ever divided by. Unlike ``"g1"`` it pays for looks at a target
-      already in track (a second pass 40 min after the first adds about
-      70 % of a first detection's G1 on Chapter 3) and for when in the
+      already in track (a second 6-look pass 40 min after the first adds
+      62 % of the first pass's G1 on Chapter 3) and for when in the
       mission a track starts, as the evaluator does.
 
     Measured on random flyable paths, both rank paths like the evaluator's G
@@ -531,20 +531,21 @@ def _target_kernel(U: int, K: int, kind: str, order: int, eta: float,
     u = d2 * q
     g = ca.exp(-math.log(2.0) * u ** order)
     look = a * g  # (U*K,)
+
+    def per_step(v):  # (U*K,) UAV-major -> (K,) summed over the UAVs
+        s = v[0:K]
+        for j in range(1, U):
+            s = s + v[j * K:(j + 1) * K]
+        return s
+
     if kind == "cdp":
         out = ca.sum1(look)
     else:
-        e = look[0:K]
-        for j in range(1, U):
-            e = e + look[j * K:(j + 1) * K]
-        E = ca.cumsum(e)
+        E = ca.cumsum(per_step(look))
         if kind == "g1":
             out = ca.sum1(1 - ca.exp(-E))
         elif kind == "g1info":
-            look_o = c[2 * K + 2 * U * K:] * g
-            o = look_o[0:K]
-            for j in range(1, U):
-                o = o + look_o[j * K:(j + 1) * K]
+            o = per_step(c[2 * K + 2 * U * K:] * g)
             out = ca.sum1((1 - ca.exp(-E)) * _information_trace(o, *tracker))
         else:
             out = ca.sum1(E * ca.exp(math.log(eta) * E))

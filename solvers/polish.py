@@ -767,6 +767,15 @@ class BestOfPolish:
         """The picked run's result (None when the input was kept)."""
         return self.runs[self.picked] if self.picked >= 0 else None
 
+    @property
+    def returned(self) -> PolishResult | None:
+        """The result of the run whose plan :attr:`plan` is: the finish when it was kept, else the last run a
+        further round kept, else :attr:`result` (None: an input plan)."""
+        if self.finish_kept:
+            return self.finish
+        kept = [got[k] for got, k in zip(self.rounds, self.round_picked) if k >= 0]
+        return kept[-1] if kept else self.result
+
 
 def selection_scores(problem: PlanningProblem, plans: Sequence[Plan], n_targets: int, rng: np.random.Generator, *,
                      upsample: int = 1, id_offset: int, termination: Termination | None = None) -> np.ndarray:
@@ -887,11 +896,14 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     workers = min(int(workers), len(settings))
-    if workers == 1 or (termination is not None and termination.exhausted):
-        runs = tuple(polish(problem, plans[i % len(plans)], st, rng=r, termination=termination)
-                     for i, (st, r) in enumerate(zip(settings, rngs)))
-    else:
-        runs = _parallel_runs(problem, plans, settings, rngs, workers, termination)
+
+    def run_round(starts: Sequence[Plan], rr) -> tuple[PolishResult, ...]:  # run i from starts[i % len]
+        if workers == 1 or (termination is not None and termination.exhausted):
+            return tuple(polish(problem, starts[i % len(starts)], st, rng=r, termination=termination)
+                         for i, (st, r) in enumerate(zip(settings, rr)))
+        return _parallel_runs(problem, starts, settings, rr, workers, termination)
+
+    runs = run_round(plans, rngs)
     # above the polish samples (polish_sample's offset plus the largest sample) and any check sample, which
     # polish_sample puts above them by the same rule
     every = list(settings) + ([finish] if finish is not None else [])
@@ -902,10 +914,14 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     gen = select_rng if isinstance(select_rng, np.random.Generator) else np.random.default_rng(select_rng)
     gen0 = copy.deepcopy(gen)  # to draw the same selection sample again for the finish
     up = max(int(st.upsample) for st in every)
+
+    def select(candidates: Sequence[Plan], g: np.random.Generator) -> tuple[float, ...]:
+        return tuple(float(x) for x in selection_scores(problem, list(candidates), int(select_targets), g,
+                                                        upsample=up, id_offset=offset, termination=termination))
+
     n_in = len(plans)
-    sc_all = selection_scores(problem, list(plans) + [r.plan for r in runs], int(select_targets), gen, upsample=up,
-                              id_offset=offset, termination=termination)
-    input_scores, scores = tuple(float(x) for x in sc_all[:n_in]), tuple(float(x) for x in sc_all[n_in:])
+    sc_all = select(list(plans) + [r.plan for r in runs], gen)
+    input_scores, scores = sc_all[:n_in], sc_all[n_in:]
     i_in = int(np.argmax(input_scores))
     input_score = input_scores[i_in]
     j = int(np.argmax(scores))
@@ -916,13 +932,8 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     for rr in round_rngs:
         if termination is not None and termination.exhausted:
             break
-        if workers == 1:
-            got = tuple(polish(problem, best, st, rng=r, termination=termination) for st, r in zip(settings, rr))
-        else:
-            got = _parallel_runs(problem, (best,), settings, rr, workers, termination)
-        sc_r = tuple(float(x) for x in selection_scores(problem, [r.plan for r in got], int(select_targets),
-                                                        copy.deepcopy(gen0), upsample=up, id_offset=offset,
-                                                        termination=termination))
+        got = run_round((best,), rr)
+        sc_r = select([r.plan for r in got], copy.deepcopy(gen0))
         k = int(np.argmax(sc_r))
         keep = k if sc_r[k] > best_score else -1
         if keep >= 0:
@@ -934,8 +945,7 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
     if finish is not None:
         fin = polish(problem, best, finish, rng=finish_rng, termination=termination)
         if fin.improved:
-            fin_score = float(selection_scores(problem, [fin.plan], int(select_targets), copy.deepcopy(gen0),
-                                               upsample=up, id_offset=offset, termination=termination)[0])
+            fin_score = select([fin.plan], copy.deepcopy(gen0))[0]
             kept = fin_score > best_score
             if kept:
                 best = fin.plan

@@ -317,8 +317,8 @@ def _pattern_plan(name: str, scenario):
     return planner.plan(problem).plan
 
 
-#: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, runs, and
-#: the candidates of the last run with the loop move alone
+#: the main job's polish budget: candidates scored per run, on a sample of this many fresh targets, runs per
+#: round, rounds, and the candidates of the last run with the loop move alone
 MAIN_JOB_POLISH = {"polish_evaluations": 2000, "polish_targets": 20_000, "polish_runs": 2, "polish_rounds": 3,
                    "polish_finish": 300}
 #: the main job's polish moves, one selection per run: the bump and waypoint moves, then those and the loop move
