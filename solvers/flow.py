@@ -1167,6 +1167,7 @@ class FlowPlanner(Planner):
     name = "flow"
     anytime = True
     iteration_unit = "column-generation round"
+    iteration_units = "column-generation rounds"
 
     @dataclass(frozen=True)
     class Options:

@@ -951,6 +951,7 @@ class NLPRefinePlanner(Planner):
     takes_warm_start = True
     anytime = True
     iteration_unit = "NLP iteration"
+    iteration_units = "NLP iterations"
 
     @dataclass(frozen=True)
     class Options(RefineSettings):
@@ -1086,6 +1087,7 @@ class MPSONLPPlanner(Planner):
     takes_warm_start = True
     anytime = True
     iteration_unit = "swarm iteration"
+    iteration_units = "swarm iterations"
     #: options of the internal ``mpso`` swarm that differ from ``mpso``'s defaults
     SWARM_DEFAULTS = MappingProxyType({"attraction": "uncovered", "max_velocity": 2.0, "clip_attraction": True,
                                        "attraction_decay": 1.0, "nlp_elites": 16})

@@ -562,6 +562,7 @@ class PSOPlanner(Planner):
     takes_initial_swarm = True
     anytime = True
     iteration_unit = "swarm iteration"
+    iteration_units = "swarm iterations"
 
     def _validate(self, o: PSOOptions) -> None:
         positive_int("particles", o.particles)

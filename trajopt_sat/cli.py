@@ -14,7 +14,9 @@ Commands::
                        [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
 Bad input (a bad file, an unknown planner or option, a value out of range)
-prints one line ``trajopt-sat: error: ...`` and exits with code 2.
+prints one line ``trajopt-sat: error: ...`` and exits with code 2. ``mission
+run`` exits with code 3 when the run finished with errors (a planner raised
+in a window; see ``trajopt-sat mission run --help``).
 Planners are found by name through the registry of
 :mod:`trajopt_sat.planning` (the ``trajopt_sat.planners`` entry points),
 loaded only when a command needs them.
@@ -301,7 +303,7 @@ def cmd_planners(args) -> int:
         cls = planner_class(n)
         ab = cls.abilities()
         said = [k for k in flags if ab[k]]
-        unit = f"; Budget.iterations counts: {ab['iteration_unit']}s" if ab["iteration_unit"] else ""
+        unit = f"; Budget.iterations counts: {cls.iterations_text()}" if ab["iteration_unit"] else ""
         print(f"{n:16s} {cls.__module__}.{cls.__qualname__}: {', '.join(said) or '-'}{unit}")
     return 0
 
@@ -420,6 +422,14 @@ def cmd_run(args) -> int:
     return 0
 
 
+MISSION_EXIT_CODES = """exit status:
+  0  the mission ran and its outputs are written
+  2  bad input (the mission file, --out, --seed): nothing is run
+  3  the run finished with errors: a planner raised in a window (logged as planner_error in
+     events.jsonl; the team flew its current plan, the ladder or a loiter instead) or the run
+     stopped (events.jsonl holds the events so far and the error)"""
+
+
 def _mission_error(exc: Exception) -> int:
     print(f"trajopt-sat: error: {exc}", file=sys.stderr)
     return 2
@@ -457,7 +467,14 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     def progress(frac: float, msg: str) -> None:
         print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
 
-    result = run_mission(spec, progress=progress)
+    from .mission.loop import MissionLimitError
+
+    try:
+        result = run_mission(spec, progress=progress)
+    except MissionLimitError as exc:
+        return _mission_error(exc)
+    except Exception as exc:  # noqa: BLE001 - the run stopped: write what there is, exit 3
+        return _mission_stopped(exc, Path(out))
     paths = write_outputs(result, Path(out))
     m = result.metrics
     ev = m["evaluator"] or {}
@@ -471,7 +488,28 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     print(f"simulated {spec.mission.duration / 60:g} min in {m['wall_time']:.1f} s "
           f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
+    if m.get("errors"):
+        first = next(e for e in result.log if e["type"] == "planner_error")
+        print(f"trajopt-sat: the mission finished with {m['errors']} planner error(s), the first at t = "
+              f"{first['t']:g} s: {first['error']}: {first['message']} (see events.jsonl)", file=sys.stderr)
+        return 3
     return 0
+
+
+def _mission_stopped(exc: Exception, out: Path) -> int:
+    """A mission run that stopped on an error: ``events.jsonl`` (the log so far and the error) in ``out``, exit 3."""
+    from .files import atomic_write_text
+
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    log = list(getattr(exc, "mission_log", []))
+    last = log[-1] if log else {"t": 0.0, "step": 0}
+    log.append({"t": last.get("t", 0.0), "step": last.get("step", 0), "type": "error",
+                "error": type(exc).__name__, "message": msg})
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "events.jsonl", "".join(json.dumps(e, sort_keys=True) + "\n" for e in log))
+    print(f"trajopt-sat: error: the mission stopped: {type(exc).__name__}: {msg} (events so far in "
+          f"{out / 'events.jsonl'})", file=sys.stderr)
+    return 3
 
 
 def cmd_mission(args) -> int:
@@ -606,7 +644,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("mission", help="receding-horizon missions")
     msub = m.add_subparsers(dest="mission_cmd", required=True)
-    mr = msub.add_parser("run")
+    mr = msub.add_parser("run", help="run a mission file and write its outputs into --out",
+                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=MISSION_EXIT_CODES)
     mr.add_argument("file")
     mr.add_argument("--out", required=True)
     mr.add_argument("--seed", type=_int_arg(0), default=None)

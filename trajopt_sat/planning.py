@@ -288,8 +288,10 @@ class Planner:
     anytime: ClassVar[bool] = False
     #: builds its plan from the scenario alone (no search, no targets): usable as a start for others
     is_pattern: ClassVar[bool] = False
-    #: what ``Budget.iterations`` counts for this planner (None: it has no iterations)
+    #: what one of ``Budget.iterations`` is for this planner, singular ("swarm iteration"; None: it has none)
     iteration_unit: ClassVar[str | None] = None
+    #: the plural of :attr:`iteration_unit` ("swarm iterations"); None: texts avoid the plural
+    iteration_units: ClassVar[str | None] = None
 
     @dataclass(frozen=True)
     class Options:
@@ -311,7 +313,25 @@ class Planner:
     def abilities(cls) -> dict[str, Any]:
         """The declared abilities, by name."""
         return {k: getattr(cls, k) for k in ("uses_guide_sets", "takes_warm_start", "takes_initial_swarm",
-                                             "anytime", "is_pattern", "iteration_unit")}
+                                             "anytime", "is_pattern", "iteration_unit", "iteration_units")}
+
+    @classmethod
+    def iterations_text(cls, n: int | None = None) -> str | None:
+        """``n`` iterations in words ("1 swarm iteration", "3 swarm iterations"); without ``n``, what they count.
+
+        Uses the declared singular and plural (:attr:`iteration_unit`,
+        :attr:`iteration_units`); a planner that declares no plural gets a
+        text without one ("3 x tour", "iterations, each one tour"). None
+        when the planner has no iterations.
+        """
+        one, many = cls.iteration_unit, cls.iteration_units
+        if one is None:
+            return None
+        if n is None:
+            return many if many is not None else f"iterations, each one {one}"
+        if n == 1:
+            return f"1 {one}"
+        return f"{n} {many}" if many is not None else f"{n} x {one}"
 
     def plan(self, problem: PlanningProblem, *, rng: np.random.Generator | int | None = None,
              warm_start: Plan | None = None, initial: np.ndarray | None = None, budget: Budget | None = None,
@@ -448,6 +468,44 @@ def get_planner(name: str, **options: Any) -> Planner:
     return planner_class(name)(**options)
 
 
+def _source_digest(module_name: str) -> str:
+    """SHA-256 (16 hex) of the ``*.py`` files of ``module_name``'s top-level package (or its one file)."""
+    import hashlib
+    import importlib.util
+    from pathlib import Path
+
+    top = module_name.split(".")[0]
+    spec = importlib.util.find_spec(top)
+    h = hashlib.sha256()
+    if spec is None:
+        h.update(f"{top}:missing".encode())
+    elif spec.submodule_search_locations:
+        for root in sorted(spec.submodule_search_locations):
+            for f in sorted(Path(root).rglob("*.py")):
+                h.update(f"{f.relative_to(root).as_posix()}\0".encode() + f.read_bytes())
+    elif spec.origin and Path(spec.origin).is_file():
+        h.update(Path(spec.origin).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def planner_provenance(name: str) -> dict[str, str | None]:
+    """Where the planner ``name`` comes from: its class, distribution, version and a digest of its source.
+
+    ``{"planner", "class" ("module:QualName"), "distribution", "version",
+    "code"}``; ``distribution`` and ``version`` are None for a planner added
+    by :func:`register` (no entry point). ``code`` hashes the source files of
+    the class's top-level package, so a result computed by another version of
+    the planner is told apart (studies put this in their tasks' fingerprints).
+    """
+    cls = planner_class(name)
+    ep = _entry_points().get(name) if name not in _REGISTERED else None
+    dist = getattr(ep, "dist", None) if ep is not None else None
+    return {"planner": name, "class": f"{cls.__module__}:{cls.__qualname__}",
+            "distribution": None if dist is None else dist.metadata["Name"],
+            "version": None if dist is None else dist.version,
+            "code": _source_digest(cls.__module__)}
+
+
 __all__ = ["ENTRY_POINT_GROUP", "Status", "UnknownOptionError", "SolveStats", "Budget", "Termination",
            "PlanningProblem", "PlanResult", "Planner", "positive_int", "nonnegative_int", "nonnegative",
-           "register", "unregister", "available_planners", "planner_class", "get_planner"]
+           "register", "unregister", "available_planners", "planner_class", "get_planner", "planner_provenance"]

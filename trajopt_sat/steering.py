@@ -61,6 +61,45 @@ def _arc_excess(x: float, y: float, psi: float, turn: float, v: float, dt: float
     return float(_region_excess(np.vstack([pts, [[ex, ey]]]), bounds, 0.0)[0].max())
 
 
+def loiter_direction(x: float, y: float, psi: float, R: float, bounds: tuple[float, float, float, float]) -> int:
+    """Which full-rate circle through the state lies inside ``bounds``: +1 left, -1 right, 0 neither.
+
+    A vehicle on such a circle can fly it for ever (every step an exact arc
+    of it), so a state with a direction is *safe*: some flyable path from it
+    stays inside the region however long the mission. The left one is
+    preferred when both are inside.
+    """
+    xmin, xmax, ymin, ymax = bounds
+    for s in (1, -1):
+        cx, cy = x - s * R * math.sin(psi), y + s * R * math.cos(psi)
+        if xmin + R <= cx <= xmax - R and ymin + R <= cy <= ymax - R:
+            return s
+    return 0
+
+
+def loiter(vehicle: Vehicle, n_steps: int, dt: float, bounds: tuple[float, float, float, float], *,
+           start: Sequence[float] | None = None, heading: float | None = None, t0: float = 0.0) -> Path:
+    """Circle at the full turn rate from the state (``start``, ``heading``; default the vehicle's own).
+
+    The circle of :func:`loiter_direction` (left when both are inside);
+    flyable by construction and inside ``bounds`` when the state is safe.
+    Raises ValueError naming the vehicle and the state when neither circle
+    is inside (no flyable loiter stays in the region from there).
+    """
+    x, y = (vehicle.start if start is None else start)
+    psi = vehicle.heading if heading is None else heading
+    s = loiter_direction(float(x), float(y), float(psi), vehicle.turn_radius, bounds)
+    if s == 0:
+        raise ValueError(f"vehicle {vehicle.name!r} has no loiter circle inside the region from x = {x:.1f} m, "
+                         f"y = {y:.1f} m, heading {psi:.3f} rad (turn radius {vehicle.turn_radius:.0f} m)")
+    P = np.empty((n_steps, 2))
+    H = psi + s * vehicle.max_turn_rate * dt * np.arange(n_steps)
+    P[0] = (x, y)
+    for k in range(1, n_steps):
+        P[k] = _arc_end(P[k - 1, 0], P[k - 1, 1], H[k - 1], H[k] - H[k - 1], vehicle.speed, dt)[:2]
+    return Path(t0 + dt * np.arange(n_steps), P, H)
+
+
 def steer_to_waypoints(
     start: np.ndarray,
     heading0: np.ndarray,
@@ -209,6 +248,11 @@ def follow_route(
                 key = (m < 0.0, -m if m < 0.0 else abs(float(turn) - want))
                 if best is None or key < best[0]:
                     best = (key, ex, ey, epsi)
+            safe = loiter_direction(x, y, psi, R, bounds)
+            if safe and (best is None or best[0][0]):
+                # no turn keeps a viable state, but this state is safe: one step round its loiter circle
+                # (inside, and safe again), so a route never runs from a safe state into a dead end
+                best = (None, *_arc_end(x, y, psi, safe * dmax, v, dt))
             if best is None:
                 raise ValueError(f"vehicle {vehicle.name!r} cannot stay inside the region at step {k} "
                                  f"(x = {x:.1f} m, y = {y:.1f} m): its route runs too close to the edge for its "
@@ -219,4 +263,4 @@ def follow_route(
     return Path(t0 + dt * np.arange(n_steps), P, H)
 
 
-__all__ = ["follow_route", "steer_to_waypoints"]
+__all__ = ["follow_route", "steer_to_waypoints", "loiter", "loiter_direction"]

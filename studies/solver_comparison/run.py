@@ -17,6 +17,15 @@ scenario in ``Config.path_bound``; on Chapter 3 from its own target sample).
 The ``flow`` planner (cell paths of that network, flown by the geometric
 repair) has rows like the others, with its gap at stop in ``extra``.
 
+``--planner NAME [--option KEY=VALUE ...]`` adds any registered planner
+(the entry point group ``trajopt_sat.planners``, so a planner of another
+installed package too) at those options beside the built-in ones: its rows
+are computed in the worker processes like the others, resume like them, and
+their fingerprint holds the planner's name, options, distribution, version
+and a digest of its source. ``--scenario NAME|FILE`` runs on that one
+scenario (:func:`trajopt_sat.scenario.get_scenario`: a registered name or a
+``.toml`` scenario file).
+
 Outputs in ``--out DIR``: ``rows/<key>.json`` (one per planner x budget x
 seed, written as it finishes; a rerun skips finished rows), ``plans/<key>.json``
 (every plan, :meth:`Plan.save`), ``results.json`` (all rows),
@@ -109,6 +118,64 @@ def _key(scenario: str, planner: str, budget: str, seed: int) -> str:
     return f"{scenario}__{planner}__{budget.replace('+', 'p')}__s{seed}"
 
 
+def scenario_label(spec: str) -> str:
+    """The name a scenario's rows, keys and figures carry: the name, or a scenario file's stem."""
+    return Path(spec).stem if str(spec).endswith(".toml") else str(spec)
+
+
+def options_label(options: dict) -> str:
+    """A budget label for planner options given on the command line: ``-`` or ``k=v,k=v`` (sorted)."""
+    return ",".join(f"{k}={options[k]}" for k in sorted(options)) or "-"
+
+
+def with_planner(cfg: Config, planner: str, options: dict) -> Config:
+    """``cfg`` with a row of ``planner`` (a registered name) at ``options`` beside its other budgets.
+
+    The planner is looked up and constructed once here, so an unknown
+    planner or option fails before any work (ValueError /
+    :class:`trajopt_sat.planning.UnknownOptionError` naming it).
+    """
+    from dataclasses import replace
+
+    get_planner(planner, **options)
+    label = options_label(options)
+    budgets = {k: list(v) for k, v in cfg.budgets.items()}
+    if all(b != label for b, _ in budgets.get(planner, [])):
+        budgets.setdefault(planner, []).append((label, dict(options)))
+    return replace(cfg, budgets=budgets)
+
+
+def with_scenario(cfg: Config, spec: str) -> Config:
+    """``cfg`` on the one scenario ``spec`` (a name or a ``.toml`` file, :func:`get_scenario`; a file by absolute path)."""
+    from dataclasses import replace
+
+    spec = str(Path(spec).resolve()) if str(spec).endswith(".toml") else str(spec)
+    get_scenario(spec)  # a bad name or file fails here, before any work
+    return replace(cfg, scenarios=(spec,))
+
+
+def _provenance(planner: str) -> dict | None:
+    """The planner's provenance for its rows' fingerprint, for planners from outside this distribution.
+
+    None for the built-in planners (their code is in the code fingerprint of
+    every row already, :func:`trajopt_sat.executor.code_fingerprint`).
+    """
+    from trajopt_sat.executor import FINGERPRINT_PACKAGES
+    from trajopt_sat.planning import planner_provenance
+
+    prov = planner_provenance(planner)
+    if prov["class"].split(".")[0].split(":")[0] in FINGERPRINT_PACKAGES:
+        return None
+    return prov
+
+
+def _file_digest(spec: str) -> str | None:
+    """SHA-256 of a scenario file (None for a named scenario), so an edited file recomputes its rows."""
+    import hashlib
+
+    return hashlib.sha256(Path(spec).read_bytes()).hexdigest() if str(spec).endswith(".toml") else None
+
+
 def _problem(sc: Scenario, cfg: Config, seed: int) -> PlanningProblem:
     return PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=3, n_score=3,
                                   objective=objective_of(sc.name), seed=seed)
@@ -130,7 +197,8 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     wall = time.perf_counter() - t0
     factor = int(round(cfg.eval_rate / cfg.plan_rate))
     plan_eval = resample_plan(res.plan, sc.vehicles, factor) if factor > 1 else res.plan
-    key = _key(name, planner, budget, seed)
+    label = scenario_label(name)
+    key = _key(label, planner, budget, seed)
     (out / "plans").mkdir(parents=True, exist_ok=True)
     save_plan(res.plan, out / "plans" / f"{key}.json", sc.length_unit)
     obj = objective_of(name)
@@ -138,7 +206,7 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     bound = cache[("bound", name)]
     path_bound = cache.get(("path_bound", name), float("nan"))
     return {
-        "key": key, "scenario": name, "planner": planner, "budget": budget, "seed": seed,
+        "key": key, "scenario": label, "planner": planner, "budget": budget, "seed": seed,
         "objective": obj.metric if obj.metric == "CDP" else f"G({obj.importance})",
         "score": ev.score, "cdp": ev.cdp, "cdp_se": ev.se.get("cdp"), "G1": ev.G1, "G2": ev.G2,
         "fraction_of_bound": ev.cdp / bound,
@@ -151,8 +219,26 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
 
 def row_task(name: str, planner: str, budget: str, opts: dict, seed: int, n_targets: int, n_eval: int,
              plan_rate: float, eval_rate: float, bound: float, out_dir: str,
-             path_bound: float = float("nan")) -> dict:
-    """One (scenario, planner, budget, seed) row as an executor task (module-level, deterministic)."""
+             path_bound: float = float("nan"), provenance: dict | None = None,
+             scenario_sha256: str | None = None) -> dict:
+    """One (scenario, planner, budget, seed) row as an executor task (module-level, deterministic).
+
+    ``provenance`` (:func:`trajopt_sat.planning.planner_provenance`, for a
+    planner of another distribution) is part of the task's fingerprint; a
+    planner that the worker does not find by name (one added by
+    :func:`trajopt_sat.planning.register` in the parent) is imported from its
+    ``class``. ``scenario_sha256`` fingerprints a scenario file.
+    """
+    if provenance is not None and planner not in available_planners():
+        import importlib
+
+        from trajopt_sat.planning import register
+
+        mod, qual = provenance["class"].split(":")
+        obj = importlib.import_module(mod)
+        for part in qual.split("."):
+            obj = getattr(obj, part)
+        register(obj)
     cfg = Config(scenarios=(name,), seeds=(seed,), n_targets=n_targets, n_eval=n_eval, plan_rate=plan_rate,
                  eval_rate=eval_rate)
     return run_row(name, planner, budget, dict(opts), seed, cfg, Path(out_dir),
@@ -295,7 +381,8 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
     from trajopt_sat.plotting import plot_world, save_figure
 
     for name in cfg.scenarios:
-        rs = [r for r in rows if r["scenario"] == name]
+        label = scenario_label(name)
+        rs = [r for r in rows if r["scenario"] == label]
         if not rs:
             continue
         fig, ax = plt.subplots(figsize=(7, 5))
@@ -305,9 +392,9 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
         ax.set_xscale("log")
         ax.set_xlabel("wall time, s")
         ax.set_ylabel("CDP" if objective_of(name).metric == "CDP" else "G (evaluation sample)")
-        ax.set_title(f"{name}: evaluator score vs planning time")
+        ax.set_title(f"{label}: evaluator score vs planning time")
         ax.legend(fontsize=8)
-        save_figure(fig, out / f"score_vs_time_{name}.png", dpi=110)
+        save_figure(fig, out / f"score_vs_time_{label}.png", dpi=110)
         seed = min(r["seed"] for r in rs)
         best: dict[str, dict] = {}
         for r in rs:
@@ -324,7 +411,7 @@ def _plots(rows: list[dict], out: Path, cfg: Config) -> None:
                        title=f"{p} {r['budget']}: CDP {100 * r['cdp']:.1f} %")
         for ax in axes.ravel()[n:]:
             ax.axis("off")
-        save_figure(fig, out / f"paths_{name}.png", dpi=90)
+        save_figure(fig, out / f"paths_{label}.png", dpi=90)
 
 
 def _bound_plot(rows: list[dict], bounds: dict, out: Path, cfg: Config) -> None:
@@ -337,6 +424,7 @@ def _bound_plot(rows: list[dict], bounds: dict, out: Path, cfg: Config) -> None:
     from trajopt_sat.plotting import save_figure
 
     for name in cfg.scenarios:
+        name = scenario_label(name)
         rs = [r for r in rows if r["scenario"] == name]
         if not rs:
             continue
@@ -383,6 +471,7 @@ def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str
                 r = cdp_upper_bound(sc, method=method, solver=solver, detection=det)
                 entry[f"{det}:{r.solver}"] = r.to_dict()
         cache[("bound", name)] = entry["definite:closed_form"]["value"]
+        label = scenario_label(name)
         pb = dict(cfg.path_bound.get(name, {}))
         if pb:
             n_t = pb.pop("targets", None)
@@ -390,24 +479,30 @@ def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str
             r = cdp_path_bound(sc, targets=ts, cell=pb["cell"], seconds=pb["seconds"], iterations=10_000)
             entry["path:" + r.method] = r.to_dict()
             cache[("path_bound", name)] = r.value
-            log(f"{name}: path-constrained bound {r.value:.4f} ({r.status}, {r.time:.1f} s, cell {r.cell:.0f} m, "
+            log(f"{label}: path-constrained bound {r.value:.4f} ({r.status}, {r.time:.1f} s, cell {r.cell:.0f} m, "
                 f"{r.n_periods} periods, units: {r.units}); search-effort bound {cache[('bound', name)]:.4f}")
-        bounds[name] = entry
+        bounds[label] = entry
     (out / "bound.json").write_text(json.dumps(bounds, indent=1))
     registered = set(available_planners())
     tasks = []
     for name in cfg.scenarios:
+        extra = {"scenario_sha256": _file_digest(name)} if _file_digest(name) else {}
         for planner, budgets in cfg.budgets.items():
             if planner not in registered or (planner == "trail" and name != "park"):
                 continue
+            prov = _provenance(planner)
+            if prov is not None:
+                extra_p = {**extra, "provenance": prov}
+            else:
+                extra_p = extra
             for budget, opts in budgets:
                 for seed in cfg.seeds:
-                    key = _key(name, planner, budget, seed)
+                    key = _key(scenario_label(name), planner, budget, seed)
                     tasks.append(Task(key=key, fn=row_task, kwargs=dict(
                         name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
                         n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
                         eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out),
-                        path_bound=cache.get(("path_bound", name), float("nan")))))
+                        path_bound=cache.get(("path_bound", name), float("nan")), **extra_p)))
     store = RunStore(out)
 
     def progress(done: int, total: int, key: str, wall: float) -> None:
@@ -448,14 +543,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per CPU)")
     ap.add_argument("--recompute", action="store_true",
                     help="recompute stored rows that other code computed (default: refuse to mix them)")
+    ap.add_argument("--planner", action="append", default=[], metavar="NAME",
+                    help="also compare this registered planner (entry point group trajopt_sat.planners; repeatable)")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                    help="an option of the --planner(s) (repeatable; values parsed as int, float, bool or text)")
+    ap.add_argument("--scenario", default=None, metavar="NAME|FILE",
+                    help="compare on this scenario only (a registered name or a .toml scenario file; default: "
+                         "park and ch3, or park with --quick)")
     a = ap.parse_args(argv)
     from trajopt_sat.executor import StaleResultsError, make_executor
 
+    cfg = quick_config() if a.quick else Config()
+    try:
+        if a.option and not a.planner:
+            raise ValueError("--option needs a --planner it applies to")
+        opts = _parse_options(a.option)
+        for name in a.planner:
+            cfg = with_planner(cfg, name, opts)
+        if a.scenario is not None:
+            cfg = with_scenario(cfg, a.scenario)
+    except (ValueError, TypeError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         with make_executor(a.scheduler, a.workers) as ex:
-            run(quick_config() if a.quick else Config(), Path(a.out), executor=ex,
-                on_code_change="recompute" if a.recompute else "error")
+            run(cfg, Path(a.out), executor=ex, on_code_change="recompute" if a.recompute else "error")
     except StaleResultsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _parse_options(pairs: Sequence[str]) -> dict:
+    """``["k=v", ...]`` into a dict; values as int, float, true/false, none, or text."""
+    out = {}
+    for p in pairs:
+        key, sep, text = p.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--option expects KEY=VALUE, got {p!r}")
+        out[key.strip()] = _value(text.strip())
+    return out
+
+
+def _value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return None if low in ("none", "null") else text

@@ -69,6 +69,7 @@ from ..paths import Path, Plan, check_plan, resample_plan
 from ..steering import follow_route, steer_to_waypoints
 from ..vehicles import Team, Vehicle
 from .belief import Belief, moving_targets
+from .fallback import plan_or_fall_back, remainder_plan, safe_window_end
 from .policies import POLICIES, HorizonPolicy, clamp_window
 from .spec import EVENT_TYPES, MAX_MISSION_SAMPLES, MissionSpec
 from .truth import Tracks, Truth
@@ -400,9 +401,18 @@ class _Run:
                                   seed=self.seed * 1000 + self.replans + 1)
         warm = self.warm_start(k, vehicles, alive, W, m, dt_p, sc.bounds) if self.planner.takes_warm_start else None
         t0 = time.perf_counter()
-        res = self.planner.plan(problem, rng=rng, warm_start=warm)
+        rest = None
+        if self.seg_pos is not None and alive == self.seg_alive:
+            rest = remainder_plan(self.seg_pos, self.seg_head, self.times[k:], k - self.seg_k,
+                                  tuple(v.name for v in vehicles))
+        got = plan_or_fall_back(self.planner, problem, rng=rng, warm_start=warm, remainder=rest,
+                                fine=lambda p: self.fine_plan(p, vehicles, m), dt=self.dt)
         self.plan_time += time.perf_counter() - t0
-        plan, repaired = self.fine_plan(res.plan, vehicles, m)
+        plan, repaired = got.plan, got.resteered
+        if got.error is not None:
+            self.errors += 1
+            self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "planner_error",
+                             "index": self.replans, "planner": self.planner.name, **got.error})
         seg = plan.positions
         heads = plan.headings
         for i, u in enumerate(alive):  # unwrap continuously from the current heading
@@ -416,7 +426,8 @@ class _Run:
             **{k_: (None if v_ is None else _r(v_)) for k_, v_ in self.policy.log_fields().items()},
             "tau_rule": _r(win["tau_rule"]), "tau": _r(win["tau"]), "clamped": win["clamped"],
             "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
-            "planner": self.planner.name, "status": res.status.value, "score": _r(res.score),
+            "planner": self.planner.name, "status": got.status,
+            "score": None if got.score is None else _r(got.score),
             "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
             "warm_start": warm is not None, "resteered": repaired,
         }
@@ -426,12 +437,23 @@ class _Run:
             clamp = f" (clamped: {win['clamped']})" if win["clamped"] else ""
             self.progress(k / (self.K1 - 1), f"t={self.times[k] / 60:6.1f} min replan #{entry['index']} ({reason}) "
                           f"tau={win['tau'] / 60:.1f} min{clamp} lambda_hat={rate:.3g}/s "
-                          f"detections={self.tracks.count} status={res.status.value}")
+                          f"detections={self.tracks.count} status={got.status}"
+                          + (f" ERROR {got.error['error']}: {got.error['message']} (flying the "
+                             f"{got.error['fallback'].replace('_', ' ')})" if got.error else ""))
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> MissionResult:
+        """The mission; an exception that still stops it carries the log so far as ``mission_log``."""
+        try:
+            return self._run()
+        except Exception as exc:
+            exc.mission_log = list(self.log)  # type: ignore[attr-defined] - read by the command line
+            raise
+
+    def _run(self) -> MissionResult:
         t_start = time.perf_counter()
         self.plan_time = 0.0
+        self.errors = 0
         self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": self.name, "seed": self.seed,
                          "policy": self.policy.name, "planner": self.planner.name, "true_targets": self.truth.n,
                          "duration": _r(self.duration), "dt": _r(self.dt)})
@@ -445,6 +467,11 @@ class _Run:
             self.replan(k, reason)
             seg, heads, alive = self.seg_pos, self.seg_head, self.seg_alive
             k_end = min(k + seg.shape[1] - 1, self.K1 - 1)
+            cut = False
+            if k_end < self.K1 - 1:  # end the window where every UAV can still stay inside whatever comes next
+                vs = tuple(self.sc.vehicles[u] for u in alive)
+                j = k + safe_window_end(seg, heads, vs, self.sc.bounds, k_end - k)
+                cut, k_end = j < k_end, j
             stop = None
             for j in range(k + 1, k_end + 1):
                 for i, u in enumerate(alive):
@@ -459,7 +486,8 @@ class _Run:
             if stop is None:
                 k, reason = k_end, "window_end"
                 if k < self.K1 - 1:
-                    self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "window_end"})
+                    self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "window_end",
+                                     **({"cut": "edge"} if cut else {})})
             else:
                 k = stop
         return self.finish(time.perf_counter() - t_start)
@@ -487,7 +515,7 @@ class _Run:
             "loss_cost": loss, "replans": self.replans,
             "windows": [e["window"] for e in self.log if e["type"] == "replan"],
             "evaluator": None if ev is None else {k: v for k, v in ev.row().items() if not k.endswith("_se")},
-            "flyable": True,
+            "flyable": True, "errors": self.errors,
         }
         self.log.append({"t": _r(float(self.times[-1])), "step": self.K1 - 1, "type": "end",
                          "G": _r(metrics["G"]), "G_s": _r(metrics["G_s"]), "detections": det,
