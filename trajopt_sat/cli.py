@@ -199,6 +199,65 @@ def _chunk_progress(done: int, total: int) -> None:
     sys.stderr.write(f"evaluate: chunk {done}/{total}\n")
 
 
+#: an evaluation estimated to take longer than this (s) prints the estimate and its progress (unless --quiet)
+PROGRESS_AFTER_S = 5.0
+#: targets of the measured sample the estimate extrapolates from (evaluations of fewer targets run unmeasured)
+ESTIMATE_TARGETS = 4096
+
+
+def _duration(seconds: float) -> str:
+    """``42 s``, ``12 min``, ``2.1 h``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def _evaluate_estimate(plan, sc, args, memory: float) -> tuple[float, float] | None:
+    """(estimated seconds, measured targets per second) of ``evaluate``'s work, or None when it is small.
+
+    Measured, not assumed: after a tiny evaluation that compiles the kernels,
+    :data:`ESTIMATE_TARGETS` targets (in as many runs as the same share of
+    the work has) are timed here and the rate extrapolated to every target.
+    """
+    from .evaluation import G1_OBJECTIVE
+    from .streaming import evaluate_stream
+
+    total = args.targets * args.runs
+    n = ESTIMATE_TARGETS
+    if total <= 4 * n or args.scheduler:  # small work (or a cluster's, whose speed this process does not show)
+        return None
+    runs = min(n, max(1, round(args.runs * n / total)))
+    kw = dict(seed=args.seed, objective=G1_OBJECTIVE, memory=memory, check=False)
+    evaluate_stream(plan, sc, 64, runs=1, **kw)
+    t0 = time.perf_counter()
+    evaluate_stream(plan, sc, n, runs=runs, **kw)
+    rate = n / max(time.perf_counter() - t0, 1e-9)
+    return total / rate / max(1, args.workers or 1), rate
+
+
+def _stream_progress(estimate: float | None):
+    """A chunk-progress callback for ``evaluate``: done/total, elapsed and time left, on stderr.
+
+    A line at most every 5 s (every 0.5 s redrawn in place on a terminal), and at the last chunk.
+    """
+    t0 = time.perf_counter()
+    tty = sys.stderr.isatty()
+    last = [-math.inf]
+
+    def cb(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if done < total and now - last[0] < (0.5 if tty else 5.0):
+            return
+        last[0] = now
+        el = now - t0
+        left = el / done * (total - done) if done else (estimate or math.nan)
+        msg = f"evaluate: chunk {done}/{total} ({100 * done / total:.0f} %), {el:.0f} s, about {left:.0f} s left"
+        sys.stderr.write(("\r" + msg + ("\n" if done >= total else "")) if tty else msg + "\n")
+        sys.stderr.flush()
+
+    return cb
+
+
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, metrics_table
     from .executor import make_executor
@@ -221,6 +280,14 @@ def cmd_evaluate(args) -> int:
     plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
     plan, sc = _plan_on_scenario(plan, base)
     total = args.targets * args.runs
+    progress = _chunk_progress if args.progress and not args.quiet else None
+    if not args.quiet:
+        est = _evaluate_estimate(plan, sc, args, memory)
+        if est is not None and est[0] > PROGRESS_AFTER_S:
+            print(f"evaluate: {total:,} targets ({args.runs:,} runs x {args.targets:,}): about {_duration(est[0])} "
+                  f"at the {est[1]:,.0f} targets/s measured on {ESTIMATE_TARGETS:,} of them; --quiet silences this",
+                  file=sys.stderr, flush=True)
+            progress = _stream_progress(est[0])
     t0 = time.perf_counter()
     info: list = []
     from .executor import StaleResultsError, TaskError
@@ -229,7 +296,7 @@ def cmd_evaluate(args) -> int:
         with make_executor(args.scheduler, workers) as ex:
             e = evaluate_stream(plan, sc, total, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE,
                                 memory=memory, executor=ex, store=args.store, recompute=args.recompute,
-                                check=False, info=info, progress=_chunk_progress if args.progress else None)
+                                check=False, info=info, progress=progress)
     except (ValueError, StaleResultsError) as exc:
         raise CliError(str(exc)) from None
     except TaskError as exc:
@@ -625,6 +692,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--store", default=None, help="keep each finished chunk here; run again with it to resume")
     e.add_argument("--recompute", action="store_true", help="with --store: recompute chunks stored by other code")
     e.add_argument("--progress", action="store_true", help="print progress per chunk")
+    e.add_argument("--quiet", action="store_true",
+                   help="print no estimate and no progress (by default both go to stderr when the work is "
+                        f"estimated to take more than {PROGRESS_AFTER_S:g} s)")
     e.set_defaults(func=cmd_evaluate)
 
     pl = sub.add_parser("plan", help="plan with a named planner and write a plan file")

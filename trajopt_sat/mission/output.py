@@ -85,9 +85,29 @@ def plot_map(result: MissionResult, path: Path) -> Path:
         ax.plot(a[-1, 0] / f, a[-1, 1] / f, "k+", ms=6)
     if result.truth.targets is not None:
         tp = result.truth.targets.positions[-1]
-        ax.plot(tp[:, 0] / f, tp[:, 1] / f, "o", mfc="none", mec="w", ms=4)
+        ax.plot(tp[:, 0] / f, tp[:, 1] / f, "o", mfc="none", mec="0.3", ms=4)
+    _legend_outside(ax, result)
     save_figure(fig, path, dpi=100, tight_bbox=True)
     return path
+
+
+def _legend_outside(ax, result: MissionResult) -> None:
+    """The map's legend (terrain, trails, paths) and the mission's marks, right of the axes (never over the map)."""
+    from matplotlib.lines import Line2D
+
+    old = ax.get_legend()
+    handles = list(old.legend_handles) if old is not None else []
+    labels = [t.get_text() for t in old.get_texts()] if old is not None else []
+    if old is not None:
+        old.remove()
+    extra = [(Line2D([], [], color="0.3", ls="--", lw=0.7), "planned windows"),
+             (Line2D([], [], color="k", lw=0.8, marker="+", ms=6), "tracks (+ last estimate)")]
+    if result.truth.targets is not None:
+        extra.append((Line2D([], [], ls="none", marker="o", mfc="none", mec="0.3", ms=4), "true targets at the end"))
+    if result.scenario.threats:
+        extra.append((Line2D([], [], color="red", ls="--", lw=1.2), "threat (magenta: pop-up)"))
+    ax.legend(handles + [h for h, _ in extra], labels + [t for _, t in extra], loc="upper left",
+              bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=7, framealpha=0.9)
 
 
 def plot_phi(result: MissionResult, path: Path) -> Path:
@@ -103,7 +123,7 @@ def plot_phi(result: MissionResult, path: Path) -> Path:
     ax.set_xlabel("time (min)")
     ax.set_ylabel("Σ tr(I)  (1/m² + s²/m²)")
     ax.set_title(f"{result.name}: Φ_k over time (grey: replans)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     save_figure(fig, path, dpi=100, tight_bbox=True)
     return path
 

@@ -59,7 +59,7 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     threats += [Threat(t.position, t.radius, t.cost, t.appears_at) for t in spec.threats]
     # the map and the team change together (the scenario's own starts may lie outside a new map)
     return sc.replace(name=spec.mission.name, world=world, vehicles=tuple(vehicles), sensor=sensor,
-                      threats=tuple(threats))
+                      threats=tuple(threats), length_unit=spec.mission.length_unit)
 
 
 def mission_objective(spec: MissionSpec) -> Objective:
