@@ -245,6 +245,36 @@ def row_task(name: str, planner: str, budget: str, opts: dict, seed: int, n_targ
                    {("bound", name): bound, ("path_bound", name): path_bound})
 
 
+def row_tasks(cfg: Config, out: Path, cache: dict) -> list:
+    """The study's rows as :class:`trajopt_sat.executor.Task` values (``cache`` holds each scenario's bounds).
+
+    One per scenario x registered planner x budget x seed (``trail`` on the
+    park only). A planner of another distribution carries its provenance
+    (:func:`_provenance`) and a scenario file its SHA-256 in the task's
+    keyword arguments, so both are part of the row's fingerprint.
+    """
+    from trajopt_sat.executor import Task
+
+    registered = set(available_planners())
+    tasks = []
+    for name in cfg.scenarios:
+        extra = {"scenario_sha256": _file_digest(name)} if _file_digest(name) else {}
+        for planner, budgets in cfg.budgets.items():
+            if planner not in registered or (planner == "trail" and name != "park"):
+                continue
+            prov = _provenance(planner)
+            extra_p = {**extra, "provenance": prov} if prov is not None else extra
+            for budget, opts in budgets:
+                for seed in cfg.seeds:
+                    key = _key(scenario_label(name), planner, budget, seed)
+                    tasks.append(Task(key=key, fn=row_task, kwargs=dict(
+                        name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
+                        n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
+                        eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out),
+                        path_bound=cache.get(("path_bound", name), float("nan")), **extra_p)))
+    return tasks
+
+
 def surrogate_check(cfg: Config, n_independent: int = 5000) -> dict:
     """Spearman rank correlation of each NLP surrogate with the evaluator over random flyable paths.
 
@@ -458,7 +488,7 @@ def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str
     skips the rows already there, and rows computed by other code are
     refused (``on_code_change="recompute"`` replaces them).
     """
-    from trajopt_sat.executor import LocalExecutor, RunStore, Task, run_tasks
+    from trajopt_sat.executor import LocalExecutor, RunStore, run_tasks
 
     out.mkdir(parents=True, exist_ok=True)
     cache: dict = {}
@@ -483,26 +513,7 @@ def run(cfg: Config, out: Path, *, log=print, executor=None, on_code_change: str
                 f"{r.n_periods} periods, units: {r.units}); search-effort bound {cache[('bound', name)]:.4f}")
         bounds[label] = entry
     (out / "bound.json").write_text(json.dumps(bounds, indent=1))
-    registered = set(available_planners())
-    tasks = []
-    for name in cfg.scenarios:
-        extra = {"scenario_sha256": _file_digest(name)} if _file_digest(name) else {}
-        for planner, budgets in cfg.budgets.items():
-            if planner not in registered or (planner == "trail" and name != "park"):
-                continue
-            prov = _provenance(planner)
-            if prov is not None:
-                extra_p = {**extra, "provenance": prov}
-            else:
-                extra_p = extra
-            for budget, opts in budgets:
-                for seed in cfg.seeds:
-                    key = _key(scenario_label(name), planner, budget, seed)
-                    tasks.append(Task(key=key, fn=row_task, kwargs=dict(
-                        name=name, planner=planner, budget=budget, opts=dict(opts), seed=int(seed),
-                        n_targets=cfg.n_targets, n_eval=cfg.n_eval, plan_rate=cfg.plan_rate,
-                        eval_rate=cfg.eval_rate, bound=cache[("bound", name)], out_dir=str(out),
-                        path_bound=cache.get(("path_bound", name), float("nan")), **extra_p)))
+    tasks = row_tasks(cfg, out, cache)
     store = RunStore(out)
 
     def progress(done: int, total: int, key: str, wall: float) -> None:
