@@ -112,6 +112,8 @@ def test_the_installed_studies_and_planner_are_found_outside_the_repository(venv
     assert Path(studies_file).is_relative_to(purelib) and Path(pkg_file).is_relative_to(purelib)
     assert prov["distribution"] == "random-waypoints" and prov["version"] == "0.1.0"
     assert prov["class"] == "random_waypoints:RandomWaypoints" and len(prov["code"]) == 16
+    for data in ("geo_example/mission.toml", "horizon_policies/missions/park.toml"):  # the studies' data ship too
+        assert (purelib / "studies" / data).is_file(), data
     listed = _run([str(py), "-m", "trajopt_sat.cli", "planners", "-v"], cwd, env).stdout
     assert "random-waypoints" in listed and "Budget.iterations counts: rounds" in listed
 
@@ -123,8 +125,13 @@ def test_solver_comparison_with_the_separately_installed_planner(venv_with_plugi
     from trajopt_sat.planfile import read_plan
     from trajopt_sat.scenario import get_scenario
 
-    py, env, cwd, _ = venv_with_plugin
+    py, env, cwd, purelib = venv_with_plugin
     out = cwd / "cmp"
+
+    def installed():
+        return {p.relative_to(purelib) for p in (purelib / "studies").rglob("*") if "__pycache__" not in p.parts}
+
+    before = installed()
     _run([str(py), "-m", "studies.solver_comparison", "--planner", "random-waypoints", "--option", "rounds=4",
           "--quick", "--out", str(out), "--workers", "2"], cwd, env)
     rows = json.loads((out / "results.json").read_text())["rows"]
@@ -135,6 +142,7 @@ def test_solver_comparison_with_the_separately_installed_planner(venv_with_plugi
     for r in mine:
         assert math.isfinite(r["score"]) and 0.0 <= r["cdp"] <= 1.0 and r["iterations"] == 4
         assert check_plan(read_plan(out / r["plan_file"]), sc.vehicles, sc.bounds, tol=1e-6).ok
+    assert installed() == before  # the study wrote into --out only, nothing into its installed package
     table = (out / "table.txt").read_text()
     assert re.search(r"park\s+random-waypoints\s+rounds=4\s+2\s", table)
 
