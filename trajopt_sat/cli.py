@@ -8,6 +8,7 @@ Commands::
     trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
+    trajopt-sat repair PLAN_FILE [--scenario ch3] --out PLAN_FILE [--max-move D]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
                        [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
@@ -172,7 +173,7 @@ def _plan_on_scenario(plan, scenario):
     vs = tuple(_replace(v, heading=float(p.headings[0])) for p, v in zip(plan.paths, team))
     feas = check_plan(plan, vs, scenario.bounds)
     if not feas.ok:
-        raise CliError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary()}")
+        raise CliError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary(2)}")
     look, step = scenario.dt, plan.dt
     up, down = step / look, look / step
     if abs(up - round(up)) < 1e-9 and round(up) >= 1:
@@ -560,6 +561,44 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _distance_arg(text: str) -> float:
+    """A positive, finite distance (in the scenario's length unit)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}")
+    return v
+
+
+def cmd_repair(args) -> int:
+    """``trajopt-sat repair PLAN --scenario S --out FIXED``: the flyable plan nearest to a hand-written one.
+
+    Prints the largest move per vehicle (the scenario's length unit and
+    metres); a plan the repair cannot make flyable near its samples is an
+    error naming the vehicle, the sample and why (exit 2).
+    """
+    from .files import check_output
+    from .paths import check_plan
+    from .planfile import repair_plan_file, save_plan
+    from .repair import move_lines
+    from .scenario import get_scenario
+
+    out = check_output(args.out, option="--out", inputs=[args.plan])
+    sc = get_scenario(args.scenario)
+    f = sc.length_factor()
+    max_move = None if args.max_move is None else args.max_move * f
+    res = repair_plan_file(args.plan, sc, max_move=max_move)
+    feas = check_plan(res.plan, sc.replace(duration=float(res.plan.times[-1])))
+    save_plan(res.plan, out, length_unit=res.length_unit)
+    for line in move_lines(res, sc):
+        print(line)
+    print(f"{Path(args.plan).name}: repaired on scenario {sc.name!r} in {res.seconds:.2f} s, "
+          f"{len(res.plan.times)} samples every {res.plan.dt:g} s; {feas.summary()} -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -613,6 +652,15 @@ def build_parser() -> argparse.ArgumentParser:
     mc = msub.add_parser("check")
     mc.add_argument("file")
     m.set_defaults(func=cmd_mission)
+
+    rp = sub.add_parser("repair", help="make a hand-written plan (a track or waypoints on the scenario's grid) "
+                                       "flyable with the smallest move, and write it")
+    rp.add_argument("plan", help="a plan file (.json or .csv), headings optional")
+    rp.add_argument("--scenario", default="ch3", help="scenario name or scenario file (default: %(default)s)")
+    rp.add_argument("--out", required=True, help="the repaired plan file (.json or .csv)")
+    rp.add_argument("--max-move", type=_distance_arg, default=None,
+                    help="largest move of a sample, in the scenario's length unit (default: half a step's flight)")
+    rp.set_defaults(func=cmd_repair)
 
     from .export import DEFAULT_TOLERANCE, FORMATS
 

@@ -308,21 +308,26 @@ def run_edges(n: int, runs: int) -> np.ndarray:
     return np.linspace(0, n, runs + 1).astype(np.int64)
 
 
-def check_scored_plan(plan: Plan, scenario: Scenario, *, flyable: bool = True) -> None:
-    """Refuse a plan the evaluator cannot score on ``scenario``: not flyable (with ``flyable``), another team
-    size, or not on the scenario's look grid."""
-    from .paths import check_plan
+def check_scored_plan(plan: Plan, scenario: Scenario, *, flyable: bool = True) -> Plan:
+    """The plan on ``scenario``'s look grid, or ValueError for a plan the evaluator cannot score there.
+
+    Refused: a plan that is not flyable (with ``flyable``), another team
+    size, or a grid that does not nest in the scenario's (every sample is a
+    look, so a plan is never scored sample by sample off the looks). A
+    nesting grid (same start and end, one step a whole multiple of the
+    other) is resampled exactly: a coarser plan along its arcs, a finer one
+    at the look times (:func:`~trajopt_sat.paths.plan_on_grid`).
+    """
+    from .paths import check_plan, plan_on_grid
 
     if flyable:
-        feas = check_plan(plan, scenario.vehicles, scenario.bounds)
+        feas = check_plan(plan, scenario)
         if not feas.ok:
             raise ValueError(f"plan is not flyable: {feas.summary()}")
     if len(plan.paths) != len(scenario.vehicles):
         raise ValueError(f"plan has {len(plan.paths)} paths, scenario has {len(scenario.vehicles)} vehicles")
-    if abs(plan.dt - scenario.dt) > 1e-9 * scenario.dt:
-        raise ValueError(f"plan samples every {plan.dt:g} s and the scenario looks every {scenario.dt:g} s: every "
-                         "sample is a look, so the plan must be on the scenario's grid (resample it exactly with "
-                         "trajopt_sat.paths.resample_plan, or plan on this grid)")
+    return plan_on_grid(plan, scenario.vehicles, scenario.dt, scenario.n_steps, float(scenario.times[0]),
+                        what="the plan", target=f"scenario {scenario.name!r}'s looks", flyable=False)
 
 
 def evaluate(
@@ -340,10 +345,12 @@ def evaluate(
     targets : one :class:`TargetSet` (split into ``runs`` equal groups when
     ``runs`` is given) or a sequence of sets (one run each, on the same grid).
     seed : the common-random-number seed of the detection draws.
-    check : refuse a plan that is not flyable for the scenario's vehicles.
+    check : refuse a plan that is not flyable for the scenario's vehicles and region.
+    A plan on a grid that nests in the scenario's is resampled exactly first
+    (:func:`check_scored_plan`); any other grid is refused, naming both.
     """
     objective = objective or G1_OBJECTIVE
-    check_scored_plan(plan, scenario, flyable=check)
+    plan = check_scored_plan(plan, scenario, flyable=check)
     sets = [targets] if isinstance(targets, TargetSet) else list(targets)
     if not sets:
         raise ValueError("targets: need at least one target set")

@@ -113,6 +113,12 @@ class Path:
 class Violation:
     """One broken limit: which vehicle, which limit, where (sample index), by how much.
 
+    For ``"speed"`` (a step that is not one constant-speed, constant-turn-rate
+    arc): ``value`` is the distance between samples ``index`` and ``index + 1``
+    (m), ``bound`` the distance the exact arc between their headings spans
+    (m), and ``detail`` says both and how far the arc ends from the second
+    sample. For ``"turn_rate"``: ``value`` and ``bound`` in rad/s, ``detail``
+    in degrees.
     For ``"region"``: ``value`` is the coordinate that is outside, ``bound``
     the limit it passes, and ``detail`` says which (``"x = ... m above x_max
     = ... m"``) and, for an arc that leaves the region between two samples
@@ -201,11 +207,56 @@ def arc_extreme_points(positions: np.ndarray, headings: np.ndarray, speed: float
     return steps, pts
 
 
+def _arc_violation(name: str, k: int, path: "Path", vehicle: Vehicle, miss: float) -> Violation:
+    """A step whose samples do not lie on one constant-speed, constant-turn-rate arc, in the user's terms.
+
+    ``value`` is the distance between the two samples (m), ``bound`` the
+    distance the exact arc between their headings spans (m); ``miss`` how far
+    (m) that arc ends from the second sample.
+    """
+    p, h, t, dt, v = path.positions, path.headings, path.times, path.dt, vehicle.speed
+    step = float(np.hypot(*(p[k + 1] - p[k])))
+    dpsi = float(h[k + 1] - h[k])
+    chord = v * dt * float(np.sinc(dpsi / (2 * np.pi)))
+    return Violation(name, "speed", k, step, chord, (
+        f"samples {k} and {k + 1} (t = {t[k]:g} s, {t[k + 1]:g} s) are {step:.6g} m apart; one constant-speed, "
+        f"constant-turn-rate arc at {v:.6g} m/s for {dt:g} s ({v * dt:.6g} m), turning {_deg(dpsi)} deg between "
+        f"their headings ({_deg(h[k])} to {_deg(h[k + 1])} deg), spans {chord:.6g} m and ends {miss:.3g} m from "
+        f"sample {k + 1}"))
+
+
+def _deg(a: float) -> str:
+    """An angle (rad) in degrees, to 0.001 deg."""
+    return f"{round(math.degrees(float(a)), 3) + 0.0:g}"
+
+
+def _turn_violation(name: str, k: int, path: "Path", vehicle: Vehicle) -> Violation:
+    """A step that turns faster than the vehicle can (``value``, ``bound``: rad/s)."""
+    h, dt = path.headings, path.dt
+    rate = abs(float(h[k + 1] - h[k])) / dt
+    return Violation(name, "turn_rate", k, rate, vehicle.max_turn_rate, (
+        f"the heading turns {_deg(h[k + 1] - h[k])} deg in {dt:g} s to sample {k + 1}: "
+        f"{math.degrees(rate):.4g} deg/s, the vehicle turns at most {math.degrees(vehicle.max_turn_rate):.4g} "
+        f"deg/s (rad/s: {rate:.6g}, limit {vehicle.max_turn_rate:.6g})"))
+
+
+#: what a plan whose steps are not arcs needs, said once after its violations
+ARC_HINT = ("each step must be one constant-speed, constant-turn-rate arc at the vehicle's speed; "
+            "`trajopt-sat repair PLAN --scenario S --out FIXED` (or "
+            "trajopt_sat.planfile.read_plan(..., repair=scenario)) moves the samples onto such arcs")
+
+
 @dataclass(frozen=True)
 class Feasibility:
-    """Result of a feasibility check; ``ok`` when there is no violation."""
+    """Result of a feasibility check; ``ok`` when there is no violation.
+
+    ``region_checked`` is False when the check had no region (``check_plan``
+    with vehicles and no bounds): ``ok`` then speaks for the speed, turn and
+    start limits only, and :meth:`summary` says so.
+    """
 
     violations: tuple[Violation, ...]
+    region_checked: bool = True
 
     @property
     def ok(self) -> bool:
@@ -215,11 +266,18 @@ class Feasibility:
         return self.ok
 
     def summary(self, limit: int = 5) -> str:
+        """One line: ``"flyable"``, or the first ``limit`` violations, how many more, and what fixes them."""
         if self.ok:
+            if not self.region_checked:
+                return ("flyable under the speed, turn and start limits; the region was not checked "
+                        "(give check_plan the scenario, or its bounds)")
             return "flyable"
         head = "; ".join(str(v) for v in self.violations[:limit])
         more = len(self.violations) - limit
-        return head + (f"; and {more} more" if more > 0 else "")
+        head += f"; and {more} more" if more > 0 else ""
+        if any(v.limit in ("speed", "turn_rate") for v in self.violations):
+            head += f". {ARC_HINT[0].upper()}{ARC_HINT[1:]}"
+        return head
 
 
 def check_path(path: Path, vehicle: Vehicle, bounds: tuple[float, float, float, float] | None = None,
@@ -243,13 +301,12 @@ def check_path(path: Path, vehicle: Vehicle, bounds: tuple[float, float, float, 
     rate = np.abs(dpsi) / dt
     lim = vehicle.max_turn_rate * (1 + tol)
     for k in np.flatnonzero(rate > lim):
-        out.append(Violation(name, "turn_rate", int(k), float(rate[k]), vehicle.max_turn_rate))
+        out.append(_turn_violation(name, int(k), path, vehicle))
     expected = integrate_headings(p[:-1], np.stack([h[:-1], h[1:]], axis=-1), v, dt)[:, 1, :]
     err = np.hypot(*(expected - p[1:]).T)
     scale = v * dt
     for k in np.flatnonzero(err > tol * scale):
-        step = float(np.hypot(*(p[k + 1] - p[k])))
-        out.append(Violation(name, "speed", int(k), step / dt, v))
+        out.append(_arc_violation(name, int(k), path, vehicle, float(err[k])))
     if bounds is not None:
         m = tol * scale
         excess, which = _region_excess(p, bounds, m)
@@ -373,15 +430,81 @@ def resample_plan(plan: Plan, vehicles: Sequence[Vehicle], factor_num: int, fact
     return Plan(tuple(resample_path(p, v, factor_num, factor_den) for p, v in zip(plan.paths, vehicles)), plan.names)
 
 
-def check_plan(plan: Plan, vehicles: Sequence[Vehicle], bounds=None, *, tol: float = 1e-6,
-               check_start: bool = True) -> Feasibility:
-    """:func:`check_path` for every path of a plan, violations concatenated."""
+def check_plan(plan: Plan, vehicles, bounds=None, *, tol: float = 1e-6, check_start: bool = True) -> Feasibility:
+    """:func:`check_path` for every path of a plan, violations concatenated.
+
+    vehicles : a :class:`~trajopt_sat.scenario.Scenario` -- its team, and its
+        region always (``bounds`` must then be None or the scenario's) -- or a
+        sequence of vehicles, one per path.
+    bounds : ``(x_min, x_max, y_min, y_max)`` m with a sequence of vehicles;
+        None checks no region, and the result says so
+        (``region_checked`` False, and in :meth:`Feasibility.summary`).
+    """
+    if hasattr(vehicles, "vehicles") and hasattr(vehicles, "bounds"):  # a scenario
+        sb = tuple(float(b) for b in vehicles.bounds)
+        if bounds is not None and tuple(float(b) for b in bounds) != sb:
+            raise ValueError(f"check_plan: bounds {tuple(bounds)} are not the scenario's {sb}: give the scenario "
+                             "alone (its region is always checked) or its vehicles with the bounds")
+        vehicles, bounds = vehicles.vehicles, sb
     if len(plan.paths) != len(vehicles):
-        return Feasibility((Violation("plan", "team_size", 0, float(len(plan.paths)), float(len(vehicles))),))
+        return Feasibility((Violation("plan", "team_size", 0, float(len(plan.paths)), float(len(vehicles))),),
+                           bounds is not None)
     out: list[Violation] = []
     for p, v in zip(plan.paths, vehicles):
         out.extend(check_path(p, v, bounds, tol=tol, check_start=check_start).violations)
-    return Feasibility(tuple(out))
+    return Feasibility(tuple(out), bounds is not None)
+
+
+def grid_text(dt: float, n: int, t0: float = 0.0) -> str:
+    """A time grid in words: ``"dt = 10 s from 0 s to 7200 s (721 samples)"``."""
+    return f"dt = {dt:g} s from {t0:g} s to {t0 + dt * (n - 1):g} s ({n} samples)"
+
+
+def _grid_ratio(a: float, b: float) -> int | None:
+    """``a / b`` when it is a whole number >= 1 (to 1e-9), else None."""
+    r = a / b
+    m = int(round(r))
+    return m if m >= 1 and abs(r - m) <= 1e-9 * max(1.0, r) else None
+
+
+def plan_on_grid(plan: Plan, vehicles: Sequence[Vehicle], dt: float, n: int, t0: float = 0.0, *,
+                 what: str = "plan", target: str = "the problem", flyable: bool = True) -> Plan:
+    """``plan`` on the time grid ``t0 + k dt`` (``k < n``), resampled exactly, or ValueError naming both grids.
+
+    Grids nest when they have the same start and end and one step is a
+    whole multiple of the other. A coarser plan is upsampled exactly along
+    its arcs (:func:`resample_path`; the plan must fly its arcs at the
+    vehicles' speeds). A finer plan keeps every m-th sample: the positions
+    at the grid's times are the plan's own, and with ``flyable`` (a plan to
+    fly, e.g. a warm start) the kept samples must still be one constant-rate
+    arc per step, which holds when the plan turns at one rate within each
+    coarse step. Any other grid is refused; ``what`` and ``target`` name the
+    two sides in the message.
+    """
+    here = grid_text(plan.dt, len(plan.times), float(plan.times[0]))
+    there = grid_text(dt, n, t0)
+    if len(plan.times) == n and abs(plan.dt - dt) <= 1e-9 * dt and abs(float(plan.times[0]) - t0) <= 1e-6:
+        return plan
+    end, t_end = float(plan.times[-1]), t0 + dt * (n - 1)
+    up, down = _grid_ratio(plan.dt, dt), _grid_ratio(dt, plan.dt)
+    if abs(float(plan.times[0]) - t0) > 1e-6 or abs(end - t_end) > 1e-6 or (up is None and down is None):
+        raise ValueError(f"{what} is on a grid of {here} and {target} on one of {there}: the grids do not nest "
+                         "(same start and end, one step a whole multiple of the other), so it cannot be resampled "
+                         "exactly; make it on the other grid")
+    if up is not None:
+        feas = check_plan(plan, vehicles, None, check_start=False)
+        if not feas.ok:
+            raise ValueError(f"{what} on a grid of {here} is resampled along its arcs to {target}'s {there}, "
+                             f"so it must fly them: {feas.summary(2)}")
+        return resample_plan(plan, vehicles, up)
+    sub = Plan(tuple(Path(p.times[::down], p.positions[::down], p.headings[::down]) for p in plan.paths),
+               plan.names)
+    feas = check_plan(sub, vehicles, None, check_start=False) if flyable else None
+    if feas is not None and not feas.ok:
+        raise ValueError(f"{what} on a grid of {here}, kept every {down}th sample for {target}'s {there}, is not one "
+                         f"constant-rate arc per step there ({feas.violations[0]}): make it on that grid, or "
+                         f"re-fly it approximately with trajopt_sat.paths.resample_plan(plan, vehicles, 1, {down})")
+    return sub
 
 
 def iter_violations(f: Feasibility) -> Iterable[Violation]:
@@ -390,5 +513,6 @@ def iter_violations(f: Feasibility) -> Iterable[Violation]:
 
 
 
-__all__ = ["Feasibility", "Path", "Plan", "Violation", "arc_bulge", "arc_extreme_points", "check_path", "check_plan", "integrate_headings",
-           "iter_violations", "resample_path", "resample_plan", "wrap_angle"]
+__all__ = ["ARC_HINT", "Feasibility", "Path", "Plan", "Violation", "arc_bulge", "arc_extreme_points", "check_path",
+           "check_plan", "grid_text", "integrate_headings", "iter_violations", "plan_on_grid", "resample_path",
+           "resample_plan", "wrap_angle"]

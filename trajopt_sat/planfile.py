@@ -10,6 +10,7 @@ import numpy as np
 from . import units
 from .files import atomic_write_text
 from .paths import Path, Plan
+from .repair import Track
 
 PLAN_FORMAT = "trajopt_sat.plan/1"
 
@@ -104,16 +105,12 @@ def _numbers(entry: dict, key: str, i: int, source: str) -> np.ndarray:
     return a
 
 
-def plan_from_dict(data: dict, source: str = "<plan>", *, start_headings=None) -> Plan:
-    """Build a plan from the JSON structure written by :func:`plan_to_dict`, checking every field.
+def tracks_from_dict(data: dict, source: str = "<plan>") -> tuple[tuple[Track, ...], str]:
+    """The samples of the JSON structure of a plan file, checked field by field, in SI units.
 
-    ``format`` (optional) must be ``trajopt_sat.plan/1``; ``units``
-    (optional) a table of ``length`` (m, km, nmi, mi, ft), ``time`` (s, min,
-    h), ``angle`` (rad, deg); ``uavs`` a non-empty list of objects with
-    ``t``, ``x``, ``y`` (equal-length lists of finite numbers), optional
-    ``heading`` (same length; missing: :func:`headings_from_positions`, from
-    ``start_headings[i]`` when given) and ``name``. Any other problem raises
-    ValueError naming the field and the value.
+    Returns the tracks (one per UAV, headings None where the file gives
+    none) and the file's length unit. See :func:`plan_from_dict` for the
+    fields; any problem raises ValueError naming the field and the value.
     """
     if not isinstance(data, dict):
         raise ValueError(f"plan {source}: expected a JSON object with a 'uavs' list, got {type(data).__name__}")
@@ -137,44 +134,80 @@ def plan_from_dict(data: dict, source: str = "<plan>", *, start_headings=None) -
     uavs = data.get("uavs")
     if not isinstance(uavs, list) or not uavs:
         raise ValueError(f"plan {source}: uavs must be a non-empty list of objects, got {uavs!r}"[:300])
-    if start_headings is not None and len(start_headings) != len(uavs):
+    return tuple(_track(entry, i, source, f, tf, af) for i, entry in enumerate(uavs)), u.get("length", "m")
+
+
+def _track(entry, i: int, source: str, f: float, tf: float, af: float) -> Track:
+    """``uavs[i]`` of a plan file as a :class:`~trajopt_sat.repair.Track` (SI units)."""
+    if not isinstance(entry, dict):
+        raise ValueError(f"plan {source}: uavs[{i}] must be an object with t, x, y, got {entry!r}"[:300])
+    for key in ("t", "x", "y"):
+        if key not in entry:
+            raise ValueError(f"plan {source}: uavs[{i}] lacks the field {key!r}")
+    t = _numbers(entry, "t", i, source) * tf
+    x = _numbers(entry, "x", i, source) * f
+    y = _numbers(entry, "y", i, source) * f
+    if not (t.size == x.size == y.size):
+        raise ValueError(f"plan {source}: uavs[{i}] has {t.size} times, {x.size} x and {y.size} y: "
+                         "they must match")
+    h = None
+    if "heading" in entry and entry["heading"] is not None:
+        h = _numbers(entry, "heading", i, source) * af
+        if h.size != t.size:
+            raise ValueError(f"plan {source}: uavs[{i}] has {h.size} headings for {t.size} samples")
+    name = entry.get("name", f"uav{i + 1}")
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"plan {source}: uavs[{i}].name must be a non-empty string, got {name!r}")
+    return Track(name, t, np.stack([x, y], axis=1), h)
+
+
+def plan_from_dict(data: dict, source: str = "<plan>", *, start_headings=None) -> Plan:
+    """Build a plan from the JSON structure written by :func:`plan_to_dict`, checking every field.
+
+    ``format`` (optional) must be ``trajopt_sat.plan/1``; ``units``
+    (optional) a table of ``length`` (m, km, nmi, mi, ft), ``time`` (s, min,
+    h), ``angle`` (rad, deg); ``uavs`` a non-empty list of objects with
+    ``t``, ``x``, ``y`` (equal-length lists of finite numbers), optional
+    ``heading`` (same length; missing: :func:`headings_from_positions`, from
+    ``start_headings[i]`` when given) and ``name``. Any other problem raises
+    ValueError naming the field and the value.
+    """
+    tracks, _ = tracks_from_dict(data, source)
+    if start_headings is not None and len(start_headings) != len(tracks):
         start_headings = None
-    paths, names = [], []
-    for i, entry in enumerate(uavs):
-        if not isinstance(entry, dict):
-            raise ValueError(f"plan {source}: uavs[{i}] must be an object with t, x, y, got {entry!r}"[:300])
-        for key in ("t", "x", "y"):
-            if key not in entry:
-                raise ValueError(f"plan {source}: uavs[{i}] lacks the field {key!r}")
-        t = _numbers(entry, "t", i, source) * tf
-        x = _numbers(entry, "x", i, source) * f
-        y = _numbers(entry, "y", i, source) * f
-        if not (t.size == x.size == y.size):
-            raise ValueError(f"plan {source}: uavs[{i}] has {t.size} times, {x.size} x and {y.size} y: "
-                             "they must match")
-        xy = np.stack([x, y], axis=1)
-        if "heading" in entry and entry["heading"] is not None:
-            h = _numbers(entry, "heading", i, source) * af
-            if h.size != t.size:
-                raise ValueError(f"plan {source}: uavs[{i}] has {h.size} headings for {t.size} samples")
-        else:
-            h = headings_from_positions(xy, None if start_headings is None else start_headings[i])
-        name = entry.get("name", f"uav{i + 1}")
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"plan {source}: uavs[{i}].name must be a non-empty string, got {name!r}")
+    paths = []
+    for i, tr in enumerate(tracks):
+        h = tr.headings
+        if h is None:
+            h = headings_from_positions(tr.positions, None if start_headings is None else start_headings[i])
         try:
-            paths.append(Path(t, xy, h))
+            paths.append(Path(tr.times, tr.positions, h))
         except ValueError as exc:
             raise ValueError(f"plan {source}: uavs[{i}]: {exc}") from None
-        names.append(name)
     try:
-        return Plan(tuple(paths), tuple(names))
+        return Plan(tuple(paths), tuple(tr.name for tr in tracks))
     except ValueError as exc:
         raise ValueError(f"plan {source}: {exc}") from None
 
 
-def read_plan(path: str | FsPath, *, start_headings=None) -> Plan:
-    """Read a plan file.
+def load_plan_data(path: str | FsPath) -> tuple[dict, str]:
+    """The JSON structure of a plan file (a CSV file's rows turned into it) and the name errors cite."""
+    path = FsPath(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"plan file {str(path)!r} cannot be read: {exc}") from None
+    if path.suffix.lower() == ".csv":
+        return _csv_to_dict(text, str(path)), repr(str(path))
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"plan file {str(path)!r} is not valid JSON: {exc}") from None
+    return data, repr(str(path))
+
+
+def read_plan(path: str | FsPath, *, start_headings=None, repair=None, max_move: float | None = None) -> Plan:
+    """Read a plan file; with ``repair`` (a scenario), the flyable plan nearest to its samples.
 
     JSON: ``{"format": "trajopt_sat.plan/1", "units": {"length": "m"|"km"|"nmi"|"mi"|"ft",
     "time": "s"|"min"|"h"}, "uavs": [{"name", "t", "x", "y", "heading"?}, ...]}``.
@@ -184,22 +217,38 @@ def read_plan(path: str | FsPath, *, start_headings=None) -> Plan:
     (:func:`headings_from_positions`; ``start_headings``: the vehicles' start
     headings, which make it exact). Raises ValueError naming the file, the
     field and the value for anything else.
+
+    repair : a :class:`~trajopt_sat.scenario.Scenario` whose time grid the
+        samples lie on (a track, or waypoints at some of its times): the
+        samples are moved onto constant-speed, constant-turn-rate arcs from
+        the scenario's start states, as little as possible (least squares),
+        inside its region and clear of its threats; headings in the file are
+        ignored. See :func:`repair_plan_file` (the largest move per vehicle)
+        and :func:`trajopt_sat.repair.repair_tracks` (``max_move``, the
+        errors).
     """
-    path = FsPath(path)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"plan file {str(path)!r} cannot be read: {exc}") from None
-    if path.suffix.lower() == ".csv":
-        return _read_plan_csv(text, str(path), start_headings)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"plan file {str(path)!r} is not valid JSON: {exc}") from None
-    return plan_from_dict(data, repr(str(path)), start_headings=start_headings)
+    if repair is not None:
+        return repair_plan_file(path, repair, max_move=max_move).plan
+    data, source = load_plan_data(path)
+    return plan_from_dict(data, source, start_headings=start_headings)
 
 
-def _read_plan_csv(text: str, source: str, start_headings=None) -> Plan:
+def repair_plan_file(path: str | FsPath, scenario, *, max_move: float | None = None, repairer: str = "nlp"):
+    """Read a plan file and repair it on ``scenario`` (:func:`trajopt_sat.repair.repair_tracks`).
+
+    Returns the :class:`~trajopt_sat.repair.RepairResult`: the flyable plan,
+    the largest move per vehicle and where, and the file's length unit.
+    """
+    from .repair import repair_tracks
+
+    data, source = load_plan_data(path)
+    tracks, length_unit = tracks_from_dict(data, source)
+    return repair_tracks(tracks, scenario, max_move=max_move, repairer=repairer, source=source,
+                         length_unit=length_unit)
+
+
+def _csv_to_dict(text: str, source: str) -> dict:
+    """The rows of a CSV plan file as the JSON structure of :func:`plan_from_dict`."""
     length_unit, time_unit, angle_unit = "m", "s", "rad"
     rows = []
     header = None
@@ -247,8 +296,8 @@ def _read_plan_csv(text: str, source: str, start_headings=None) -> Plan:
                                  f"{len(d['t'])} rows: give it on every row or on none")
             e["heading"] = d["heading"]
         uavs.append(e)
-    return plan_from_dict({"units": {"length": length_unit, "time": time_unit, "angle": angle_unit}, "uavs": uavs},
-                          repr(source), start_headings=start_headings)
+    return {"units": {"length": length_unit, "time": time_unit, "angle": angle_unit}, "uavs": uavs}
 
 
-__all__ = ["PLAN_FORMAT", "headings_from_positions", "plan_from_dict", "plan_to_dict", "read_plan", "save_plan"]
+__all__ = ["PLAN_FORMAT", "headings_from_positions", "load_plan_data", "plan_from_dict", "plan_to_dict", "read_plan",
+           "repair_plan_file", "save_plan", "tracks_from_dict"]

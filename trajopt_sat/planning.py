@@ -45,7 +45,7 @@ import numpy as np
 from .evaluation import G1_OBJECTIVE, Objective, score_batch
 from .scenario import Scenario
 from .targets import TargetSet
-from .paths import Plan, check_plan
+from .paths import Plan, check_plan, plan_on_grid
 
 #: the entry-point group planners register under
 ENTRY_POINT_GROUP = "trajopt_sat.planners"
@@ -320,7 +320,9 @@ class Planner:
         """Plan ``problem``.
 
         rng : Generator or seed of every random draw (the same seed gives the same plan).
-        warm_start : a flyable plan on the problem's grid (planners with ``takes_warm_start``).
+        warm_start : a flyable plan (planners with ``takes_warm_start``) on the problem's grid, or on one
+            that nests in it (same start and end, one step a whole multiple of the other): it is resampled
+            exactly (:func:`~trajopt_sat.paths.plan_on_grid`); another grid is a ValueError naming both.
         initial : an initial swarm (planners with ``takes_initial_swarm``; its shape is the planner's).
         budget : limits of this call (:class:`Budget`); ``termination`` instead shares a running one
             (a composite planner passes its own to its stages).
@@ -335,6 +337,10 @@ class Planner:
                             f"grid, got {type(warm_start).__name__}" + (
                                 " (a heading array becomes one with Plan.from_headings(problem.scenario.vehicles, "
                                 "headings, problem.scenario.dt))" if isinstance(warm_start, np.ndarray) else ""))
+        if warm_start is not None:
+            sc = problem.scenario
+            warm_start = plan_on_grid(warm_start, sc.vehicles, sc.dt, sc.n_steps, float(sc.times[0]),
+                                      what=f"planner {self.name!r}: the warm start", target="the problem")
         if initial is not None and not self.takes_initial_swarm:
             raise ValueError(f"planner {self.name!r} takes no initial swarm")
         if self.uses_guide_sets and not problem.guide_sets:

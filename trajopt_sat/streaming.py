@@ -234,7 +234,7 @@ def evaluate_stream(
     if n_targets >= 2 ** 40:
         raise ValueError(f"n_targets must be below 2**40 (ids key the common random numbers), got {n_targets}")
     look_seed = seed if look_seed is None else look_seed
-    check_scored_plan(plan, scenario, flyable=check)
+    plan = check_scored_plan(plan, scenario, flyable=check)
     check_look_keys(len(scenario.vehicles), len(scenario.times))
     if len(plan.times) != len(scenario.times) or not np.allclose(plan.times, scenario.times, atol=1e-6):
         raise ValueError(f"plan has {len(plan.times)} samples every {plan.dt:g} s; the scenario looks "
