@@ -151,7 +151,8 @@ def test_pop_up_threat_only_after_it_appears(small):
 
 def test_bad_inputs(small, ch3):
     sc, ts, plan = small
-    with pytest.raises(ValueError, match="plan samples every 10 s and the scenario looks every 30 s"):
+    with pytest.raises(ValueError, match=r"dt = 10 s from 0 s to 7200 s \(721 samples\) and the looks of scenario "
+                                         r"'ch3' on a grid of dt = 30 s from 0 s to 1200 s \(41 samples\)"):
         evaluate(ladder_plan(ch3), sc, ts)  # a plan is never scored sample by sample off the look grid
     with pytest.raises(ValueError, match="targets are on a grid of"):
         evaluate(ladder_plan(ch3), ch3, ts)

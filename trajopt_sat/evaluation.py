@@ -327,7 +327,7 @@ def check_scored_plan(plan: Plan, scenario: Scenario, *, flyable: bool = True) -
     if len(plan.paths) != len(scenario.vehicles):
         raise ValueError(f"plan has {len(plan.paths)} paths, scenario has {len(scenario.vehicles)} vehicles")
     return plan_on_grid(plan, scenario.vehicles, scenario.dt, scenario.n_steps, float(scenario.times[0]),
-                        what="the plan", target=f"scenario {scenario.name!r}'s looks", flyable=False)
+                        what="the plan", target=f"the looks of scenario {scenario.name!r}", flyable=False)
 
 
 def evaluate(

@@ -241,7 +241,8 @@ def _turn_violation(name: str, k: int, path: "Path", vehicle: Vehicle) -> Violat
 
 
 #: what a plan whose steps are not arcs needs, said once after its violations
-ARC_HINT = ("each step must be one constant-speed, constant-turn-rate arc at the vehicle's speed; "
+ARC_HINT = ("each step must be one constant-speed, constant-turn-rate arc at the vehicle's speed (headings a "
+            "plan file leaves out are rebuilt from the positions, exactly only when they lie on such arcs); "
             "`trajopt-sat repair PLAN --scenario S --out FIXED` (or "
             "trajopt_sat.planfile.read_plan(..., repair=scenario)) moves the samples onto such arcs")
 
@@ -307,6 +308,7 @@ def check_path(path: Path, vehicle: Vehicle, bounds: tuple[float, float, float, 
     scale = v * dt
     for k in np.flatnonzero(err > tol * scale):
         out.append(_arc_violation(name, int(k), path, vehicle, float(err[k])))
+    out.sort(key=lambda x: x.index)  # in the order the vehicle flies them (stable: a turn before its step's arc)
     if bounds is not None:
         m = tol * scale
         excess, which = _region_excess(p, bounds, m)
@@ -488,21 +490,22 @@ def plan_on_grid(plan: Plan, vehicles: Sequence[Vehicle], dt: float, n: int, t0:
     end, t_end = float(plan.times[-1]), t0 + dt * (n - 1)
     up, down = _grid_ratio(plan.dt, dt), _grid_ratio(dt, plan.dt)
     if abs(float(plan.times[0]) - t0) > 1e-6 or abs(end - t_end) > 1e-6 or (up is None and down is None):
-        raise ValueError(f"{what} is on a grid of {here} and {target} on one of {there}: the grids do not nest "
+        raise ValueError(f"{what} is on a grid of {here} and {target} on a grid of {there}: they do not nest "
                          "(same start and end, one step a whole multiple of the other), so it cannot be resampled "
                          "exactly; make it on the other grid")
     if up is not None:
         feas = check_plan(plan, vehicles, None, check_start=False)
         if not feas.ok:
-            raise ValueError(f"{what} on a grid of {here} is resampled along its arcs to {target}'s {there}, "
-                             f"so it must fly them: {feas.summary(2)}")
+            raise ValueError(f"{what} on a grid of {here} is resampled along its arcs to the grid of {target} "
+                             f"({there}), so it must fly them: {feas.summary(2)}")
         return resample_plan(plan, vehicles, up)
     sub = Plan(tuple(Path(p.times[::down], p.positions[::down], p.headings[::down]) for p in plan.paths),
                plan.names)
     feas = check_plan(sub, vehicles, None, check_start=False) if flyable else None
     if feas is not None and not feas.ok:
-        raise ValueError(f"{what} on a grid of {here}, kept every {down}th sample for {target}'s {there}, is not one "
-                         f"constant-rate arc per step there ({feas.violations[0]}): make it on that grid, or "
+        raise ValueError(f"{what} on a grid of {here}, keeping one sample in {down} for the grid of {target} "
+                         f"({there}), is not one constant-rate arc per step there ({feas.violations[0]}): make it "
+                         "on that grid, or "
                          f"re-fly it approximately with trajopt_sat.paths.resample_plan(plan, vehicles, 1, {down})")
     return sub
 

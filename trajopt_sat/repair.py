@@ -241,7 +241,11 @@ def _cause(tr: Track, vehicle, scenario, j: int) -> str | None:
                               f"{vehicle.turn_radius:.4g} m)"))
     if not found:
         return None
-    return min(found, key=lambda f: abs(f[0] - (j + off)))[1]
+    near = min(found, key=lambda f: abs(f[0] - (j + off)))
+    more = [f for f in found if f is not near]
+    first = min(f[0] for f in found)
+    tail = f" (and {len(more)} more such problems, the first at sample {_name(first, off)})" if more else ""
+    return near[1] + tail
 
 
 def _name(i: int, off: int) -> str:
