@@ -150,6 +150,11 @@ def test_repair_cli_makes_the_park_lawnmower_flyable_within_5_m(park_lawnmower, 
     moved = np.hypot(*(fixed.positions - xy).transpose(2, 0, 1))  # from the samples as drawn, before rounding
     assert moved.max() <= 5.0 + 0.071
     assert main(["evaluate", str(out), "--scenario", "park", "--targets", "50", "--runs", "1"]) == 0
+    capsys.readouterr()
+    # --max-move is in the scenario's length unit (miles): 0.0001 mi = 0.161 m
+    assert main(["repair", str(csv), "--scenario", "park", "--out", str(tmp_path / "f2.csv"), "--max-move",
+                 "0.0001"]) == 2
+    assert "(more than 0.1609 m)" in capsys.readouterr().err
 
 
 def test_read_plan_repair_matches_the_result_and_takes_waypoints(home, home_csv, tmp_path):
@@ -189,6 +194,11 @@ def test_repair_names_the_vehicle_the_sample_and_why(home, home_csv, tmp_path, c
     with pytest.raises(RepairError, match=r"sample 1 at t = 15 s is not on scenario 'home''s grid \(dt = 10 s from 0 s"
                                           r" to 1800 s \(181 samples\)\)"):
         read_plan(g, repair=home)
+    # the limit on the move: m in Python, the scenario's unit on the command line
+    with pytest.raises(RepairError, match=r"uav1 sample \d+ \(t = \d+ s\) would move 2.506 m \(more than 0.5 m\)"):
+        repair_plan_file(path, home, max_move=0.5)
+    with pytest.raises(ValueError, match="max_move must be a positive distance in m, got -1"):
+        repair_plan_file(path, home, max_move=-1.0)
     # the command line: one line, exit 2
     sc = get_scenario("park")
     p = tmp_path / "p.csv"

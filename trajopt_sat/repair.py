@@ -102,10 +102,11 @@ def repair_tracks(tracks: Sequence[Track], scenario, *, max_move: float | None =
     tracks : one per vehicle of the scenario (matched by name when the names
         are the team's, else in order), all at the same times: whole multiples
         of ``scenario.dt`` from 0 to at most its duration -- every step (a
-        track) or some of them (waypoints). A sample at t = 0 must be at the
-        vehicle's start; the plan starts at the scenario's start state
-        (position and heading) and ends at the last sample's time. Headings
-        in the tracks are not used.
+        track) or some of them (waypoints). The plan starts at the
+        scenario's start state (position and heading; a sample at t = 0
+        should be there, its distance from it counts as a move), ends at the
+        last sample's time and takes the team's names. Headings in the tracks
+        are not used.
     max_move : m, the largest move a sample may take (default: half the
         distance each vehicle flies in one step, ``v dt / 2``); farther is a
         :class:`RepairError`.
@@ -118,6 +119,8 @@ def repair_tracks(tracks: Sequence[Track], scenario, *, max_move: float | None =
     ``max_move`` (then with the likely cause: two samples farther apart than
     the vehicle flies between them, or a turn sharper than it can fly).
     """
+    if max_move is not None and not (isinstance(max_move, (int, float)) and math.isfinite(max_move) and max_move > 0):
+        raise ValueError(f"max_move must be a positive distance in m, got {max_move!r}")
     order = _match_team(tracks, scenario, source)
     steps = _grid_steps(order, scenario, source)
     sc = scenario.replace(duration=scenario.dt * int(steps[-1]))
