@@ -12,6 +12,7 @@ import pytest
 from trajopt_sat import cli, mission
 from trajopt_sat.horizon import detection_event_rate, optimal_horizon_factor
 from trajopt_sat.mission.belief import Belief
+from trajopt_sat.mission.loop import strip_measured
 from trajopt_sat.mission.setup import mission_scenario
 from trajopt_sat.paths import check_plan
 from trajopt_sat.planfile import read_plan
@@ -166,7 +167,7 @@ def test_same_seed_same_log(tmp_path):
     a = mission.run_mission(mission.load_mission(f))
     b = mission.run_mission(mission.load_mission(f))
     c = mission.run_mission(mission.load_mission(f, seed=4))
-    assert a.log == b.log
+    assert strip_measured(a.log) == strip_measured(b.log)
     assert np.array_equal(a.flown.positions, b.flown.positions)
     assert a.log != c.log
 
@@ -248,7 +249,7 @@ def test_python_mission_equals_the_file_mission(tmp_path):
     planner = get_planner("mpso", particles=8, iterations=2, waypoint_every=3)
     from_python = mission.run_mission(sc, planner, FixedHorizon(tau=600.0), target_mean=40.0, seed=3,
                                       planning=PlanningSettings(samples_per_hour=120, targets=120), name="short")
-    assert from_python.log == from_file.log
+    assert strip_measured(from_python.log) == strip_measured(from_file.log)
     assert np.array_equal(from_python.flown.positions, from_file.flown.positions)
     assert from_file.spec is spec and from_python.spec is None and from_python.name == "short"
 

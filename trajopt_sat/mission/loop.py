@@ -62,13 +62,14 @@ import numpy as np
 from .. import units
 from ..evaluation import Evaluation, Objective, evaluate
 from ..horizon import combined_rate
-from ..planning import Planner, PlanningProblem, get_planner
+from ..planning import Budget, Planner, PlanningProblem, get_planner
 from ..scenario import Scenario, Threat
 from ..targets import TargetSet, sample_targets
 from ..paths import Path, Plan, check_plan, resample_plan
 from ..steering import follow_route, steer_to_waypoints
 from ..vehicles import Team, Vehicle
 from .belief import Belief, moving_targets
+from .latency import Latency, steps_for
 from .policies import POLICIES, HorizonPolicy, clamp_window
 from .spec import EVENT_TYPES, MAX_MISSION_SAMPLES, MissionSpec
 from .truth import Tracks, Truth
@@ -165,7 +166,9 @@ class PlanningSettings:
     guide_sets, score_sets : independent sets of them (guide: the planner's
         attraction/surrogates; score: the evaluator's ranking);
     track_weight : how much a tracked target weighs against a belief sample
-        (module docstring).
+        (module docstring);
+    budget : seconds of wall time each replan may take (the planner gets
+        ``Budget(seconds=budget)``; None: the planner's options decide).
     """
 
     samples_per_hour: float | None = None
@@ -173,6 +176,7 @@ class PlanningSettings:
     guide_sets: int = 1
     score_sets: int = 2
     track_weight: float = 1.0
+    budget: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("targets", "score_sets"):
@@ -188,6 +192,9 @@ class PlanningSettings:
         w = self.track_weight
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
             raise ValueError(f"planning track_weight must be a number >= 0, got {w!r}")
+        b = self.budget
+        if b is not None and (isinstance(b, bool) or not isinstance(b, (int, float)) or not (math.isfinite(b) and b > 0)):
+            raise ValueError(f"planning budget must be a positive number of seconds or None, got {b!r}")
 
 
 @dataclass
@@ -220,6 +227,21 @@ def _concat(sets: list[TargetSet]) -> TargetSet:
                      speeds=np.concatenate([s.speeds for s in sets]))
 
 
+def _after_first(ts: TargetSet, times: np.ndarray) -> TargetSet:
+    """``ts`` without its first sample (the trigger's "now"), on ``times``."""
+    return TargetSet(times=np.asarray(times, dtype=float), positions=ts.positions[1:], terrain=ts.terrain[1:],
+                     on_road=ts.on_road, ids=ts.ids, speeds=ts.speeds)
+
+
+#: log fields that are measurements of this machine (they differ between two runs of the same mission)
+MEASURED_FIELDS = ("wall_time",)
+
+
+def strip_measured(log: list[dict]) -> list[dict]:
+    """``log`` without :data:`MEASURED_FIELDS`: what the same inputs reproduce exactly (latency not ``measured``)."""
+    return [{k: v for k, v in e.items() if k not in MEASURED_FIELDS} for e in log]
+
+
 def _r(x: float) -> float:
     """Floats in the log: rounded to 12 significant digits (stable text, exact enough)."""
     return float(f"{x:.12g}") if math.isfinite(x) else x
@@ -228,8 +250,11 @@ def _r(x: float) -> float:
 class _Run:
     def __init__(self, scenario: Scenario, planner: Planner, policy: HorizonPolicy, *, objective: Objective,
                  planning: PlanningSettings, target_count: int | None, target_mean: float | None,
-                 replan_on: tuple[str, ...], seed: int, name: str, progress: ProgressFn | None) -> None:
+                 replan_on: tuple[str, ...], seed: int, name: str, progress: ProgressFn | None,
+                 latency: Latency = Latency()) -> None:
         self.planner, self.policy, self.objective, self.planning = planner, policy, objective, planning
+        self.latency = latency
+        self.k_now = 0
         self.replan_on, self.seed, self.name = tuple(replan_on), int(seed), name
         self.progress = progress
         self.sc = scenario
@@ -273,6 +298,7 @@ class _Run:
     def step(self, j: int) -> list[dict]:
         sc = self.sc
         t = float(self.times[j])
+        self.k_now = j
         events: list[dict] = []
         for i, th in enumerate(sc.threats):
             if not self.known[i] and th.active(t):
@@ -318,8 +344,12 @@ class _Run:
     def window(self, k: int, rate: float, dt_p: float) -> dict:
         return clamp_window(self.policy, rate, dt_p, (self.K1 - 1 - k) * self.dt)
 
-    def planning_sets(self, times: np.ndarray, rng: np.random.Generator, n_sets: int) -> list[TargetSet]:
+    def planning_sets(self, times: np.ndarray, rng: np.random.Generator, n_sets: int, *,
+                      ahead: int = 0) -> list[TargetSet]:
+        """Planning targets over ``times`` (s from the window's start), which begins ``ahead`` mission steps from now."""
         s = self.planning
+        lead = ahead * self.dt
+        ext = times if ahead == 0 else np.concatenate([[0.0], lead + times])
         sets = []
         pos, vel = self.tracks.state()
         copies = 0
@@ -327,16 +357,28 @@ class _Run:
             copies = int(np.clip(round(s.track_weight * s.targets / max(self.belief.n_expected, 1.0)), 1, 50))
         for i in range(n_sets):
             parts = []
-            b = self.belief.sample(s.targets, times, rng, id_offset=i * ID_STRIDE)
+            b = self.belief.sample(s.targets, ext, rng, id_offset=i * ID_STRIDE)
             if b is None:  # nothing left to find: fall back on the scenario's prior
-                b = sample_targets(self.sc.world, s.targets, times, rng, prior=self.sc.prior,
-                                   motion=self.sc.motion, id_offset=i * ID_STRIDE)
+                b = self._prior_targets(times, ahead, rng, i * ID_STRIDE)
             parts.append(b)
             if copies:
                 parts.append(moving_targets(self.sc, np.repeat(pos, copies, axis=0), np.repeat(vel, copies, axis=0),
-                                            times, id_offset=i * ID_STRIDE + ID_STRIDE // 2))
+                                            ext, id_offset=i * ID_STRIDE + ID_STRIDE // 2))
             sets.append(_concat(parts))
-        return sets
+        return sets if ahead == 0 else [_after_first(ts, times) for ts in sets]
+
+    def _prior_targets(self, times: np.ndarray, ahead: int, rng: np.random.Generator, id_offset: int) -> TargetSet:
+        """Targets of the scenario's prior on the window's grid (with the leading "now" sample when ``ahead``)."""
+        if ahead == 0:
+            return sample_targets(self.sc.world, self.planning.targets, times, rng, prior=self.sc.prior,
+                                  motion=self.sc.motion, id_offset=id_offset)
+        m = max(1, int(round((times[1] - times[0]) / self.dt))) if len(times) > 1 else 1
+        fine = self.dt * np.arange(ahead + m * (len(times) - 1) + 1)
+        ts = sample_targets(self.sc.world, self.planning.targets, fine, rng, prior=self.sc.prior,
+                            motion=self.sc.motion, id_offset=id_offset)
+        rows = np.concatenate([[0], ahead + m * np.arange(len(times))])
+        return TargetSet(times=np.concatenate([[0.0], ahead * self.dt + times]), positions=ts.positions[rows],
+                         terrain=ts.terrain[rows], on_road=ts.on_road, ids=ts.ids, speeds=ts.speeds)
 
     def warm_start(self, k: int, vehicles: tuple[Vehicle, ...], alive: tuple[int, ...], W: int, m: int,
                    dt_p: float, bounds) -> Plan | None:
@@ -374,95 +416,198 @@ class _Run:
         tf = plan.times[0] + self.sc.dt * np.arange(m * W + 1)
         return Plan(tuple(Path(tf, P[i], H[i]) for i in range(len(vehicles))), plan.names), True
 
-    def replan(self, k: int, reason: str) -> None:
+    def state_at(self, j: int, alive: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (Ua, 2) and headings (Ua,) of ``alive`` at mission step ``j``: flown, or ahead on the current plan."""
+        if self.seg_pos is None or j <= self.k_now:
+            return self.pos[list(alive), j], self.head[list(alive), j]
+        self.extend_segment(j)
+        rows = [self.seg_alive.index(u) for u in alive]
+        return self.seg_pos[rows, j - self.seg_k], self.seg_head[rows, j - self.seg_k]
+
+    def extend_segment(self, j: int) -> None:
+        """Make the current plan reach mission step ``j``: past its end the team circles its last point."""
+        have = self.seg_pos.shape[1]
+        n = j - self.seg_k + 1 - have
+        if n <= 0:
+            return
+        P = np.zeros((len(self.seg_alive), n, 2))
+        H = np.zeros((len(self.seg_alive), n))
+        for i, u in enumerate(self.seg_alive):
+            v = self.sc.vehicles[u]
+            last = self.seg_pos[i, -1]
+            p = follow_route(v, last[None], n + 1, self.sc.dt, self.sc.bounds, start=tuple(last),
+                             heading=float(self.seg_head[i, -1]), t0=0.0)
+            P[i], H[i] = p.positions[1:], p.headings[1:]
+        self.seg_pos = np.concatenate([self.seg_pos, P], axis=1)
+        self.seg_head = np.concatenate([self.seg_head, H], axis=1)
+
+    def planner_budget(self):
+        return None if self.planning.budget is None else Budget(seconds=float(self.planning.budget))
+
+    def compute_plan(self, k: int, ks: int, reason: str, merged: list[str]) -> dict:
+        """Plan at step ``k`` (what is known then) for the team's state at step ``ks`` (the switch); not yet flown."""
         s, sc = self.planning, self.sc
         alive = tuple(int(u) for u in np.flatnonzero(self.alive))
-        remaining = self.K1 - 1 - k
+        remaining = self.K1 - 1 - ks
         m = self.m if remaining >= 2 * self.m else 1
         dt_p = m * self.dt
-        vehicles = tuple(
-            Vehicle(sc.vehicles[u].name, sc.vehicles[u].speed, sc.vehicles[u].max_turn_rate, sc.vehicles[u].altitude,
-                    tuple(self.pos[u, k]), float(self.head[u, k]))
-            for u in alive
-        )
+        P0, H0 = self.state_at(ks, alive)
+        vehicles = tuple(Vehicle(sc.vehicles[u].name, sc.vehicles[u].speed, sc.vehicles[u].max_turn_rate,
+                                 sc.vehicles[u].altitude, tuple(P0[i]), float(H0[i])) for i, u in enumerate(alive))
         lam_det = self.belief.event_rate(vehicles)
         extra = self.policy.extra_rate
         rate = lam_det + extra
         if rate > 0:
             rate = combined_rate(lam_det, extra)
-        win = self.window(k, rate, dt_p)
+        win = self.window(ks, rate, dt_p)
         W = win["plan_steps"]
         threats = tuple(Threat(th.position, th.radius, th.cost, 0.0) for i, th in enumerate(sc.threats) if self.known[i])
-        wsc = sc.replace(name=f"{sc.name}@{k}", vehicles=vehicles, duration=W * dt_p, dt=dt_p, threats=threats)
+        wsc = sc.replace(name=f"{sc.name}@{ks}", vehicles=vehicles, duration=W * dt_p, dt=dt_p, threats=threats)
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(2, self.replans)))
-        sets = self.planning_sets(wsc.times, rng, s.guide_sets + s.score_sets)
+        sets = self.planning_sets(wsc.times, rng, s.guide_sets + s.score_sets, ahead=ks - k)
         problem = PlanningProblem(wsc, tuple(sets[:s.guide_sets]), tuple(sets[s.guide_sets:]), self.objective,
                                   seed=self.seed * 1000 + self.replans + 1)
-        warm = self.warm_start(k, vehicles, alive, W, m, dt_p, sc.bounds) if self.planner.takes_warm_start else None
+        current = self.warm_start(ks, vehicles, alive, W, m, dt_p, sc.bounds)
+        warm = current if self.planner.takes_warm_start else None
         t0 = time.perf_counter()
-        res = self.planner.plan(problem, rng=rng, warm_start=warm)
-        self.plan_time += time.perf_counter() - t0
-        plan, repaired = self.fine_plan(res.plan, vehicles, m)
-        seg = plan.positions
+        res = self.planner.plan(problem, rng=rng, warm_start=warm, budget=self.planner_budget())
+        wall = time.perf_counter() - t0
+        self.plan_time += wall
+        chosen, score, kept, flying_on = res.plan, res.score, "new", None
+        if current is not None:  # flying on is a candidate too: a replan never returns a worse plan on its score sets
+            flying_on = problem.score_plan(current)
+            if flying_on > res.score:
+                chosen, score, kept = current, flying_on, "current"
+        plan, repaired = self.fine_plan(chosen, vehicles, m)
         heads = plan.headings
-        for i, u in enumerate(alive):  # unwrap continuously from the current heading
-            heads[i] += 2 * np.pi * np.round((self.head[u, k] - heads[i, 0]) / (2 * np.pi))
-        self.seg_pos, self.seg_head, self.seg_alive, self.seg_k = seg, heads, alive, k
-        self.segments.append((k, alive, seg))
+        for i, u in enumerate(alive):  # unwrap continuously from the heading at the switch
+            heads[i] += 2 * np.pi * np.round((H0[i] - heads[i, 0]) / (2 * np.pi))
+        t = float(self.times[k])
         entry = {
-            "t": _r(float(self.times[k])), "step": k, "type": "replan", "index": self.replans, "reason": reason,
+            "t": _r(t), "step": k, "type": "replan", "index": self.replans, "reason": reason,
+            **({"merged": list(merged)} if merged else {}),
             "policy": self.policy.name, "lambda_hat": _r(rate), "lambda_detection": _r(lam_det),
             "n_expected": _r(self.belief.n_expected),
             **{k_: (None if v_ is None else _r(v_)) for k_, v_ in self.policy.log_fields().items()},
             "tau_rule": _r(win["tau_rule"]), "tau": _r(win["tau"]), "clamped": win["clamped"],
             "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
-            "planner": self.planner.name, "status": res.status.value, "score": _r(res.score),
+            "planner": self.planner.name, "status": res.status.value, "score": _r(score), "kept": kept,
+            "score_new": _r(res.score), "score_current": None if flying_on is None else _r(flying_on),
             "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
             "warm_start": warm is not None, "resteered": repaired,
+            "compute_start": _r(t), "wall_time": _r(wall), "latency_mode": self.latency.name,
         }
         self.log.append(entry)
         self.replans += 1
         if self.progress:
             clamp = f" (clamped: {win['clamped']})" if win["clamped"] else ""
-            self.progress(k / (self.K1 - 1), f"t={self.times[k] / 60:6.1f} min replan #{entry['index']} ({reason}) "
+            self.progress(k / (self.K1 - 1), f"t={t / 60:6.1f} min replan #{entry['index']} ({reason}) "
                           f"tau={win['tau'] / 60:.1f} min{clamp} lambda_hat={rate:.3g}/s "
                           f"detections={self.tracks.count} status={res.status.value}")
+        return {"pos": plan.positions, "head": heads, "alive": alive, "m": m, "entry": entry, "wall": wall}
+
+    def install(self, new: dict, ks: int, k_switch: int) -> None:
+        """The new plan takes over at ``k_switch``; it was made for ``ks`` (later: the team joins it by steering)."""
+        pos, head, alive = new["pos"], new["head"], new["alive"]
+        late = k_switch - ks
+        if late > 0:
+            P0, H0 = self.state_at(k_switch, alive)
+            m = new["m"]
+            idx = late + m * np.arange(1, (pos.shape[1] - 1 - late) // m + 1)
+            if idx.size:
+                team = Team(tuple(self.sc.vehicles[u] for u in alive))
+                head, pos = steer_to_waypoints(P0, H0, pos[:, idx], idx - late, int(idx[-1] - late) + 1,
+                                               speed=team.speeds, max_turn_rate=team.turn_rates, dt=self.sc.dt,
+                                               bounds=self.sc.bounds)
+            else:
+                pos, head = P0[:, None, :], H0[:, None]
+        self.seg_pos, self.seg_head, self.seg_alive, self.seg_k = pos, head, alive, k_switch
+        self.segments.append((k_switch, alive, pos))
+        new["entry"].update({"switch_t": _r(float(self.times[k_switch])), "switch_step": k_switch,
+                             "late": late > 0})
+
+    def fly(self, k0: int, k1: int, *, stop_on_events: bool) -> tuple[int | None, list[str]]:
+        """Fly the current plan over steps ``k0+1 .. k1``; returns (the step an event stopped it, or None; the triggers)."""
+        if k1 > k0:
+            self.extend_segment(k1)
+        triggers: list[str] = []
+        for j in range(k0 + 1, k1 + 1):
+            for i, u in enumerate(self.seg_alive):
+                if self.alive[u]:
+                    self.pos[u, j] = self.seg_pos[i, j - self.seg_k]
+                    self.head[u, j] = self.seg_head[i, j - self.seg_k]
+            events = self.step(j)
+            trig = [e["type"] for e in events if e["type"] in self.replan_on]
+            if trig and self.policy.replans_on_events and j < self.K1 - 1:
+                triggers.extend(trig)
+                if stop_on_events:
+                    return j, triggers
+        return None, triggers
+
+    def lead_steps(self) -> int:
+        """Steps between a trigger and the switch its plan is made for (0 before take-off)."""
+        if self.seg_pos is None:
+            return 0
+        return steps_for(self.latency.estimate(self.planning.budget, self.last_latency), self.dt)
+
+    def replan(self, k: int, reason: str, merged: list[str]) -> tuple[int, list[str]] | None:
+        """Plan at ``k`` and fly the current plan until the new one takes over; returns (switch step, triggers meanwhile)."""
+        ks = k + self.lead_steps()
+        if ks >= self.K1 - 1:  # the mission ends before a new plan could take over
+            self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "replan_skipped", "reason": reason,
+                             "detail": "the mission ends before a plan computed now would take over"})
+            self.fly(k, self.K1 - 1, stop_on_events=False)
+            return None
+        new = self.compute_plan(k, ks, reason, merged)
+        charged = self.latency.charged((ks - k) * self.dt, new["wall"]) if ks > k else 0.0
+        k_switch = max(ks, k + steps_for(charged, self.dt)) if ks > k else k
+        new["entry"]["compute_end"] = _r(float(self.times[k]) + charged)
+        new["entry"]["latency"] = _r(charged)
+        if ks > k:
+            self.last_latency = charged
+        _, triggers = self.fly(k, min(k_switch, self.K1 - 1), stop_on_events=False)
+        if k_switch >= self.K1 - 1:
+            new["entry"].update({"switch_t": None, "late": True})
+            return None
+        self.install(new, ks, k_switch)
+        return k_switch, triggers
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> MissionResult:
         t_start = time.perf_counter()
         self.plan_time = 0.0
+        self.last_latency = 0.0
         self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": self.name, "seed": self.seed,
                          "policy": self.policy.name, "planner": self.planner.name, "true_targets": self.truth.n,
-                         "duration": _r(self.duration), "dt": _r(self.dt)})
+                         "duration": _r(self.duration), "dt": _r(self.dt), "latency": self.latency.name})
         self.step(0)
-        k, reason = 0, "start"
+        k, reason, merged = 0, "start", []
         while k < self.K1 - 1:
             if not self.alive.any():
                 for j in range(k + 1, self.K1):
                     self.step(j)
                 break
-            self.replan(k, reason)
-            seg, heads, alive = self.seg_pos, self.seg_head, self.seg_alive
-            k_end = min(k + seg.shape[1] - 1, self.K1 - 1)
-            stop = None
-            for j in range(k + 1, k_end + 1):
-                for i, u in enumerate(alive):
-                    if self.alive[u]:
-                        self.pos[u, j] = seg[i, j - k]
-                        self.head[u, j] = heads[i, j - k]
-                events = self.step(j)
-                trig = [e["type"] for e in events if e["type"] in self.replan_on]
-                if trig and self.policy.replans_on_events and j < self.K1 - 1:
-                    stop, reason = j, trig[0]
-                    break
-            if stop is None:
-                k, reason = k_end, "window_end"
-                if k < self.K1 - 1:
-                    self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "window_end"})
-            else:
-                k = stop
+            got = self.replan(k, reason, merged)
+            if got is None:
+                break
+            ks, merged = got
+            if merged:  # events while the plan was computed: one replan, started at the switch
+                k, reason = ks, merged[0]
+                continue
+            k, reason, merged = self.fly_window(ks)
         return self.finish(time.perf_counter() - t_start)
+
+    def fly_window(self, ks: int) -> tuple[int, str, list[str]]:
+        """Fly the plan installed at ``ks`` until an event, or until the next replan must start to be ready at its end."""
+        k_end = min(ks + self.seg_pos.shape[1] - 1, self.K1 - 1)
+        k_trig = k_end if k_end >= self.K1 - 1 else max(ks, k_end - self.lead_steps())
+        stop, trig = self.fly(ks, k_trig, stop_on_events=True)
+        if stop is not None:
+            return stop, trig[0], []
+        if k_trig < self.K1 - 1:
+            self.log.append({"t": _r(float(self.times[k_trig])), "step": k_trig, "type": "window_end",
+                             **({"window_ends": _r(float(self.times[k_end]))} if k_trig < k_end else {})})
+        return k_trig, "window_end", []
 
     def finish(self, wall: float) -> MissionResult:
         sc = self.sc
@@ -504,7 +649,8 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
                 policy: HorizonPolicy | str | None = None, *, targets: int | None = None,
                 target_mean: float | None = None, objective: Objective | None = None,
                 planning: PlanningSettings | None = None, replan_on=EVENT_TYPES, seed: int = 0,
-                name: str | None = None, progress: ProgressFn | None = None) -> MissionResult:
+                name: str | None = None, progress: ProgressFn | None = None, latency: str | float = "none",
+                latency_scale: float = 1.0) -> MissionResult:
     """Simulate a receding-horizon mission end to end (module docstring); the same inputs give the same log.
 
     From Python: ``scenario`` is the whole mission (its grid ``dt`` and
@@ -516,7 +662,15 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
     exactly ``targets`` or a Poisson number of mean ``target_mean``, drawn
     from the scenario's prior with ``seed``; ``objective`` is G (default:
     constant importance); ``planning`` says how each window is planned;
-    ``replan_on`` the event types that end a window early.
+    ``replan_on`` the event types that end a window early; ``latency``
+    how much mission time each replan costs while the team flies on
+    (``"none"``, ``"budget"``, ``"measured"`` or seconds,
+    :mod:`trajopt_sat.mission.latency`; ``latency_scale`` multiplies measured
+    wall time). Events that would trigger a replan while one is being
+    computed are merged into one replan, started when the plan being
+    computed takes over (a computer plans one plan at a time, and the merged
+    replan plans with everything those events told). With ``"measured"``
+    the same inputs need not give the same log.
 
     A mission file's :class:`MissionSpec` runs through
     :func:`trajopt_sat.mission.run_mission` (the same loop; the TOML tables
@@ -562,12 +716,13 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
         raise ValueError(f"replan_on: unknown event type(s) {bad}; known: {list(EVENT_TYPES)}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    lat = Latency.parse(latency, scale=latency_scale, budget=planning.budget)
     mission_limits(scenario, planner, planning, targets=targets, target_mean=target_mean)
     run = _Run(scenario, planner, policy, objective=objective, planning=planning, target_count=targets,
                target_mean=target_mean, replan_on=tuple(replan_on), seed=int(seed),
-               name=name if name is not None else scenario.name, progress=progress)
+               name=name if name is not None else scenario.name, progress=progress, latency=lat)
     return run.run()
 
 
-__all__ = ["MissionResult", "MissionLimitError", "PlanningSettings", "EVENT_TYPES", "MAX_MISSION_SAMPLES",
+__all__ = ["MEASURED_FIELDS", "strip_measured", "MissionResult", "MissionLimitError", "PlanningSettings", "EVENT_TYPES", "MAX_MISSION_SAMPLES",
            "mission_limits", "run_mission"]

@@ -98,8 +98,10 @@ def mission_arguments(spec: MissionSpec) -> dict:
         "objective": mission_objective(spec),
         "planning": PlanningSettings(samples_per_hour=spec.planner.samples_per_hour, targets=spec.planner.targets,
                                      guide_sets=spec.planner.guide_sets, score_sets=spec.planner.score_sets,
-                                     track_weight=spec.planner.track_weight),
+                                     track_weight=spec.planner.track_weight, budget=spec.planner.budget),
         "replan_on": spec.events.replan_on,
+        "latency": spec.mission.latency,
+        "latency_scale": spec.mission.latency_scale,
         "seed": spec.mission.seed,
         "name": spec.mission.name,
     }

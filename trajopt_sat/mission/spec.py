@@ -122,13 +122,23 @@ class ThreatSpec:
 
 @dataclass(frozen=True)
 class MissionTable:
-    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit."""
+    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit, planning latency.
+
+    ``latency``: ``"none"``, ``"budget"``, ``"measured"`` or seconds
+    (:mod:`trajopt_sat.mission.latency`); ``latency_scale`` multiplies
+    measured wall time; ``max_planning``: seconds one replan may be expected
+    to take (``mission check`` refuses a file whose estimate exceeds it
+    without a ``[planner] budget``).
+    """
 
     name: str
     duration: float  # s
     dt: float  # s
     seed: int
     length_unit: str
+    latency: str | float = "none"
+    latency_scale: float = 1.0
+    max_planning: float = 600.0  # s
 
 
 @dataclass(frozen=True)
@@ -179,6 +189,7 @@ class PlannerTable:
     guide_sets: int = 1
     score_sets: int = 2
     track_weight: float = 1.0
+    budget: float | None = None  # s of wall time per replan
 
 
 @dataclass(frozen=True)
@@ -282,12 +293,21 @@ class MissionSpec:
 
 
 #: fields that may be None (absent from the file)
-_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean")}
+_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean"),
+             ("planner", "budget")}
 
 
 def _check_replacement(table: str, name: str, old, value) -> None:
     """A replaced field keeps its kind: a number stays a finite number, a string a string, a flag a flag."""
     where = f"{table}.{name}"
+    if (table, name) == ("mission", "latency"):  # a mode's name or seconds
+        from .latency import Latency
+
+        try:
+            Latency.parse(value, budget=math.inf)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        return
     if value is None:
         if (table, name) not in _OPTIONAL:
             raise ValueError(f"{where} cannot be None")
@@ -330,7 +350,8 @@ def _type_name(t) -> str:
 # table -> key -> (types, required)
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
-                "length_unit": (str, False)},
+                "length_unit": (str, False), "latency": ((str, int, float), False), "latency_scale": (_NUM, False),
+                "max_planning": (_NUM, False)},
     "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False), "landcover": (str, False),
                  "roads": (str, False), "trails": (str, False), "classes": (dict, False), "crs": (str, False)},
     "vehicles": {"name": (str, False), "speed": (_NUM, False), "turn_rate": (_NUM, False),
@@ -343,7 +364,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "objective": {"importance": (str, False), "eta": (_NUM, False), "time_factor": (_NUM, False)},
     "planner": {"name": (str, True), "options": (dict, False), "samples_per_hour": (_NUM, False),
                 "targets": (int, False), "guide_sets": (int, False), "score_sets": (int, False),
-                "track_weight": (_NUM, False)},
+                "track_weight": (_NUM, False), "budget": (_NUM, False)},
     "horizon": {"policy": (str, True), "rho": (_NUM, False), "tau": (_NUM, False), "steps": (int, False),
                 "min_steps": (int, False), "extra_rate": (_NUM, False)},
     "events": {"replan_on": (list, False)},
@@ -451,6 +472,21 @@ def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tupl
     if not (math.isfinite(x) and math.isfinite(y)):
         raise r.fail(table, key, f"coordinates must be finite, got {value!r}", index)
     return x, y
+
+
+def _latency(r: _Reader, m: dict, budget: float | None) -> dict:
+    """``[mission]`` latency, latency_scale and max_planning, checked against the planner's budget."""
+    from .latency import Latency
+
+    scale = _positive(r, "mission", "latency_scale", m.get("latency_scale", 1.0))
+    value = m.get("latency", "none")
+    try:
+        lat = Latency.parse(value, scale=scale, budget=budget)
+    except ValueError as exc:
+        raise r.fail("mission", "latency", str(exc)) from None
+    value = lat.seconds if lat.mode == "fixed" else lat.mode
+    cap = _positive(r, "mission", "max_planning", m.get("max_planning", 600.0))
+    return {"latency": value, "latency_scale": scale, "max_planning": cap}
 
 
 def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
@@ -604,6 +640,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             raise r.fail("planner", key, f"must be >= {lo}, got {val}")
         ints[key] = val
     track_weight = _positive(r, "planner", "track_weight", pl.get("track_weight", 1.0), allow_zero=True)
+    budget = _positive(r, "planner", "budget", pl["budget"]) if "budget" in pl else None
+    latency = _latency(r, m, budget)
 
     hz = data["horizon"]
     policy = hz["policy"]
@@ -649,13 +687,14 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     return MissionSpec(
         path=source,
         mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
-                             length_unit=lu),
+                             length_unit=lu, **latency),
         scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True)),
                                **geo),
         vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats),
         objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
         planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
-                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight),
+                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight,
+                             budget=budget),
         horizon=HorizonTable(policy=policy, rho=rho, tau=tau, steps=greedy_steps, min_steps=min_steps,
                              extra_rate=extra),
         events=EventsTable(replan_on=replan_on),
