@@ -552,6 +552,7 @@ class _Run:
 
     def replan(self, k: int, reason: str, merged: list[str]) -> tuple[int, list[str]] | None:
         """Plan at ``k`` and fly the current plan until the new one takes over; returns (switch step, triggers meanwhile)."""
+        first = self.seg_pos is None  # planned before take-off: charged nothing
         ks = k + self.lead_steps()
         if ks >= self.K1 - 1:  # the mission ends before a new plan could take over
             self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "replan_skipped", "reason": reason,
@@ -559,11 +560,11 @@ class _Run:
             self.fly(k, self.K1 - 1, stop_on_events=False)
             return None
         new = self.compute_plan(k, ks, reason, merged)
-        charged = self.latency.charged((ks - k) * self.dt, new["wall"]) if ks > k else 0.0
-        k_switch = max(ks, k + steps_for(charged, self.dt)) if ks > k else k
+        charged = 0.0 if first else self.latency.charged((ks - k) * self.dt, new["wall"])
+        k_switch = max(ks, k + steps_for(charged, self.dt))
         new["entry"]["compute_end"] = _r(float(self.times[k]) + charged)
         new["entry"]["latency"] = _r(charged)
-        if ks > k:
+        if not first:
             self.last_latency = charged
         _, triggers = self.fly(k, min(k_switch, self.K1 - 1), stop_on_events=False)
         if k_switch >= self.K1 - 1:
