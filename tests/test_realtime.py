@@ -162,3 +162,39 @@ def test_mission_file_latency_and_budget(tmp_path):
         mission.load_mission(f)
     f.write_text(SHORT_CH3.replace('name = "short"', 'name = "short"\nlatency = 45'))
     assert mission.load_mission(f).mission.latency == 45.0
+
+
+def test_mission_check_estimates_planning_time_and_refuses_huge_iterations(tmp_path, capsys):
+    from trajopt_sat import cli
+
+    f = tmp_path / "m.toml"
+    f.write_text(SHORT_CH3)
+    assert cli.main(["mission", "check", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "planning per replan: about" in out and "timed on the first window" in out
+    f.write_text(SHORT_CH3.replace("iterations = 1 }", "iterations = 100000000 }"))
+    assert cli.main(["mission", "check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "max_planning" in err and "[planner] budget" in err and "mpso" in err and "extrapolated" in err
+    f.write_text(SHORT_CH3.replace("iterations = 1 }", "iterations = 100000000 }").replace(
+        "targets = 120", "targets = 120\nbudget = 5"))
+    assert cli.main(["mission", "check", str(f)]) == 0
+    assert "about 5 s (the planner's budget)" in capsys.readouterr().out
+
+
+def test_estimate_tracks_a_real_run():
+    """The extrapolated estimate of a swarm lands within a factor 3 of its measured time (a loose invariant)."""
+    from trajopt_sat.mission.estimate import estimate_replan_seconds
+    from trajopt_sat.mission.loop import first_window_problem
+    from trajopt_sat.planning import get_planner
+
+    sc = builtin_scenario("ch3", duration_h=0.5)
+    planner = get_planner("mpso", particles=8, iterations=12)
+    problem = first_window_problem(sc, planner, "poisson", target_mean=20.0, seed=1,
+                                   planning=PlanningSettings(samples_per_hour=120, targets=100))
+    est = estimate_replan_seconds(planner, problem)
+    assert est["iterations"] == [12]
+    t0 = time.perf_counter()
+    planner.plan(problem, rng=0)
+    real = time.perf_counter() - t0
+    assert real / 3 <= est["seconds"] <= 3 * real

@@ -438,6 +438,25 @@ def _mission_check(file: str) -> int:
     print(f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
           f"{ms.dt:g} s, planner {spec.planner.name}, horizon {spec.horizon.policy}, {n}, {len(spec.threats)} "
           f"threats ({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {ms.seed}")
+    return _planning_time_check(file, spec)
+
+
+def _planning_time_check(file: str, spec) -> int:
+    """Print the expected planning time per replan; refuse (2) one above ``mission.max_planning`` without a budget."""
+    from .mission.estimate import mission_planning_estimate
+
+    est = mission_planning_estimate(spec)
+    s, cap = est["seconds"], spec.mission.max_planning
+    how = {"budget": "the planner's budget", "timed": "timed on the first window",
+           "extrapolated": f"extrapolated from 1 and {est.get('probe_iterations')} of its {est['iterations']} iterations "
+                           f"on the first window"}
+    if est["source"] != "budget" and s > cap:
+        print(f"trajopt-sat: error: {file}: planner: one replan with {spec.planner.name!r} "
+              f"{spec.planner.options} is estimated at {s:,.0f} s ({how[est['source']]}), above mission.max_planning "
+              f"= {cap:g} s: set [planner] budget = SECONDS, ask for fewer iterations, or raise max_planning",
+              file=sys.stderr)
+        return 2
+    print(f"{file}: planning per replan: about {s:.3g} s ({how[est['source']]}); latency {spec.mission.latency}")
     return 0
 
 

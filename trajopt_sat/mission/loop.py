@@ -444,8 +444,8 @@ class _Run:
     def planner_budget(self):
         return None if self.planning.budget is None else Budget(seconds=float(self.planning.budget))
 
-    def compute_plan(self, k: int, ks: int, reason: str, merged: list[str]) -> dict:
-        """Plan at step ``k`` (what is known then) for the team's state at step ``ks`` (the switch); not yet flown."""
+    def window_problem(self, k: int, ks: int) -> dict:
+        """The planning problem of a replan at ``k`` (what is known then) for the team's state at step ``ks``."""
         s, sc = self.planning, self.sc
         alive = tuple(int(u) for u in np.flatnonzero(self.alive))
         remaining = self.K1 - 1 - ks
@@ -467,6 +467,16 @@ class _Run:
         sets = self.planning_sets(wsc.times, rng, s.guide_sets + s.score_sets, ahead=ks - k)
         problem = PlanningProblem(wsc, tuple(sets[:s.guide_sets]), tuple(sets[s.guide_sets:]), self.objective,
                                   seed=self.seed * 1000 + self.replans + 1)
+        return {"problem": problem, "rng": rng, "vehicles": vehicles, "alive": alive, "m": m, "dt_p": dt_p, "W": W,
+                "win": win, "rate": rate, "lam_det": lam_det, "H0": H0}
+
+    def compute_plan(self, k: int, ks: int, reason: str, merged: list[str]) -> dict:
+        """Plan at step ``k`` (what is known then) for the team's state at step ``ks`` (the switch); not yet flown."""
+        sc = self.sc
+        w = self.window_problem(k, ks)
+        problem, rng, vehicles, alive, m, W, win = (w[x] for x in ("problem", "rng", "vehicles", "alive", "m", "W",
+                                                                  "win"))
+        rate, lam_det, H0, dt_p = w["rate"], w["lam_det"], w["H0"], w["dt_p"]
         current = self.warm_start(ks, vehicles, alive, W, m, dt_p, sc.bounds)
         warm = current if self.planner.takes_warm_start else None
         t0 = time.perf_counter()
@@ -677,6 +687,26 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
     :func:`trajopt_sat.mission.run_mission` (the same loop; the TOML tables
     become these arguments, :func:`trajopt_sat.mission.setup.mission_arguments`).
     """
+    return _make_run(scenario, planner, policy, targets=targets, target_mean=target_mean, objective=objective,
+                     planning=planning, replan_on=replan_on, seed=seed, name=name, progress=progress,
+                     latency=latency, latency_scale=latency_scale).run()
+
+
+def first_window_problem(scenario: Scenario, planner: Planner | str | None = None,
+                         policy: HorizonPolicy | str | None = None, **kwargs) -> PlanningProblem:
+    """The planning problem of a mission's first replan (:func:`run_mission`'s arguments), without planning it."""
+    run = _make_run(scenario, planner, policy, **kwargs)
+    run.plan_time, run.last_latency = 0.0, 0.0
+    run.step(0)
+    return run.window_problem(0, 0)["problem"]
+
+
+def _make_run(scenario: Scenario, planner: Planner | str | None = None, policy: HorizonPolicy | str | None = None,
+              *, targets: int | None = None, target_mean: float | None = None, objective: Objective | None = None,
+              planning: PlanningSettings | None = None, replan_on=EVENT_TYPES, seed: int = 0,
+              name: str | None = None, progress: ProgressFn | None = None, latency: str | float = "none",
+              latency_scale: float = 1.0) -> "_Run":
+    """:func:`run_mission`'s arguments checked, as a run ready to start."""
     if not isinstance(scenario, Scenario):
         raise TypeError(f"run_mission needs a Scenario or a MissionSpec, got {type(scenario).__name__}")
     if isinstance(planner, str):
@@ -719,11 +749,10 @@ def run_mission(scenario: Scenario, planner: Planner | str | None = None,
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     lat = Latency.parse(latency, scale=latency_scale, budget=planning.budget)
     mission_limits(scenario, planner, planning, targets=targets, target_mean=target_mean)
-    run = _Run(scenario, planner, policy, objective=objective, planning=planning, target_count=targets,
-               target_mean=target_mean, replan_on=tuple(replan_on), seed=int(seed),
-               name=name if name is not None else scenario.name, progress=progress, latency=lat)
-    return run.run()
+    return _Run(scenario, planner, policy, objective=objective, planning=planning, target_count=targets,
+                target_mean=target_mean, replan_on=tuple(replan_on), seed=int(seed),
+                name=name if name is not None else scenario.name, progress=progress, latency=lat)
 
 
 __all__ = ["MEASURED_FIELDS", "strip_measured", "MissionResult", "MissionLimitError", "PlanningSettings", "EVENT_TYPES", "MAX_MISSION_SAMPLES",
-           "mission_limits", "run_mission"]
+           "mission_limits", "run_mission", "first_window_problem"]
