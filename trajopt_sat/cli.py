@@ -435,13 +435,13 @@ def _mission_check(file: str) -> int:
         return _mission_error(exc)
     ms, tg = spec.mission, spec.targets
     n = f"{tg.count} targets" if tg.count is not None else f"Poisson(mean {tg.mean:g}) targets"
-    print(f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
+    ok = (f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
           f"{ms.dt:g} s, planner {spec.planner.name}, horizon {spec.horizon.policy}, {n}, {len(spec.threats)} "
           f"threats ({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {ms.seed}")
-    return _planning_time_check(file, spec)
+    return _planning_time_check(file, spec, ok)
 
 
-def _planning_time_check(file: str, spec) -> int:
+def _planning_time_check(file: str, spec, ok: str) -> int:
     """Print the expected planning time per replan; refuse (2) one above ``mission.max_planning`` without a budget."""
     from .mission.estimate import mission_planning_estimate
 
@@ -456,6 +456,7 @@ def _planning_time_check(file: str, spec) -> int:
               f"= {cap:g} s: set [planner] budget = SECONDS, ask for fewer iterations, or raise max_planning",
               file=sys.stderr)
         return 2
+    print(ok)
     print(f"{file}: planning per replan: about {s:.3g} s ({how[est['source']]}); latency {spec.mission.latency}")
     return 0
 

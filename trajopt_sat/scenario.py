@@ -59,7 +59,8 @@ class Threat:
         """
         p = np.asarray(points, dtype=float)
         d2 = (p[..., 0] - self.position[0]) ** 2 + (p[..., 1] - self.position[1]) ** 2
-        inside = d2 < self.radius ** 2
+        with np.errstate(over="ignore"):
+            inside = d2 < np.square(np.float64(self.radius))  # a huge radius covers everything
         return inside if times is None else inside & self.active(times)
 
 
