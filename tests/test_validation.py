@@ -53,15 +53,22 @@ def test_camera_below_the_terrain_is_refused(ch3_short):
     v = ch3_short.vehicles[0]
     for alt in (-100.0, 0.0, float(ch3_short.world.altitude.min())):
         low = replace(v, altitude=alt)
+        # the terrain within the 20 minutes' reach of its start (61.7 km): the map's lowest, not its highest
         with pytest.raises(ValueError, match=r"vehicle 'uav1' altitude .* m is not above the terrain \(altitudes "
-                                             r"855\.878 m to 2833\.12 m above sea level\)"):
+                                             r"855\.878 m to 2202\.22 m above sea level\) within its reach"):
             ch3_short.with_vehicles((low,) + ch3_short.vehicles[1:])
 
 
-def test_definite_range_sensor_does_not_need_altitude(park):
-    # a disk sensor sees its radius whatever the altitude: not refused
+def test_definite_range_sensor_sees_the_same_from_any_altitude_above_the_terrain(park):
+    # a disk sensor sees its radius whatever the altitude, but the vehicle still has to clear the terrain
+    top = float(park.world.altitude.max())
     v = replace(park.vehicles[0], altitude=10.0)
-    park.with_vehicles((v,) + park.vehicles[1:])
+    with pytest.raises(ValueError, match=rf"vehicle 'heli1' altitude 10 m is not above the terrain .* it would fly "
+                                         rf"into terrain {top:g} m high"):
+        park.with_vehicles((v,) + park.vehicles[1:])
+    low = park.with_vehicles((replace(park.vehicles[0], altitude=top + 1.0),) + park.vehicles[1:])
+    assert low.sensor.detection_range(low.team.altitudes - top).tolist() == park.sensor.detection_range(
+        park.team.altitudes - top).tolist()
 
 
 @pytest.mark.parametrize("field,value,match", [

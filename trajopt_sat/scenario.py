@@ -24,7 +24,7 @@ import numpy as np
 from . import units
 from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
-from .vehicles import Team, Vehicle
+from .vehicles import Team, Vehicle, terrain_within
 from .world import World
 
 
@@ -106,7 +106,8 @@ class Scenario:
             if not isinstance(v, Vehicle):
                 raise TypeError(f"scenario vehicles must be Vehicle objects, got {type(v).__name__} {v!r}")
             v.check_start(self.world.bounds)
-            v.check_altitude(self.world.altitude, self.sensor)
+            v.check_altitude(self.world.altitude, self.sensor, cell_size=self.world.cell_size,
+                             reach=v.speed * float(self.duration))
             v.check_kinematics(self.world.bounds, float(self.dt))
         names = [v.name for v in self.vehicles]
         if len(set(names)) != len(names):
@@ -131,7 +132,7 @@ class Scenario:
             :meth:`World.from_geotiff` or :meth:`World.from_arrays`).
         vehicles : the team (required): :class:`~trajopt_sat.vehicles.Vehicle`
             objects with distinct names, starting inside the map, flying above
-            its highest terrain.
+            the highest terrain they can reach in ``duration``.
         prior : where targets are: a :class:`~trajopt_sat.targets.Prior` or a
             dict of shares per class (terrain name or ``"road"``). Default:
             uniform over the map (each terrain's share is its share of the
@@ -170,13 +171,9 @@ class Scenario:
             raise ValueError(f"vehicles must be a sequence of Vehicle, got {vehicles!r}") from None
         if not vehicles:
             raise ValueError("vehicles must name at least one Vehicle, got an empty sequence")
-        top = float(world.altitude.max())
         for i, v in enumerate(vehicles):
             if not isinstance(v, Vehicle):
                 raise ValueError(f"vehicles[{i}] must be a Vehicle, got {type(v).__name__} {v!r}")
-            if v.altitude <= top:
-                raise ValueError(f"vehicles[{i}] ({v.name!r}) altitude {v.altitude:g} m is not above the map's "
-                                 f"highest terrain ({top:g} m above sea level)")
         if prior is None:
             counts = np.bincount(world.terrain.ravel().astype(np.int64), minlength=len(TERRAIN_NAMES))
             names = {c: n for n, c in TERRAIN_NAMES.items()}
@@ -208,6 +205,11 @@ class Scenario:
         ratio = duration / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
             raise ValueError(f"duration {duration!r} s must be a whole number (>= 2) of dt = {dt!r} s")
+        for i, v in enumerate(vehicles):
+            top = float(terrain_within(world.altitude, world.cell_size, v.start, v.speed * float(duration)).max())
+            if v.altitude <= top:
+                raise ValueError(f"vehicles[{i}] ({v.name!r}) altitude {v.altitude:g} m is not above the highest "
+                                 f"terrain it can reach in {float(duration):g} s ({top:g} m above sea level)")
         threats = tuple(threats)
         for i, t in enumerate(threats):
             if not isinstance(t, Threat):
@@ -311,13 +313,18 @@ def ch3_scenario(*, threats: bool = False, samples_per_hour: float = 360.0, dura
     )
 
 
+#: m above sea level: the park's helicopters clear its highest terrain (2,487 m) by ~500 m; the definite-range
+#: sensor sees the same from any altitude, so the altitude changes no score
+PARK_ALTITUDE = 3000.0
+
+
 def park_scenario(*, samples_per_hour: float = 360.0, duration_h: float = 2.0) -> Scenario:
     """The Chapter 5 lost-hiker scenario (Section 5.4)."""
     from .maps import PARK_STARTS, builtin_map
 
     world = builtin_map("park")
     vehicles = tuple(
-        Vehicle(name=f"heli{i + 1}", speed=50 * units.MPH, max_turn_rate=6 * units.DEG, altitude=1000.0,
+        Vehicle(name=f"heli{i + 1}", speed=50 * units.MPH, max_turn_rate=6 * units.DEG, altitude=PARK_ALTITUDE,
                 start=tuple(s[:2]), heading=float(s[2]) if len(s) > 2 else math.pi / 2)
         for i, s in enumerate(PARK_STARTS)
     )

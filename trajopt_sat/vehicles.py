@@ -108,26 +108,41 @@ class Vehicle:
                 + ("use a slower speed or a shorter time step" if quantity == "grid"
                    else "use a higher turn rate or a slower speed"))
 
-    def check_altitude(self, terrain_altitude: np.ndarray, sensor) -> None:
-        """Refuse an altitude from which ``sensor`` sees nothing anywhere on the terrain.
+    def check_altitude(self, terrain_altitude: np.ndarray, sensor, *, cell_size: float | None = None,
+                       reach: float | None = None) -> None:
+        """Refuse an altitude that does not clear the terrain it can reach, or from which ``sensor`` sees nothing.
 
-        ``sensor.max_range(altitude, lowest terrain)`` is the largest footprint
-        radius; a camera below the lowest terrain has none (G would be 0
-        without a word). A definite-range sensor does not depend on altitude.
+        The vehicle flies at a constant altitude, so it must be above the
+        highest terrain under any point it can fly over: the cells of
+        ``terrain_altitude`` (m above sea level, rows from the south, cells of
+        ``cell_size`` m) within ``reach`` m (the speed times the mission's
+        duration) of its start, or the whole raster when ``cell_size`` or
+        ``reach`` is None. Over that terrain the sensor's footprint must be
+        non-empty (``sensor.detection_range`` over the highest terrain
+        reached > 0) and its noise over the lowest at most :data:`MAX_SIGMA`.
+        A definite-range sensor sees the same from any altitude, but the
+        vehicle still has to clear the terrain.
         """
-        lo, hi = float(np.min(terrain_altitude)), float(np.max(terrain_altitude))
-        r = float(sensor.max_range(float(self.altitude), lo))
+        below = terrain_within(terrain_altitude, cell_size, self.start, reach)
+        lo, hi = float(np.min(below)), float(np.max(below))
+        alt = float(self.altitude)
+        where = "" if below.size == np.size(terrain_altitude) else f" within its reach ({float(reach):g} m of flight)"
+        if not alt > hi:
+            raise VehicleError(self.name, "altitude",
+                f"vehicle {self.name!r} altitude {alt:g} m is not above the terrain (altitudes {lo:g} m to "
+                f"{hi:g} m above sea level){where}: it would fly into terrain {hi:g} m high; fly above {hi:g} m")
+        r = float(np.max(sensor.detection_range(np.array([alt - hi]))))
         if not (math.isfinite(r) and r > 0):
             raise VehicleError(self.name, "altitude",
-                f"vehicle {self.name!r} altitude {float(self.altitude):g} m is not above the terrain (altitudes "
-                f"{lo:g} m to {hi:g} m above sea level): its sensor sees nothing from there")
+                f"vehicle {self.name!r} altitude {alt:g} m: its sensor sees nothing over the highest terrain it "
+                f"flies over ({hi:g} m above sea level; footprint radius {r:g} m)")
         # the noisiest look: from the highest point above the lowest terrain
-        worst = float(np.max(sensor.sigma(np.array([max(float(self.altitude) - lo, 0.0)]))))
+        worst = float(np.max(sensor.sigma(np.array([alt - lo]))))
         if not (math.isfinite(worst) and 0 < worst <= MAX_SIGMA):
             least = float(np.max(sensor.sigma(np.array([0.0]))))
             too_noisy = not (math.isfinite(least) and 0 < least <= MAX_SIGMA)
             raise VehicleError(self.name, "sensor" if too_noisy else "altitude",
-                f"vehicle {self.name!r}: its sensor's measurement noise from altitude {float(self.altitude):g} m "
+                f"vehicle {self.name!r}: its sensor's measurement noise from altitude {alt:g} m "
                 f"over the lowest terrain ({lo:g} m) is {worst:g} m; it must be positive and at most {MAX_SIGMA:g} m "
                 f"(a look noisier than any map carries no information and its 1/sigma^2 underflows the tracker)")
 
@@ -140,6 +155,36 @@ class Vehicle:
                 f"[{xmin}, {xmax}] x [{ymin}, {ymax}] m"
             )
 
+
+
+def terrain_within(terrain_altitude, cell_size: float | None, start, reach: float | None) -> np.ndarray:
+    """The altitudes (1-D, m) of the cells any point of which lies within ``reach`` m of ``start``.
+
+    ``terrain_altitude`` is (H, W), row 0 the southernmost, cells of
+    ``cell_size`` m with the region's lower-left corner at (0, 0). With
+    ``cell_size`` or ``reach`` None, or a reach beyond every corner of the
+    region, every cell.
+    """
+    a = np.asarray(terrain_altitude, dtype=float)
+    if cell_size is None or reach is None or a.ndim != 2:
+        return a.ravel()
+    h, w = a.shape
+    x, y = (float(c) for c in start)
+    corners = np.hypot(np.array([x, x, x - w * cell_size, x - w * cell_size]),
+                       np.array([y, y - h * cell_size, y, y - h * cell_size]))
+    if reach >= corners.max():
+        return a.ravel()
+    i0, i1 = (int(np.clip(np.floor(v / cell_size), 0, h)) for v in (y - reach, y + reach))
+    j0, j1 = (int(np.clip(np.floor(v / cell_size), 0, w)) for v in (x - reach, x + reach))
+    rows = np.arange(i0, min(i1 + 1, h))
+    cols = np.arange(j0, min(j1 + 1, w))
+    if rows.size == 0 or cols.size == 0:  # a start outside the region (refused by check_start)
+        return a.ravel()
+    # the nearest point of each cell to the start
+    dy = np.clip(y, rows * cell_size, (rows + 1) * cell_size) - y
+    dx = np.clip(x, cols * cell_size, (cols + 1) * cell_size) - x
+    near = dy[:, None] ** 2 + dx[None, :] ** 2 <= reach * reach
+    return a[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1][near]
 
 
 class Team:
@@ -198,4 +243,4 @@ class Team:
             len(self.vehicles), 3)
 
 
-__all__ = ["Team", "Vehicle", "VehicleError"]
+__all__ = ["Team", "Vehicle", "VehicleError", "terrain_within"]
