@@ -4,15 +4,7 @@ The file format is documented in :mod:`trajopt_sat.mission`. This module
 turns a file into an immutable :class:`MissionSpec` (all SI) or raises
 :class:`MissionFileError` naming the file, the line and the field.
 
-Line numbers. :mod:`tomllib` reports line numbers for syntax errors only, so
-the line of a value is found by scanning the source text: the table headers
-(``[name]`` and ``[[name]]``, counting array-of-table entries) split the file
-into sections, and the line of ``key`` is the first line of its section that
-starts with ``key =`` (or ``"key" =``). A missing key is reported at its
-table's header (line 1 when the whole table is missing); a key inside an
-inline table (``options = {particles = 32}``) at the line of the inline
-table's key. Dotted keys and multi-line strings that happen to contain
-``key =`` could fool the scan; the field name in the message is always exact.
+Line numbers are found by scanning the text (:mod:`trajopt_sat.tomlfile`).
 """
 
 from __future__ import annotations
@@ -27,68 +19,10 @@ from typing import Any
 
 from .. import units
 from ..sensors import CameraSensor, DiskSensor
+from ..tomlfile import (_NUM, MissionFileError, _finite, _Lines, _pair, _positive, _Reader,  # noqa: F401
+                        _toml_error_line, _type_name, check_tables, load_toml, read_text)
 from ..tracking import ETA_DEFAULT
 from .policies import POLICIES
-
-# --------------------------------------------------------------------------- errors
-
-
-class MissionFileError(ValueError):
-    """A bad mission file: ``FILE:LINE: field: message``."""
-
-    def __init__(self, path: str, line: int, fieldname: str, message: str) -> None:
-        self.path = str(path)
-        self.line = int(line)
-        self.field = fieldname
-        self.message = message
-        super().__init__(f"{self.path}:{self.line}: {fieldname}: {message}")
-
-
-# --------------------------------------------------------------------------- line finder
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]?\s*(#.*)?$")
-
-
-class _Lines:
-    """Where tables and keys are in the source text (see the module notes)."""
-
-    def __init__(self, text: str) -> None:
-        self.sections: dict[tuple[str, int | None], int] = {}
-        self.keys: dict[tuple[str, int | None], dict[str, int]] = {("", None): {}}
-        counts: dict[str, int] = {}
-        current: tuple[str, int | None] = ("", None)
-        for ln, raw in enumerate(text.splitlines(), 1):
-            m = _HEADER.match(raw)
-            if m:
-                name = m.group(2).replace('"', "").replace("'", "").strip()
-                if m.group(1) == "[[":
-                    idx = counts.get(name, 0)
-                    counts[name] = idx + 1
-                    current = (name, idx)
-                else:
-                    current = (name, None)
-                self.sections.setdefault(current, ln)
-                self.keys.setdefault(current, {})
-                continue
-            km = re.match(r"^\s*\"?([A-Za-z0-9_\-]+)\"?\s*=", raw)
-            if km:
-                self.keys[current].setdefault(km.group(1), ln)
-
-    def table(self, table: str, index: int | None = None) -> int:
-        return self.sections.get((table, index), self.sections.get((table, None), 1))
-
-    def key(self, table: str, key: str, index: int | None = None) -> int:
-        found = self.keys.get((table, index), {}).get(key)
-        if found is not None:
-            return found
-        # a sub-table written inline in its parent: "[planner] options = {...}"
-        if "." in table:
-            parent, sub = table.rsplit(".", 1)
-            ln = self.keys.get((parent, None), {}).get(sub)
-            if ln is not None:
-                return ln
-        return self.table(table, index)
-
 
 # --------------------------------------------------------------------------- the spec
 
@@ -314,19 +248,6 @@ def _check_replacement(table: str, name: str, old, value) -> None:
 
 # --------------------------------------------------------------------------- the schema
 
-_NUM = (int, float)
-
-
-def _type_name(t) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array",
-             dict: "a table"}
-    if isinstance(t, tuple):
-        if t == _NUM:
-            return "a number"
-        return " or ".join(names.get(x, x.__name__) for x in t)
-    return names.get(t, t.__name__)
-
-
 # table -> key -> (types, required)
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
@@ -353,104 +274,18 @@ _REQUIRED_TABLES = ("mission", "scenario", "planner", "horizon", "targets")
 _ARRAY_TABLES = ("vehicles", "threats")
 
 
-class _Reader:
-    def __init__(self, path: str, text: str) -> None:
-        self.path = path
-        self.lines = _Lines(text)
-
-    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> MissionFileError:
-        where = table if index is None else f"{table}[{index}]"
-        fieldname = where if key is None else f"{where}.{key}"
-        line = self.lines.table(table, index) if key is None else self.lines.key(table, key, index)
-        return MissionFileError(self.path, line, fieldname, message)
-
-    def table(self, data: dict, table: str, index: int | None = None) -> dict:
-        schema = _SCHEMA[table]
-        for k in data:
-            if k not in schema:
-                raise self.fail(table, k, f"unknown key; known keys: {', '.join(sorted(schema))}", index)
-        for k, (types, required) in schema.items():
-            if k not in data:
-                if required:
-                    raise self.fail(table, k, "missing required key", index)
-                continue
-            v = data[k]
-            ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,)))
-            if not ok:
-                raise self.fail(table, k, f"expected {_type_name(types)}, got {type(v).__name__} {v!r}", index)
-        return data
-
-
-def _toml_error_line(exc: tomllib.TOMLDecodeError) -> int:
-    m = re.search(r"line (\d+)", str(exc))
-    return int(m.group(1)) if m else 1
-
-
 def read_mission(path: str | Path) -> MissionSpec:
     """Read and validate a mission file; raises :class:`MissionFileError`."""
-    p = Path(path)
-    src = str(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise MissionFileError(src, 0, "file", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(src, 0, "file", f"cannot be read: {exc}") from None
-    return parse_mission(text, src, base_dir=p.resolve().parent)
+    text = read_text(path)
+    return parse_mission(text, str(path), base_dir=Path(path).resolve().parent)
 
 
 def parse_mission(text: str, source: str = "<mission>", *, base_dir: Path | None = None) -> MissionSpec:
     """Validate mission TOML ``text`` (``source`` names it in errors; map files are relative to ``base_dir``)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
-        raise MissionFileError(source, _toml_error_line(exc), "syntax", msg) from None
-    r = _Reader(source, text)
-    for k in data:
-        if k not in _SCHEMA:
-            raise MissionFileError(source, r.lines.table(k) if (k, None) in r.lines.sections or (k, 0) in r.lines.sections
-                                   else r.lines.key("", k), k,
-                                   f"unknown table; known tables: {', '.join(sorted(_SCHEMA))}")
-    for t in _REQUIRED_TABLES:
-        if t not in data:
-            raise MissionFileError(source, 1, t, f"missing required table [{t}]")
-    for t in data:
-        if t in _ARRAY_TABLES:
-            if not isinstance(data[t], list):
-                raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
-            for i, entry in enumerate(data[t]):
-                if not isinstance(entry, dict):
-                    raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
-                r.table(entry, t, i)
-        else:
-            if not isinstance(data[t], dict):
-                raise MissionFileError(source, r.lines.key("", t), t, "expected a table")
-            r.table(data[t], t)
+    data = load_toml(text, source)
+    r = _Reader(source, text, _SCHEMA)
+    check_tables(data, r, _REQUIRED_TABLES, _ARRAY_TABLES)
     return _build(data, r, source, base_dir)
-
-
-def _positive(r: _Reader, table: str, key: str, value, index=None, *, allow_zero: bool = False) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise r.fail(table, key, f"must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}", index)
-    return v
-
-
-def _finite(r: _Reader, table: str, key: str, value, index=None) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise r.fail(table, key, f"must be finite, got {value!r}", index)
-    return v
-
-
-def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tuple[float, float]:
-    if len(value) != 2 or not all(isinstance(c, _NUM) and not isinstance(c, bool) for c in value):
-        raise r.fail(table, key, f"expected [x, y] (two numbers), got {value!r}", index)
-    x, y = (float(c) * f for c in value)
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise r.fail(table, key, f"coordinates must be finite, got {value!r}", index)
-    return x, y
 
 
 def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
