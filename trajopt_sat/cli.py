@@ -9,10 +9,12 @@ Commands::
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
+    trajopt-sat scenario check FILE  |  trajopt-sat scenario show FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
                        [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
                        [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
+Every ``--scenario`` takes a scenario name or a scenario file (``.toml``).
 Bad input (a bad file, an unknown planner or option, a value out of range)
 prints one line ``trajopt-sat: error: ...`` and exits with code 2.
 Planners are found by name through the registry of
@@ -132,10 +134,11 @@ def _options(pairs) -> dict:
 
 
 def _scenario(name: str, rate: float | None = None):
-    from .scenario import builtin_scenario
+    """A scenario by name or scenario file (``.toml``), :func:`trajopt_sat.scenario.get_scenario`."""
+    from .scenario import get_scenario
 
     kw = {} if rate is None else {"samples_per_hour": rate}
-    return builtin_scenario(name, **kw)
+    return get_scenario(name, **kw)
 
 
 def _plan_on_scenario(plan, scenario):
@@ -256,7 +259,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
     full = _scenario(scenario_name)
     coarse = full.with_rate(rate) if rate else full
     obj = G1_OBJECTIVE
-    if scenario_name == "park":
+    if scenario_name == "park" or full.name == "park":
         from .evaluation import CDP_OBJECTIVE
 
         obj = CDP_OBJECTIVE
@@ -480,6 +483,30 @@ def cmd_mission(args) -> int:
     return _mission_run(args.file, args.out, seed=args.seed)
 
 
+def _scenario_file_check(file: str) -> int:
+    """``trajopt-sat scenario check FILE``: one line and 0 when the file is valid; the error and 2 otherwise."""
+    from .scenario import Scenario
+
+    sc = Scenario.from_toml(file)
+    w = sc.world
+    print(f"{file}: OK: scenario {sc.name!r}, map {w.shape[1]} x {w.shape[0]} cells ({w.width:g} x {w.height:g} m, "
+          f"CRS {w.crs or 'none'}), {len(sc.vehicles)} vehicles, {sc.sensor.kind} sensor, "
+          f"{'stationary' if not sc.motion.speeds else 'moving'} targets, {sc.duration:g} s at dt = {sc.dt:g} s, "
+          f"{len(sc.threats)} threats")
+    return 0
+
+
+def cmd_scenario(args) -> int:
+    """``trajopt-sat scenario check|show FILE``."""
+    if args.scenario_cmd == "check":
+        return _scenario_file_check(args.file)
+    from .scenario import Scenario
+    from .scenario_file import describe
+
+    print(describe(Scenario.from_toml(args.file)))
+    return 0
+
+
 def _export_source(args):
     """``(world, scenario or None)`` of ``export``: from ``--mission``, ``--map`` or ``--scenario`` (default ch3)."""
     given = [o for o, v in (("--scenario", args.scenario), ("--map", args.map), ("--mission", args.mission))
@@ -613,6 +640,13 @@ def build_parser() -> argparse.ArgumentParser:
     mc = msub.add_parser("check")
     mc.add_argument("file")
     m.set_defaults(func=cmd_mission)
+
+    sc = sub.add_parser("scenario", help="scenario files: check one, or show what it describes")
+    scsub = sc.add_subparsers(dest="scenario_cmd", required=True)
+    for name, text in (("check", "check a scenario file (exit 0 and one line OK, or the error and exit 2)"),
+                       ("show", "the map, team, prior shares as sampled, motion, sensor, clock and threats")):
+        scsub.add_parser(name, help=text).add_argument("file", help="a scenario file (.toml)")
+    sc.set_defaults(func=cmd_scenario)
 
     from .export import DEFAULT_TOLERANCE, FORMATS
 

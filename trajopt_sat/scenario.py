@@ -158,7 +158,7 @@ class Scenario:
 
         Raises ValueError naming the argument and the value.
         """
-        from .sensors import CH3_HALF_ANGLE, TABLE_3_1
+        from .sensors import default_camera
         from .world import TERRAIN_NAMES
 
         if not isinstance(world, World):
@@ -193,8 +193,7 @@ class Scenario:
                 raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
             dt = float(dt)
         if sensor is None:
-            pd = {n: TABLE_3_1.get(n, TABLE_3_1["desert"]) for n in TERRAIN_NAMES}
-            sensor = CameraSensor(half_angle=CH3_HALF_ANGLE, period=dt if dt is not None else 10.0, pd=pd)
+            sensor = default_camera(dt if dt is not None else 10.0)
         elif not isinstance(sensor, (CameraSensor, DiskSensor)):
             raise ValueError(f"sensor must be a CameraSensor or a DiskSensor, got {sensor!r}")
         if dt is None:
@@ -278,6 +277,38 @@ class Scenario:
 
     def length_factor(self) -> float:
         return units.length_factor(self.length_unit)
+
+    @classmethod
+    def from_toml(cls, path_or_text, *, base_dir=None, samples_per_hour: float | None = None,
+                  duration_h: float | None = None) -> "Scenario":
+        """A scenario from a scenario file (a path ending ``.toml``) or its TOML text.
+
+        The format is in ``docs/reference/scenario-files.md``
+        (:mod:`trajopt_sat.scenario_file`). Paths in the file are relative
+        to its folder (for text: to ``base_dir``, default the working
+        directory); ``samples_per_hour`` and ``duration_h`` replace its
+        ``dt`` and ``duration``. Raises
+        :class:`~trajopt_sat.scenario_file.ScenarioFileError` (a ValueError)
+        naming the file, the line and the field.
+        """
+        from .scenario_file import read_scenario
+
+        parts = read_scenario(path_or_text, base_dir=base_dir, samples_per_hour=samples_per_hour,
+                              duration_h=duration_h)
+        return parts.build(cls, Threat)
+
+    def to_toml(self, map=None) -> str:
+        """This scenario as a scenario file's text; :meth:`from_toml` reads it back to an equal scenario.
+
+        ``map`` names the map in the file (a path, or a dict of the map keys
+        such as ``{"map": "elevation.tif", "landcover": "landcover.tif"}``);
+        a built-in map is named ``"builtin:ch3"`` / ``"builtin:park"`` by
+        default. Raises ValueError for a map that is not built in without
+        ``map``, and for a sensor other than the built-in ones.
+        """
+        from .scenario_file import scenario_to_toml
+
+        return scenario_to_toml(self, map)
 
 
 def ch3_vehicles() -> tuple[Vehicle, ...]:
@@ -397,7 +428,19 @@ def available_scenarios() -> list[str]:
 
 
 def get_scenario(name: str, **kwargs) -> Scenario:
-    """A scenario by name (built in, registered, or from an entry point), made with ``kwargs``."""
+    """A scenario by name (built in, registered, or from an entry point) or from a scenario file, made with ``kwargs``.
+
+    A ``name`` ending ``.toml`` (or a :class:`pathlib.Path`) is a scenario
+    file (:meth:`Scenario.from_toml`; relative to the working directory);
+    ``samples_per_hour`` and ``duration_h`` then replace its grid.
+    """
+    from .scenario_file import is_scenario_file
+
+    if is_scenario_file(name):
+        unknown = sorted(set(kwargs) - {"samples_per_hour", "duration_h"})
+        if unknown:
+            raise TypeError(f"get_scenario({str(name)!r}): unknown keyword(s) {unknown} for a scenario file")
+        return Scenario.from_toml(name, **kwargs)
     if name in BUILTIN:
         return BUILTIN[name](**kwargs)
     if name not in _SCENARIOS:

@@ -241,4 +241,13 @@ class DiskSensor:
         """Mission-file overrides: ``radius`` (file length unit), ``pd``, ``sigma`` (m), ``period`` (s)."""
         return _with_file_parameters(self, values, length_factor)
 
-__all__ = ["CameraSensor", "DiskSensor", "Sensor", "TABLE_3_1", "CH3_HALF_ANGLE", "Terrain"]
+
+def default_camera(period: float = 10.0) -> CameraSensor:
+    """The camera a scenario gets when none is given: Section 3.6's (half-angle 51.0 deg, sigma_v = 1 m +
+    0.005 dalt) taking a snapshot every ``period`` s, with Table 3.1's P_D for desert, mountain and forest and
+    the open-ground (desert) values 0.90 + 0.05 on a road for the terrains Table 3.1 does not list."""
+    pd = {n: TABLE_3_1.get(n, TABLE_3_1["desert"]) for n in TERRAIN_NAMES}
+    return CameraSensor(half_angle=CH3_HALF_ANGLE, period=period, pd=pd)
+
+
+__all__ = ["CameraSensor", "DiskSensor", "Sensor", "TABLE_3_1", "CH3_HALF_ANGLE", "Terrain", "default_camera"]

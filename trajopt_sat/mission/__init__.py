@@ -166,8 +166,11 @@ def check_spec(spec: MissionSpec) -> None:
                 if v.name and repr(v.name) in msg or f"vehicles[{v.index}]" in msg:
                     err = fail("vehicles", None, msg, v.index)
             raise err from None
+        if "prior" in msg and spec.prior is not None:
+            raise fail("prior", "shares", msg) from None
         if "prior" in msg or "map" in msg:
-            raise fail("scenario", "map", msg) from None
+            raise fail("scenario", "map" if spec.scenario.map_file else ("file" if spec.scenario.file else "name"),
+                       msg) from None
         raise fail("scenario", None, msg) from None
 
 
@@ -199,7 +202,7 @@ def _vehicle_error(spec: MissionSpec, exc, stage: str, fail) -> MissionFileError
     if exc.quantity in ("altitude", "start") and given(exc.quantity):
         return fail("vehicles", exc.quantity, msg, idx)
     if exc.quantity == "altitude":
-        return fail("scenario", "map" if spec.scenario.map_file else "name", msg)
+        return fail("scenario", "map" if spec.scenario.map_file else ("file" if spec.scenario.file else "name"), msg)
     return fail("vehicles", None, msg, idx) if entry is not None else fail("scenario", "name", msg)
 
 

@@ -10,6 +10,7 @@ from .loop import MissionResult, PlanningSettings, ProgressFn, run_mission as _r
 from .policies import FixedHorizon, GreedyHorizon, HorizonPolicy, NoHorizon, PoissonHorizon
 from .spec import MissionSpec
 from ..scenario import Scenario, Threat, get_scenario
+from ..scenario_file import apply_sensor
 from ..sensors import Sensor
 from ..vehicles import Vehicle
 
@@ -21,7 +22,9 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     the scenario sensor's ``with_parameters``) or a
     :class:`~trajopt_sat.sensors.Sensor` object that replaces the scenario's
     sensor (``spec.replace(sensor=MySensor(...))``, for sensors no file
-    describes). Pop-up threats keep their ``appears_at``; the evaluator and the truth
+    describes); a ``kind`` other than the scenario sensor's starts a new
+    sensor of that kind. The file's ``[prior]`` and ``[motion]`` replace the
+    scenario's. Pop-up threats keep their ``appears_at``; the evaluator and the truth
     simulation only count a threat from that time on. Raises ValueError
     (e.g. a vehicle starting outside the region).
     """
@@ -54,12 +57,12 @@ def mission_scenario(spec: MissionSpec) -> Scenario:
     if isinstance(spec.sensor, Sensor):
         sensor = spec.sensor
     elif spec.sensor:
-        sensor = sensor.with_parameters(spec.sensor, length_factor=units.length_factor(spec.mission.length_unit))
+        sensor = apply_sensor(spec.sensor, sensor, units.length_factor(spec.mission.length_unit), spec.mission.dt)
     threats = list(sc.threats) if spec.scenario.keep_threats else []
     threats += [Threat(t.position, t.radius, t.cost, t.appears_at) for t in spec.threats]
     # the map and the team change together (the scenario's own starts may lie outside a new map)
     return sc.replace(name=spec.mission.name, world=world, vehicles=tuple(vehicles), sensor=sensor,
-                      threats=tuple(threats))
+                      threats=tuple(threats), prior=spec.prior or sc.prior, motion=spec.motion or sc.motion)
 
 
 def mission_objective(spec: MissionSpec) -> Objective:

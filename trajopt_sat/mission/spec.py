@@ -21,6 +21,10 @@ from .. import units
 from ..sensors import CameraSensor, DiskSensor
 from ..tomlfile import (_NUM, MissionFileError, _finite, _Lines, _pair, _positive, _Reader,  # noqa: F401
                         _toml_error_line, _type_name, check_tables, load_toml, read_text)
+from ..scenario_file import (MAP_KEYS, MOTION_KEYS, PRIOR_KEYS, SENSOR_KEYS, THREAT_KEYS, VEHICLE_KEYS, length_unit,
+                             load_world, map_table, motion_table, prior_table, read_scenario, sensor_values,
+                             threat_entries, vehicle_entries)
+from ..targets import Motion, Prior
 from ..tracking import ETA_DEFAULT
 from .policies import POLICIES
 
@@ -67,9 +71,12 @@ class MissionTable:
 
 @dataclass(frozen=True)
 class ScenarioTable:
-    """``[scenario]``: a named scenario, an optional map file replacing its map, whether its threats stay.
+    """``[scenario]``: a named scenario or a scenario file, an optional map file replacing its map, whether its threats stay.
 
-    The map is an ``.npz`` map or a GeoTIFF elevation with, optionally, a
+    ``name`` is what :func:`trajopt_sat.scenario.get_scenario` is given: a
+    registered scenario, or (``file = ...`` in the mission file) the
+    scenario file's resolved path, which ``file`` also holds. The map is an
+    ``.npz`` map, ``builtin:NAME``, or a GeoTIFF elevation with, optionally, a
     land-cover raster, its ``classes`` (raster value -> terrain name), GeoJSON
     roads and trails and a projected ``crs`` (:func:`trajopt_sat.world.load_map`).
     """
@@ -82,15 +89,15 @@ class ScenarioTable:
     trails: str | None = None
     classes: tuple[tuple[int, str], ...] | None = None
     crs: str | None = None
+    file: str | None = None
 
     def load_map(self):
         """The map this table names (a :class:`~trajopt_sat.world.World`), or None."""
         if self.map_file is None:
             return None
-        from ..world import load_map
-
-        return load_map(self.map_file, landcover=self.landcover, roads=self.roads, trails=self.trails,
-                        classes=None if self.classes is None else dict(self.classes), crs=self.crs)
+        geo = {"landcover": self.landcover, "roads": self.roads, "trails": self.trails,
+               "classes": None if self.classes is None else dict(self.classes), "crs": self.crs}
+        return load_world(self.map_file, {k: v for k, v in geo.items() if v is not None})
 
 
 @dataclass(frozen=True)
@@ -168,6 +175,8 @@ class MissionSpec:
     horizon: HorizonTable
     events: EventsTable
     targets: TargetsTable
+    prior: Prior | None = None  # the file's [prior], replacing the scenario's
+    motion: Motion | None = None  # the file's [motion], replacing the scenario's
     sources: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -196,11 +205,16 @@ class MissionSpec:
             if key in ("vehicles", "threats"):
                 new[key] = tuple(value)
                 continue
+            if key in ("prior", "motion"):  # a Prior / Motion, a dict of shares / speeds, or None
+                new[key] = value if value is None or isinstance(value, (Prior, Motion)) else (
+                    Prior(dict(value)) if key == "prior" else Motion(dict(value)))
+                continue
             if key == "sensor":  # the [sensor] parameters, or a Sensor object replacing the scenario's
                 new[key] = dict(value) if isinstance(value, Mapping) else value
                 continue
             if key not in TABLES:
-                raise ValueError(f"unknown mission table {key!r}; tables: {sorted(TABLES) + ['sensor', 'threats', 'vehicles']}")
+                raise ValueError(f"unknown mission table {key!r}; tables: "
+                                 f"{sorted(TABLES) + ['motion', 'prior', 'sensor', 'threats', 'vehicles']}")
             if isinstance(value, TABLES[key]):
                 new[key] = value
                 continue
@@ -252,15 +266,12 @@ def _check_replacement(table: str, name: str, old, value) -> None:
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
                 "length_unit": (str, False)},
-    "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False), "landcover": (str, False),
-                 "roads": (str, False), "trails": (str, False), "classes": (dict, False), "crs": (str, False)},
-    "vehicles": {"name": (str, False), "speed": (_NUM, False), "turn_rate": (_NUM, False),
-                 "altitude": (_NUM, False), "start": (list, False), "heading": (_NUM, False)},
-    "sensor": {"half_angle": (_NUM, False), "period": (_NUM, False), "sigma0": (_NUM, False),
-               "sigma_slope": (_NUM, False), "radius": (_NUM, False), "pd": (_NUM, False),
-               "sigma": (_NUM, False)},
-    "threats": {"position": (list, True), "radius": (_NUM, True), "cost": (_NUM, False),
-                "appears_at": (_NUM, False)},
+    "scenario": {"name": (str, False), "file": (str, False), **MAP_KEYS, "keep_threats": (bool, False)},
+    "vehicles": VEHICLE_KEYS,
+    "sensor": SENSOR_KEYS,
+    "prior": PRIOR_KEYS,
+    "motion": MOTION_KEYS,
+    "threats": THREAT_KEYS,
     "objective": {"importance": (str, False), "eta": (_NUM, False), "time_factor": (_NUM, False)},
     "planner": {"name": (str, True), "options": (dict, False), "samples_per_hour": (_NUM, False),
                 "targets": (int, False), "guide_sets": (int, False), "score_sets": (int, False),
@@ -272,6 +283,8 @@ _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
 }
 _REQUIRED_TABLES = ("mission", "scenario", "planner", "horizon", "targets")
 _ARRAY_TABLES = ("vehicles", "threats")
+#: the keys each table of a mission file accepts
+KEYS: dict[str, frozenset] = {t: frozenset(k) for t, k in _SCHEMA.items()}
 
 
 def read_mission(path: str | Path) -> MissionSpec:
@@ -288,61 +301,43 @@ def parse_mission(text: str, source: str = "<mission>", *, base_dir: Path | None
     return _build(data, r, source, base_dir)
 
 
-def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
+def _scenario_table(r: _Reader, sc: dict, base_dir: Path | None) -> tuple[ScenarioTable, str, str]:
+    """``[scenario]``: the table, the kind of the scenario's sensor and its default length unit.
+
+    With ``file``, the scenario file is read here (its errors name its own
+    file and line) and nothing else but ``keep_threats`` may be given.
+    """
+    keep = bool(sc.get("keep_threats", True))
+    if "file" in sc:
+        other = sorted(set(sc) - {"file", "keep_threats"})
+        if other:
+            raise r.fail("scenario", other[0], "the scenario file names the scenario and its map: give file or "
+                                               "name (and map keys), not both")
+        from ..scenario_file import resolve
+
+        path = resolve(sc["file"], base_dir)
+        if not path.exists():
+            raise r.fail("scenario", "file", f"scenario file {str(path)!r} does not exist")
+        parts = read_scenario(path)
+        return (ScenarioTable(name=str(path), file=str(path), keep_threats=keep), parts.kwargs["sensor"].kind,
+                parts.kwargs["length_unit"])
     from ..scenario import available_scenarios
 
-    m = data["mission"]
-    sc = data["scenario"]
+    if "name" not in sc:
+        raise r.fail("scenario", "name", "missing required key (or give file, a scenario file)")
     names = available_scenarios()
     if sc["name"] not in names:
         raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; available: {', '.join(names)}")
-    map_file = None
-    geo: dict[str, Any] = {}
-    for key in ("landcover", "roads", "trails", "classes", "crs"):
-        if key in sc and "map" not in sc:
-            raise r.fail("scenario", key, "belongs to a GeoTIFF map: give map too")
-    if "map" in sc:
-        files = {}
-        for key in ("map", "landcover", "roads", "trails"):
-            if key not in sc:
-                continue
-            mp = Path(sc[key])
-            if not mp.is_absolute() and base_dir is not None:
-                mp = base_dir / mp
-            if not mp.exists():
-                raise r.fail("scenario", key, f"{'map' if key == 'map' else key} file {str(mp)!r} does not exist")
-            files[key] = str(mp)
-        if "classes" in sc:
-            classes = []
-            for k, v in sc["classes"].items():
-                try:
-                    code = int(k)
-                except ValueError:
-                    raise r.fail("scenario", "classes", f"key {k!r} is not a raster value (an integer)") from None
-                if not isinstance(v, str):
-                    raise r.fail("scenario", "classes", f"value for {k!r} must be a terrain name, got {v!r}")
-                classes.append((code, v))
-            geo["classes"] = tuple(classes)
-        if "crs" in sc:
-            geo["crs"] = sc["crs"]
-        geo.update({k: files[k] for k in ("landcover", "roads", "trails") if k in files})
-        map_file = files["map"]
-        try:
-            ScenarioTable(name=sc["name"], map_file=map_file, **geo).load_map()
-        except ValueError as exc:
-            from ..geo import GeoDataError
+    map_file, geo = (map_table(r, sc, base_dir)[:2]) if "map" in sc or set(sc) & set(MAP_KEYS) else (None, {})
+    table = ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=keep, **geo)
+    return table, "disk" if sc["name"] == "park" else "camera", {"park": "mi"}.get(sc["name"], "nmi")
 
-            key = "map"
-            if isinstance(exc, GeoDataError):
-                key = next((k for k in ("landcover", "roads", "trails") if files.get(k) == exc.path), "map")
-            elif "classes" in sc and "terrain" in str(exc):
-                key = "classes"
-            raise r.fail("scenario", key, str(exc)) from None
-    default_unit = {"park": "mi"}.get(sc["name"], "nmi")
+
+def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
+    m = data["mission"]
+    table, base_kind, default_unit = _scenario_table(r, data["scenario"], base_dir)
     lu = m.get("length_unit", default_unit)
-    if lu not in units.LENGTH_UNITS:
-        raise r.fail("mission", "length_unit", f"unknown unit {lu!r}; one of {', '.join(sorted(units.LENGTH_UNITS))}")
-    f = units.length_factor(lu)
+    f = length_unit(r, "mission", lu)
     duration = _positive(r, "mission", "duration", m["duration"])
     dt = _positive(r, "mission", "dt", m.get("dt", 10.0))
     if not duration / dt < MAX_MISSION_SAMPLES:
@@ -355,51 +350,12 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     seed = int(m.get("seed", 0))
     if seed < 0:
         raise r.fail("mission", "seed", f"must be >= 0, got {seed}")
-
-    vehicles = []
-    for i, v in enumerate(data.get("vehicles", [])):
-        kw: dict[str, Any] = {"index": i}
-        if "name" in v:
-            kw["name"] = v["name"]
-        for key, conv in (("speed", 1.0), ("altitude", None)):
-            if key in v:
-                kw[key] = _positive(r, "vehicles", key, v[key], i) if conv else _finite(r, "vehicles", key, v[key], i)
-        if "turn_rate" in v:
-            kw["turn_rate"] = _positive(r, "vehicles", "turn_rate", v["turn_rate"], i) * units.DEG
-        if "heading" in v:
-            kw["heading"] = _finite(r, "vehicles", "heading", v["heading"], i) * units.DEG
-        if "start" in v:
-            kw["start"] = _pair(r, "vehicles", "start", v["start"], f, i)
-        vehicles.append(VehicleSpec(**kw))
-
+    vehicles = [VehicleSpec(index=i, **kw) for i, kw in enumerate(vehicle_entries(r, data, f))]
     sensor = dict(data.get("sensor", {}))
-    for k, val in sensor.items():
-        if k == "pd":
-            if not (0 <= float(val) <= 1):
-                raise r.fail("sensor", k, f"must lie in [0, 1], got {val!r}")
-        elif k == "sigma_slope":
-            _positive(r, "sensor", k, val, allow_zero=True)
-        else:
-            _positive(r, "sensor", k, val)
-        if k == "half_angle" and not float(val) < 90:
-            raise r.fail("sensor", k, f"must be below 90 degrees, got {val!r}")
-    is_disk = sc["name"] == "park"
-    wrong = set(sensor) - set((DiskSensor if is_disk else CameraSensor).FILE_PARAMETERS)
-    if wrong:
-        k = sorted(wrong)[0]
-        kind = "definite-range (disk)" if is_disk else "camera"
-        raise r.fail("sensor", k, f"not a parameter of the {kind} sensor of scenario {sc['name']!r}")
-
-    threats = []
-    for i, t in enumerate(data.get("threats", [])):
-        pos = _pair(r, "threats", "position", t["position"], f, i)
-        rad = _positive(r, "threats", "radius", t["radius"], i) * f
-        cost = _positive(r, "threats", "cost", t.get("cost", 20_000.0), i, allow_zero=True)
-        at = float(t.get("appears_at", 0.0))
-        if not math.isfinite(at) or at < 0 or at >= duration:
-            raise r.fail("threats", "appears_at",
-                         f"pop-up time {at:g} s is outside the mission [0, {duration:g}) s", i)
-        threats.append(ThreatSpec(pos, rad, cost, at))
+    sensor_values(r, sensor, base_kind)
+    threats = [ThreatSpec(**t) for t in threat_entries(r, data, f, duration)]
+    prior = prior_table(r, data["prior"]) if "prior" in data else None
+    motion = motion_table(r, data["motion"]) if "motion" in data else None
 
     ob = data.get("objective", {})
     importance = ob.get("importance", "constant")
@@ -485,9 +441,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
         path=source,
         mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
                              length_unit=lu),
-        scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True)),
-                               **geo),
-        vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats),
+        scenario=table, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats), prior=prior, motion=motion,
         objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
         planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
                              guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight),
@@ -498,6 +452,6 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     )
 
 
-__all__ = ["MissionFileError", "MissionSpec", "MissionTable", "ScenarioTable", "ObjectiveTable", "PlannerTable",
+__all__ = ["KEYS", "MissionFileError", "MissionSpec", "MissionTable", "ScenarioTable", "ObjectiveTable", "PlannerTable",
            "HorizonTable", "EventsTable", "TargetsTable", "TABLES", "VehicleSpec", "ThreatSpec", "read_mission",
            "parse_mission", "POLICIES", "EVENT_TYPES"]
