@@ -290,6 +290,7 @@ def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = Non
     piece = 0.25 * c if piece is None else float(piece)
     shares = scenario.prior.effective_shares(w)
     masks = scenario.prior.class_masks(w)
+    class_mass = scenario.prior.class_mass(w)
     half_window = 0.5 * grid.period * grid.v_max if slack else 0.0
     grow = 1.0 if slack else 0.0
     pts, mass, reach = [], [], []
@@ -315,7 +316,7 @@ def prior_units(scenario: Scenario, grid: FlowGrid, *, piece: float | None = Non
             if not m.any():
                 continue
             pts.append(centres[m])
-            mass.append(np.full(int(m.sum()), share / m.sum()))
+            mass.append(class_mass[cls].ravel()[m])
             reach.append(_footprint(scenario, alt[m]) + grow * c / math.sqrt(2))
     pts_a = np.concatenate(pts)
     mass_a = np.concatenate(mass)

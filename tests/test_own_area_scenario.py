@@ -148,3 +148,29 @@ def test_targets_follow_the_file_prior(area):
     # the mission draws its true targets and plans on the file's prior too
     ms = mission_scenario(load_mission(area / "mission.toml"))
     assert ms.prior.shares == sc.prior.shares and ms.motion.speeds == {}
+
+
+def test_a_geotiff_raster_prior_is_resampled_onto_the_map(area):
+    import rasterio
+    from rasterio.transform import from_origin
+
+    # 60 m cells over the 30 m map, in its CRS: the east half (x >= 4,500 m) weighs 3, the west half 1
+    a = np.ones((100, 150), np.float32)
+    a[:, 75:] = 3.0
+    with rasterio.open(area / "area" / "weights.tif", "w", driver="GTiff", height=100, width=150, count=1,
+                       dtype="float32", crs="EPSG:32633",
+                       transform=from_origin(500_010.0, 5_106_000.0, 60.0, 60.0)) as dst:
+        dst.write(a, 1)
+    text = AREA.replace("shares = { road = 0.5, forest = 0.3, open = 0.2 }", 'raster = "weights.tif"')
+    (area / "area" / "raster.toml").write_text(text)
+    sc = get_scenario(str(area / "area" / "raster.toml"))
+    assert np.unique(sc.prior.weights).tolist() == [1.0, 3.0]
+    n, p = 20_000, 0.75
+    ts = sc.sample_targets(n, np.random.default_rng(2))
+    cts = sample_targets_counter(sc.world, np.arange(n), sc.times[:2], 2, prior=sc.prior, motion=sc.motion)
+    for x in (ts.positions[0, :, 0], cts.positions[0, :, 0]):
+        assert abs(float(np.mean(x >= 4500.0)) - p) <= 4 * math.sqrt(p * (1 - p) / n)
+    # a mission file inlining the raster prior over the same area
+    (area / "m_raster.toml").write_text(MISSION + '\n[prior]\nraster = "area/weights.tif"\n')
+    ms = mission_scenario(load_mission(area / "m_raster.toml"))
+    assert ms.prior == sc.prior

@@ -14,7 +14,7 @@ from trajopt_sat.mission.setup import mission_scenario
 from trajopt_sat.scenario import Scenario, Threat, builtin_scenario, get_scenario
 from trajopt_sat.scenario_file import ScenarioFileError
 from trajopt_sat.sensors import DiskSensor
-from trajopt_sat.targets import Motion, Prior
+from trajopt_sat.targets import Motion, Prior, RasterPrior
 from trajopt_sat.vehicles import Vehicle
 from trajopt_sat.world import World
 
@@ -46,7 +46,9 @@ def assert_same_scenario(a: Scenario, b: Scenario) -> None:
     for va, vb in zip(a.vehicles, b.vehicles):
         assert _close(_fields(va), _fields(vb)), (va, vb)
     assert type(a.sensor) is type(b.sensor) and _close(_fields(a.sensor), _fields(b.sensor)), (a.sensor, b.sensor)
-    assert _close(a.prior.shares, b.prior.shares) and _close(a.motion.speeds, b.motion.speeds)
+    assert type(a.prior) is type(b.prior) and _close(a.prior.shares, b.prior.shares)
+    assert a.prior == b.prior if isinstance(a.prior, RasterPrior) else True
+    assert _close(a.motion.speeds, b.motion.speeds)
     assert len(a.threats) == len(b.threats)
     for ta, tb in zip(a.threats, b.threats):
         assert _close(_fields(ta), _fields(tb))
@@ -310,3 +312,46 @@ def test_a_bad_scenario_file_is_reported_at_its_own_line(tmp_path):
     with pytest.raises(MissionFileError, match=r"area.toml:7: vehicles\[0\].speed: must be positive"):
         load_mission(tmp_path / "m.toml")
     assert cli.main(["mission", "check", str(tmp_path / "m.toml")]) == 2
+
+
+# --------------------------------------------------------------------------- a prior from a raster of weights
+
+def test_raster_prior_round_trips_and_is_sampled_by_its_weights(tmp_path):
+    world = _own_world()
+    world.save(tmp_path / "own.npz")
+    weights = np.ones(world.shape)
+    weights[:, 30:] = 3.0  # the east half three times as likely
+    weights[:2, :] = 0.0
+    np.save(tmp_path / "w.npy", weights)
+    v = Vehicle("a", 30.0, 0.1, 900.0, (1000.0, 1000.0))
+    sc = Scenario.build(world, vehicles=[v], prior=RasterPrior(weights=weights), duration=1200.0)
+    text = sc.to_toml(map="own.npz", prior_raster="w.npy")
+    assert 'raster = "w.npy"' in text
+    back = Scenario.from_toml(text, base_dir=tmp_path)
+    assert_same_scenario(sc, back)
+    assert back.density().sum() == pytest.approx(1.0, rel=1e-12)
+    assert np.array_equal(back.density() > 0, weights > 0)
+    # a cell's chance is its weight over the total: the east half 3/4 of the targets (4 binomial standard errors)
+    n, p = 20_000, 0.75
+    ts = back.sample_targets(n, np.random.default_rng(1))
+    assert abs(float(np.mean(ts.positions[0, :, 0] >= 30 * 250.0)) - p) <= 4 * math.sqrt(p * (1 - p) / n)
+    assert float(ts.positions[0, :, 1].min()) >= 2 * 250.0  # the rows of weight 0 get no target
+    with pytest.raises(ValueError, match="give prior_raster="):
+        sc.to_toml(map="own.npz")
+
+
+@pytest.mark.parametrize("weights,message", [
+    (np.ones((3, 3)), r"prior weights have shape \(3, 3\), map 'park' has \(120, 120\) cells"),
+    (-np.ones((120, 120)), r"prior weights must be finite and >= 0, got -1.0 at row 0, column 0"),
+    (np.zeros((120, 120)), "prior weights sum to zero"),
+])
+def test_bad_raster_priors_are_refused_at_their_line(tmp_path, weights, message):
+    np.save(tmp_path / "w.npy", weights)
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE + '[prior]\nraster = "w.npy"\n')
+    with pytest.raises(ScenarioFileError, match=message) as e:
+        Scenario.from_toml(path)
+    assert (e.value.line, e.value.field) == (16, "prior.raster")
+    path.write_text(BASE + '[prior]\nraster = "w.npy"\nshares = { forest = 1.0 }\n')
+    with pytest.raises(ScenarioFileError, match="exactly one of shares"):
+        Scenario.from_toml(path)

@@ -429,6 +429,39 @@ def _landcover(lpath: Path, classes, dst_rio, transform, shape, grid_bounds, Res
 
 # --------------------------------------------------------------------------- files
 
+def read_weights(path, world) -> np.ndarray:
+    """A raster of prior weights on ``world``'s grid, (H, W) with row 0 the southernmost (a prior's raster).
+
+    When both the raster and the map have a CRS, the raster is resampled
+    onto the map's cells by area average (a weight is a density, so a cell
+    gets the mean of the raster under it) in any CRS and cell size; cells
+    it does not cover, and its no-data cells, get weight 0. Otherwise it
+    must have the map's shape (its first row the northernmost, as a
+    GeoTIFF's). Raises :class:`GeoDataError`.
+    """
+    _need("rasterio")
+    from rasterio.crs import CRS
+    from rasterio.transform import from_origin
+    from rasterio.warp import Resampling, reproject
+
+    with _open(path) as src:
+        raw = src.read(1).astype(float)
+        if src.nodata is not None:
+            raw[raw == src.nodata] = np.nan
+        if world.crs is None or src.crs is None:
+            if raw.shape != world.shape:
+                raise GeoDataError(path, f"has {raw.shape[0]} x {raw.shape[1]} cells, the map {world.shape[0]} x "
+                                         f"{world.shape[1]}: without a CRS on both it must be on the map's grid")
+            dst = raw
+        else:
+            dst = np.full(world.shape, np.nan)
+            x0, y0 = world.origin
+            reproject(raw, dst, src_transform=src.transform, src_crs=src.crs, src_nodata=np.nan,
+                      dst_transform=from_origin(x0, y0 + world.height, world.cell_size, world.cell_size),
+                      dst_crs=CRS.from_user_input(world.crs), dst_nodata=np.nan, resampling=Resampling.average)
+    return np.where(np.isnan(dst), 0.0, dst)[::-1].copy()
+
+
 def write_demo_area(folder, *, shape: tuple[int, int] = (200, 300), cell_size: float = 30.0,
                     crs: str = "EPSG:32633", origin: tuple[float, float] = (500_010.0, 5_100_000.0),
                     seed: int = 0) -> dict[str, Path]:

@@ -119,7 +119,8 @@ def _cell(x, y, inv, H, W):
 
 
 @njit(cache=True, parallel=True, nogil=True)
-def _start(key, ids, dt, cls_cum, cls_road, cls_speed, cls_code, cells, cell_start, road_cum, road_len,
+def _start(key, ids, dt, cls_cum, cls_road, cls_speed, cls_code, cells, cell_start, cell_cum, cls_weighted,
+           road_cum, road_len,
            road_xy, road_s, road_v, terrain, H, W, cell_size, P, T0, on_road, speeds, cls_out,
            base, x, y, cx, sy, step, home, road, rs, rdir, kind):
     """Each target's start: class, place, heading (counters 0-4 of its stream); state into the arrays."""
@@ -148,7 +149,11 @@ def _start(key, ids, dt, cls_cum, cls_road, cls_speed, cls_code, cells, cell_sta
             on_road[i] = False
             s0, s1 = cell_start[c], cell_start[c + 1]
             nc = s1 - s0
-            pick = min(np.int64(_uniform(bq, np.uint64(1)) * nc), nc - 1)
+            u = _uniform(bq, np.uint64(1))
+            if cls_weighted[c]:  # a cell by its weight (the prior's cell weights, cumulated within the class)
+                pick = _pick(cell_cum[s0:s1], u)
+            else:
+                pick = min(np.int64(u * nc), nc - 1)
             cell = cells[s0 + pick]
             ci = cell // W
             cj = cell - ci * W
@@ -261,6 +266,16 @@ def _move(K, road_len, road_xy, road_s, road_v, terrain, H, W, cell_size, max_re
                 P[k, i, 1] = np.float32(y[i])
 
 
+def _cell_weights(prior: Prior, world: World, classes, cell_lists) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell of ``cell_lists``, its class's cumulative normalised weight (0 where uniform); per class, a flag."""
+    cum, flags = [], []
+    for c, cells in zip(classes, cell_lists):
+        w = None if c == ROAD else prior.cell_weights(world, c)
+        flags.append(w is not None)
+        cum.append(np.zeros(cells.size) if w is None else np.cumsum(w) / w.sum())
+    return (np.concatenate(cum) if cum else np.zeros(0)), np.array(flags, dtype=bool)
+
+
 def sample_targets_counter(
     world: World,
     ids: np.ndarray,
@@ -306,6 +321,7 @@ def sample_targets_counter(
     cell_lists = [np.zeros(0, np.int64) if c == ROAD else np.flatnonzero(masks[c].ravel()) for c in classes]
     cell_start = np.concatenate([[0], np.cumsum([c.size for c in cell_lists])]).astype(np.int64)
     cells = np.concatenate(cell_lists).astype(np.int64) if cell_lists else np.zeros(0, np.int64)
+    cell_cum, cls_weighted = _cell_weights(prior, world, classes, cell_lists)
     if world.roads:
         L = np.asarray(world.road_lengths, dtype=float)
         road_cum = np.cumsum(L / L.sum())
@@ -336,7 +352,8 @@ def sample_targets_counter(
     T0 = np.empty(N, dtype=np.int8)
     state = (np.empty(N, np.uint64), np.empty(N), np.empty(N), np.empty(N), np.empty(N), np.empty(N),
              np.empty(N, np.int64), np.empty(N, np.int64), np.empty(N), np.empty(N), np.empty(N, np.int64))
-    _start(key, ids.astype(np.int64), dt, cum, is_road, speed, code, cells, cell_start, road_cum, L,
+    _start(key, ids.astype(np.int64), dt, cum, is_road, speed, code, cells, cell_start, cell_cum, cls_weighted,
+           road_cum, L,
            road_xy, road_s, road_v, terrain, H, W, float(world.cell_size), P, T0, on_road, speeds, cls, *state)
     T[:] = T0  # an off-road or a stationary target keeps its terrain; the road targets' rows follow their road
     if K > 1:

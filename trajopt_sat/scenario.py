@@ -297,18 +297,22 @@ class Scenario:
                               duration_h=duration_h)
         return parts.build(cls, Threat)
 
-    def to_toml(self, map=None) -> str:
+    def to_toml(self, map=None, prior_raster: str | None = None) -> str:
         """This scenario as a scenario file's text; :meth:`from_toml` reads it back to an equal scenario.
 
         ``map`` names the map in the file (a path, or a dict of the map keys
         such as ``{"map": "elevation.tif", "landcover": "landcover.tif"}``);
         a built-in map is named ``"builtin:ch3"`` / ``"builtin:park"`` by
-        default. Raises ValueError for a map that is not built in without
-        ``map``, and for a sensor other than the built-in ones.
+        default. A prior of weights per cell
+        (:class:`~trajopt_sat.targets.RasterPrior`) is written as
+        ``raster = prior_raster``: save its weights there with
+        ``numpy.save``. Raises ValueError for a map that is not built in
+        without ``map``, a raster prior without ``prior_raster``, and a
+        sensor other than the built-in ones.
         """
         from .scenario_file import scenario_to_toml
 
-        return scenario_to_toml(self, map)
+        return scenario_to_toml(self, map, prior_raster)
 
 
 def ch3_vehicles() -> tuple[Vehicle, ...]:

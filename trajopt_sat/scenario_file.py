@@ -30,7 +30,7 @@ from typing import Any
 
 from . import units
 from .sensors import CameraSensor, DiskSensor, default_camera
-from .targets import ROAD, TABLE_3_3, Motion, Prior
+from .targets import ROAD, TABLE_3_3, Motion, Prior, RasterPrior
 from .tomlfile import _NUM, MissionFileError, _finite, _pair, _positive, _Reader, check_tables, load_toml, read_text
 from .vehicles import Vehicle, VehicleError
 from .world import TERRAIN_NAMES, World
@@ -56,7 +56,7 @@ SENSOR_KEYS = {"kind": (str, False), "half_angle": (_NUM, False), "period": (_NU
                "sigma_slope": (_NUM, False), "pd_by_terrain": (dict, False), "radius": (_NUM, False),
                "pd": (_NUM, False), "sigma": (_NUM, False)}
 THREAT_KEYS = {"position": (list, True), "radius": (_NUM, True), "cost": (_NUM, False), "appears_at": (_NUM, False)}
-PRIOR_KEYS = {"shares": (dict, True)}
+PRIOR_KEYS = {"shares": (dict, False), "raster": (str, False)}
 MOTION_KEYS = {"kind": (str, True), "speeds": (dict, False)}
 
 SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
@@ -244,8 +244,17 @@ def apply_sensor(table: dict, base, f: float, period: float):
     return sensor
 
 
-def prior_table(r: _Reader, table: dict) -> Prior:
-    """``[prior]``: ``shares`` of targets per class (terrain name or ``road``), normalised to sum 1."""
+def prior_table(r: _Reader, table: dict, base_dir: Path | None = None, world: World | None = None) -> Prior:
+    """``[prior]``: ``shares`` of targets per class (terrain name or ``road``, normalised to sum 1), or a ``raster``.
+
+    A raster of weights is a ``.npy`` array of the map's shape (row 0 the
+    southernmost) or a GeoTIFF (:func:`trajopt_sat.geo.read_weights`, which
+    needs ``world``), relative to ``base_dir``.
+    """
+    if ("shares" in table) == ("raster" in table):
+        raise r.fail("prior", "shares", "give exactly one of shares (per class) and raster (a file of weights)")
+    if "raster" in table:
+        return _raster_prior(r, resolve(table["raster"], base_dir), world)
     shares = table["shares"]
     for k, v in shares.items():
         if k not in CLASSES:
@@ -255,6 +264,28 @@ def prior_table(r: _Reader, table: dict) -> Prior:
     if not sum(shares.values()) > 0:
         raise r.fail("prior", "shares", f"the shares {shares} sum to zero")
     return Prior(dict(shares))
+
+
+def _raster_prior(r: _Reader, path: Path, world: World | None) -> RasterPrior:
+    if not path.exists():
+        raise r.fail("prior", "raster", f"raster file {str(path)!r} does not exist")
+    try:
+        if path.suffix.lower() == ".npy":
+            import numpy as np
+
+            weights = np.load(path, allow_pickle=False)
+        elif path.suffix.lower() in (".tif", ".tiff"):
+            from .geo import read_weights
+
+            weights = read_weights(path, world)
+        else:
+            raise ValueError(f"raster file {str(path)!r}: expected a .npy array or a GeoTIFF (.tif, .tiff)")
+        prior = RasterPrior(weights=weights)
+        if world is not None:
+            prior.effective_shares(world)
+    except ValueError as exc:
+        raise r.fail("prior", "raster", str(exc)) from None
+    return prior
 
 
 def motion_table(r: _Reader, table: dict) -> Motion:
@@ -321,6 +352,7 @@ def read_scenario(path_or_text, *, base_dir: Path | None = None, samples_per_hou
         base_dir = Path(path_or_text).resolve().parent
     else:
         source, text = "<scenario>", str(path_or_text)
+        base_dir = None if base_dir is None else Path(base_dir)
     data = load_toml(text, source, ScenarioFileError)
     r = _Reader(source, text, SCHEMA, ScenarioFileError)
     check_tables(data, r, REQUIRED_TABLES, ARRAY_TABLES)
@@ -341,7 +373,7 @@ def _parts(data: dict, r: _Reader, base_dir, samples_per_hour, duration_h) -> Sc
     vehicles = _vehicles(r, vehicle_entries(r, data, f), world, sensor, duration, dt)
     tracker = data.get("tracker", {})
     kwargs = {"world": world, "vehicles": vehicles, "sensor": sensor, "duration": duration, "dt": dt,
-              "prior": prior_table(r, data["prior"]) if "prior" in data else None,
+              "prior": prior_table(r, data["prior"], base_dir, world) if "prior" in data else None,
               "motion": motion_table(r, data["motion"]) if "motion" in data else None,
               "name": sc.get("name", Path(r.path).stem if r.path != "<scenario>" else world.name),
               "length_unit": lu,
@@ -443,7 +475,16 @@ def sensor_items(sensor, f: float) -> dict:
     raise ValueError(f"sensor {sensor!r} has no scenario-file form (only CameraSensor and DiskSensor)")
 
 
-def scenario_to_toml(sc, map: str | dict | None = None) -> str:
+def _prior_items(prior, raster: str | None) -> dict:
+    if isinstance(prior, RasterPrior):
+        if raster is None:
+            raise ValueError("the prior is a raster of weights: save it (numpy.save(path, scenario.prior.weights)) "
+                             "and give prior_raster=path")
+        return {"raster": str(raster)}
+    return {"shares": dict(prior.shares)}
+
+
+def scenario_to_toml(sc, map: str | dict | None = None, prior_raster: str | None = None) -> str:
     """The scenario file of ``sc`` (:meth:`Scenario.to_toml`): every part written out, nothing left to defaults.
 
     map : how the file names the map: a path (written as given: relative
@@ -451,7 +492,11 @@ def scenario_to_toml(sc, map: str | dict | None = None) -> str:
         keys (``{"map": "elevation.tif", "landcover": ..., "classes": {...}}``).
         Default: ``builtin:NAME`` for a map shipped with the package; any
         other map needs it (save it with :meth:`World.save` and name the
-        ``.npz``). Raises ValueError.
+        ``.npz``).
+    prior_raster : for a :class:`~trajopt_sat.targets.RasterPrior`, the
+        ``.npy`` file its weights are saved in (``numpy.save``).
+
+    Raises ValueError.
     """
     ref = {"map": map} if isinstance(map, (str, Path)) else dict(map or {})
     if not ref:
@@ -466,7 +511,7 @@ def scenario_to_toml(sc, map: str | dict | None = None) -> str:
     parts = [_section("[scenario]", head),
              _section("[tracker]", {"accel_var": sc.accel_var, "velocity_prior_std": sc.velocity_prior_std}),
              _section("[sensor]", sensor_items(sc.sensor, f)),
-             _section("[prior]", {"shares": dict(sc.prior.shares)}),
+             _section("[prior]", _prior_items(sc.prior, prior_raster)),
              _section("[motion]", {"kind": "moving", "speeds": dict(sc.motion.speeds)} if sc.motion.speeds
                       else {"kind": "stationary"})]
     for v in sc.vehicles:
@@ -495,6 +540,8 @@ def describe(sc) -> str:
                      f"{v.start[1] / f:.4g}) {lu}, heading {v.heading / units.DEG:g} deg")
     eff = sc.prior.effective_shares(w)
     lines.append("prior (shares as sampled, on this map): " + ", ".join(f"{k} {100 * s:.2f} %" for k, s in eff.items()))
+    if isinstance(sc.prior, RasterPrior):
+        lines[-1] += " (from a raster of weights per cell)"
     lost = sorted(set(sc.prior.shares) - set(eff))
     if lost:
         lines.append(f"  (classes of the prior absent from the map, their share spread over the others: {', '.join(lost)})")

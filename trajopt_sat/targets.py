@@ -84,14 +84,87 @@ class Prior:
             raise ValueError(f"no class of the prior {self.shares} is present on map {world.name!r}")
         return {k: v / total for k, v in present.items()}
 
-    def density(self, world: World) -> np.ndarray:
-        """(H, W) probability mass per cell, summing to 1 (uniform within each class)."""
-        d = np.zeros(world.shape)
+    def cell_weights(self, world: World, cls: str) -> np.ndarray | None:
+        """Relative weights of the cells of class ``cls`` (in ``np.flatnonzero`` order of its mask); None: uniform."""
+        return None
+
+    def class_mass(self, world: World) -> dict[str, np.ndarray]:
+        """(H, W) probability mass of each class present on ``world`` (each summing to its effective share)."""
         masks = self.class_masks(world)
+        out = {}
         for k, share in self.effective_shares(world).items():
             m = masks[k]
-            d[m] += share / m.sum()
+            d = np.zeros(world.shape)
+            w = self.cell_weights(world, k)
+            if w is None:
+                d[m] = share / m.sum()
+            else:
+                d.ravel()[np.flatnonzero(m.ravel())] = share * w / w.sum()
+            out[k] = d
+        return out
+
+    def density(self, world: World) -> np.ndarray:
+        """(H, W) probability mass per cell, summing to 1 (uniform within each class, or by the cell weights)."""
+        d = np.zeros(world.shape)
+        for mass in self.class_mass(world).values():
+            d += mass
         return d
+
+
+@dataclass(frozen=True, eq=False)
+class RasterPrior(Prior):
+    """Targets placed by a raster of weights: a cell's chance is its weight over the map's total.
+
+    ``weights`` : (H, W) non-negative finite numbers on the map's grid (row 0
+    the southernmost, as :meth:`World.from_arrays`), not all zero. A target
+    lies uniformly within its cell and its class is the cell's terrain (so a
+    moving target keeps to that terrain, at the terrain's speed); there are
+    no road targets (the road network is lines, not cells). ``shares`` is
+    empty: the shares per terrain depend on the map (:meth:`effective_shares`).
+    """
+
+    weights: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            w = np.array(self.weights, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"prior weights must be a 2-D array of numbers, got {type(self.weights).__name__}") from None
+        if w.ndim != 2 or min(w.shape) < 1:
+            raise ValueError(f"prior weights must be a 2-D array (H, W), got shape {w.shape}")
+        bad = ~np.isfinite(w) | (w < 0)
+        if bad.any():
+            i, j = (int(c) for c in np.argwhere(bad)[0])
+            raise ValueError(f"prior weights must be finite and >= 0, got {float(w[i, j])!r} at row {i}, column {j}")
+        if not w.sum() > 0:
+            raise ValueError("prior weights sum to zero")
+        w.setflags(write=False)
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "shares", {})
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, RasterPrior) and np.array_equal(self.weights, other.weights)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def _on(self, world: World) -> np.ndarray:
+        if self.weights.shape != world.shape:
+            raise ValueError(f"prior weights have shape {self.weights.shape}, map {world.name!r} has "
+                             f"{world.shape} cells: the raster must be on the map's grid")
+        return self.weights
+
+    def class_masks(self, world: World) -> dict[str, np.ndarray]:
+        w = self._on(world)
+        names = {c: n for n, c in TERRAIN_NAMES.items()}
+        return {names[int(c)]: (world.terrain == c) & (w > 0) for c in np.unique(world.terrain[w > 0])}
+
+    def effective_shares(self, world: World) -> dict[str, float]:
+        w = self._on(world)
+        total = float(w.sum())
+        return {k: float(w[m].sum()) / total for k, m in self.class_masks(world).items()}
+
+    def cell_weights(self, world: World, cls: str) -> np.ndarray:
+        return self._on(world).ravel()[np.flatnonzero(self.class_masks(world)[cls].ravel())]
 
 
 @dataclass(frozen=True)
@@ -182,9 +255,13 @@ class TargetSet:
         return [self.subset(i) for i in np.array_split(np.arange(self.n), runs)]
 
 
-def _sample_in_cells(world: World, mask: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+def _sample_in_cells(world: World, mask: np.ndarray, n: int, rng: np.random.Generator,
+                     weights: np.ndarray | None = None) -> np.ndarray:
     cells = np.flatnonzero(mask.ravel())
-    pick = cells[rng.integers(0, cells.size, size=n)]
+    if weights is None:
+        pick = cells[rng.integers(0, cells.size, size=n)]
+    else:
+        pick = cells[rng.choice(cells.size, size=n, p=weights / weights.sum())]
     i, j = np.divmod(pick, world.shape[1])
     u = rng.random((n, 2))
     return np.stack([(j + u[:, 0]) * world.cell_size, (i + u[:, 1]) * world.cell_size], axis=1)
@@ -258,7 +335,7 @@ def sample_targets(
             pos[m] = _road_point(world, road_id[m], road_s[m])
         else:
             home[m] = TERRAIN_NAMES[c]
-            pos[m] = _sample_in_cells(world, masks[c], cnt, rng)
+            pos[m] = _sample_in_cells(world, masks[c], cnt, rng, prior.cell_weights(world, c))
     # order targets as [moving off-road | moving on-road | stationary] so every
     # per-step write below is a contiguous slice
     kind = np.where(speed == 0, 2, np.where(is_road, 1, 0))

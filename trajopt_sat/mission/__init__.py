@@ -167,7 +167,7 @@ def check_spec(spec: MissionSpec) -> None:
                     err = fail("vehicles", None, msg, v.index)
             raise err from None
         if "prior" in msg and spec.prior is not None:
-            raise fail("prior", "shares", msg) from None
+            raise fail("prior", "raster" if type(spec.prior).__name__ == "RasterPrior" else "shares", msg) from None
         if "prior" in msg or "map" in msg:
             raise fail("scenario", "map" if spec.scenario.map_file else ("file" if spec.scenario.file else "name"),
                        msg) from None

@@ -79,7 +79,8 @@ class Belief:
         all_masks = prior.class_masks(world)
         classes = tuple(shares)
         masks = np.stack([all_masks[c] for c in classes])
-        mass = np.stack([masks[i] * (shares[c] / masks[i].sum()) for i, c in enumerate(classes)])
+        class_mass = prior.class_mass(world)
+        mass = np.stack([class_mass[c] for c in classes])
         pd = np.stack([
             scenario.sensor.detection_probability(world.terrain, np.full(world.shape, c == ROAD)) for c in classes
         ]).astype(float)

@@ -333,6 +333,18 @@ def _scenario_table(r: _Reader, sc: dict, base_dir: Path | None) -> tuple[Scenar
     return table, "disk" if sc["name"] == "park" else "camera", {"park": "mi"}.get(sc["name"], "nmi")
 
 
+def _prior(r: _Reader, data: dict, table: ScenarioTable, base_dir: Path | None) -> Prior | None:
+    """The file's ``[prior]`` (None without one); a raster is read onto the mission's map."""
+    if "prior" not in data:
+        return None
+    world = None
+    if "raster" in data["prior"]:
+        from ..scenario import get_scenario
+
+        world = table.load_map() if table.map_file else get_scenario(table.name).world
+    return prior_table(r, data["prior"], base_dir, world)
+
+
 def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
     m = data["mission"]
     table, base_kind, default_unit = _scenario_table(r, data["scenario"], base_dir)
@@ -354,7 +366,7 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     sensor = dict(data.get("sensor", {}))
     sensor_values(r, sensor, base_kind)
     threats = [ThreatSpec(**t) for t in threat_entries(r, data, f, duration)]
-    prior = prior_table(r, data["prior"]) if "prior" in data else None
+    prior = _prior(r, data, table, base_dir)
     motion = motion_table(r, data["motion"]) if "motion" in data else None
 
     ob = data.get("objective", {})
