@@ -299,3 +299,16 @@ def test_evaluate_resamples_a_nesting_plan_and_refuses_another_grid(grids):
                                          r"'park' on a grid of dt = 10 s from 0 s to 600 s \(61 samples\)"):
         evaluate(plan30, short, short.sample_targets(10, np.random.default_rng(0)))
     assert plan_on_grid(plan30, coarse.vehicles, 30.0, 41) is plan30
+
+
+def test_repair_takes_a_scenario_file(home, home_csv, tmp_path, capsys):
+    """``--scenario`` goes through get_scenario: a scenario file of the home-made map works like a name."""
+    path, xy = home_csv
+    home.world.save(tmp_path / "home.npz")
+    (tmp_path / "home.toml").write_text(home.to_toml(map="home.npz"))
+    out = tmp_path / "fixed.json"
+    assert main(["repair", str(path), "--scenario", str(tmp_path / "home.toml"), "--out", str(out)]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    m = re.match(r"uav1: largest move ([0-9.]+) m at sample (\d+)", line)
+    assert m and float(m.group(1)) == pytest.approx(repair_plan_file(path, home).max_move, abs=0.005)  # 3 figures
+    assert check_plan(read_plan(out), home).ok
