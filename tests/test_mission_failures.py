@@ -21,7 +21,8 @@ SPEED, RADIUS, DT = 20.0, 164.0, 30.0
 
 
 def _uav(start, heading) -> Vehicle:
-    return Vehicle("uav2", SPEED, SPEED / RADIUS, 1500.0, tuple(start), float(heading))
+    altitude = get_scenario("park").vehicles[0].altitude  # above the park's terrain
+    return Vehicle("uav2", SPEED, SPEED / RADIUS, altitude, tuple(start), float(heading))
 
 
 def _park_with(vehicles, hours: float = 1.0):

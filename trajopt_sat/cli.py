@@ -8,11 +8,14 @@ Commands::
     trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
                      [--seed S] [--option key=value ...]
     trajopt-sat planners [-v]
+    trajopt-sat repair PLAN_FILE [--scenario ch3] --out PLAN_FILE [--max-move D]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
+    trajopt-sat scenario check FILE  |  trajopt-sat scenario show FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
                        [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
                        [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
+Every ``--scenario`` takes a scenario name or a scenario file (``.toml``).
 Bad input (a bad file, an unknown planner or option, a value out of range)
 prints one line ``trajopt-sat: error: ...`` and exits with code 2. ``mission
 run`` exits with code 3 when the run finished with errors (a planner raised
@@ -134,10 +137,11 @@ def _options(pairs) -> dict:
 
 
 def _scenario(name: str, rate: float | None = None):
-    from .scenario import builtin_scenario
+    """A scenario by name or scenario file (``.toml``), :func:`trajopt_sat.scenario.get_scenario`."""
+    from .scenario import get_scenario
 
     kw = {} if rate is None else {"samples_per_hour": rate}
-    return builtin_scenario(name, **kw)
+    return get_scenario(name, **kw)
 
 
 def _plan_on_scenario(plan, scenario):
@@ -174,7 +178,7 @@ def _plan_on_scenario(plan, scenario):
     vs = tuple(_replace(v, heading=float(p.headings[0])) for p, v in zip(plan.paths, team))
     feas = check_plan(plan, vs, scenario.bounds)
     if not feas.ok:
-        raise CliError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary()}")
+        raise CliError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary(2)}")
     look, step = scenario.dt, plan.dt
     up, down = step / look, look / step
     if abs(up - round(up)) < 1e-9 and round(up) >= 1:
@@ -325,7 +329,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
     full = _scenario(scenario_name)
     coarse = full.with_rate(rate) if rate else full
     obj = G1_OBJECTIVE
-    if scenario_name == "park":
+    if scenario_name == "park" or full.name == "park":
         from .evaluation import CDP_OBJECTIVE
 
         obj = CDP_OBJECTIVE
@@ -512,9 +516,29 @@ def _mission_check(file: str) -> int:
         return _mission_error(exc)
     ms, tg = spec.mission, spec.targets
     n = f"{tg.count} targets" if tg.count is not None else f"Poisson(mean {tg.mean:g}) targets"
-    print(f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
+    ok = (f"{file}: ok: mission {ms.name!r}, scenario {spec.scenario.name}, {ms.duration / 60:g} min at dt = "
           f"{ms.dt:g} s, planner {spec.planner.name}, horizon {spec.horizon.policy}, {n}, {len(spec.threats)} "
           f"threats ({sum(t.appears_at > 0 for t in spec.threats)} pop-up), seed {ms.seed}")
+    return _planning_time_check(file, spec, ok)
+
+
+def _planning_time_check(file: str, spec, ok: str) -> int:
+    """Print the expected planning time per replan; refuse (2) one above ``mission.max_planning`` without a budget."""
+    from .mission.estimate import mission_planning_estimate
+
+    est = mission_planning_estimate(spec)
+    s, cap = est["seconds"], spec.mission.max_planning
+    how = {"budget": "the planner's budget", "timed": "timed on the first window",
+           "extrapolated": f"extrapolated from 1 and {est.get('probe_iterations')} of its {est['iterations']} iterations "
+                           f"on the first window"}
+    if est["source"] != "budget" and s > cap:
+        print(f"trajopt-sat: error: {file}: planner: one replan with {spec.planner.name!r} "
+              f"{spec.planner.options} is estimated at {s:,.0f} s ({how[est['source']]}), above mission.max_planning "
+              f"= {cap:g} s: set [planner] budget = SECONDS, ask for fewer iterations, or raise max_planning",
+              file=sys.stderr)
+        return 2
+    print(ok)
+    print(f"{file}: planning per replan: about {s:.3g} s ({how[est['source']]}); latency {spec.mission.latency}")
     return 0
 
 
@@ -583,6 +607,30 @@ def cmd_mission(args) -> int:
     if args.mission_cmd == "check":
         return _mission_check(args.file)
     return _mission_run(args.file, args.out, seed=args.seed)
+
+
+def _scenario_file_check(file: str) -> int:
+    """``trajopt-sat scenario check FILE``: one line and 0 when the file is valid; the error and 2 otherwise."""
+    from .scenario import Scenario
+
+    sc = Scenario.from_toml(file)
+    w = sc.world
+    print(f"{file}: OK: scenario {sc.name!r}, map {w.shape[1]} x {w.shape[0]} cells ({w.width:g} x {w.height:g} m, "
+          f"CRS {w.crs or 'none'}), {len(sc.vehicles)} vehicles, {sc.sensor.kind} sensor, "
+          f"{'stationary' if not sc.motion.speeds else 'moving'} targets, {sc.duration:g} s at dt = {sc.dt:g} s, "
+          f"{len(sc.threats)} threats")
+    return 0
+
+
+def cmd_scenario(args) -> int:
+    """``trajopt-sat scenario check|show FILE``."""
+    if args.scenario_cmd == "check":
+        return _scenario_file_check(args.file)
+    from .scenario import Scenario
+    from .scenario_file import describe
+
+    print(describe(Scenario.from_toml(args.file)))
+    return 0
 
 
 def _export_source(args):
@@ -665,6 +713,44 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _distance_arg(text: str) -> float:
+    """A positive, finite distance (in the scenario's length unit)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}")
+    return v
+
+
+def cmd_repair(args) -> int:
+    """``trajopt-sat repair PLAN --scenario S --out FIXED``: the flyable plan nearest to a hand-written one.
+
+    Prints the largest move per vehicle (the scenario's length unit and
+    metres); a plan the repair cannot make flyable near its samples is an
+    error naming the vehicle, the sample and why (exit 2).
+    """
+    from .files import check_output
+    from .paths import check_plan
+    from .planfile import repair_plan_file, save_plan
+    from .repair import move_lines
+    from .scenario import get_scenario
+
+    out = check_output(args.out, option="--out", inputs=[args.plan])
+    sc = get_scenario(args.scenario)
+    f = sc.length_factor()
+    max_move = None if args.max_move is None else args.max_move * f
+    res = repair_plan_file(args.plan, sc, max_move=max_move)
+    feas = check_plan(res.plan, sc.replace(duration=float(res.plan.times[-1])))
+    save_plan(res.plan, out, length_unit=res.length_unit)
+    for line in move_lines(res, sc):
+        print(line)
+    print(f"{Path(args.plan).name}: repaired on scenario {sc.name!r} in {res.seconds:.2f} s, "
+          f"{len(res.plan.times)} samples every {res.plan.dt:g} s; {feas.summary()} -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -722,6 +808,22 @@ def build_parser() -> argparse.ArgumentParser:
     mc = msub.add_parser("check")
     mc.add_argument("file")
     m.set_defaults(func=cmd_mission)
+
+    sc = sub.add_parser("scenario", help="scenario files: check one, or show what it describes")
+    scsub = sc.add_subparsers(dest="scenario_cmd", required=True)
+    for name, text in (("check", "check a scenario file (exit 0 and one line OK, or the error and exit 2)"),
+                       ("show", "the map, team, prior shares as sampled, motion, sensor, clock and threats")):
+        scsub.add_parser(name, help=text).add_argument("file", help="a scenario file (.toml)")
+    sc.set_defaults(func=cmd_scenario)
+
+    rp = sub.add_parser("repair", help="make a hand-written plan (a track or waypoints on the scenario's grid) "
+                                       "flyable with the smallest move, and write it")
+    rp.add_argument("plan", help="a plan file (.json or .csv), headings optional")
+    rp.add_argument("--scenario", default="ch3", help="scenario name or scenario file (default: %(default)s)")
+    rp.add_argument("--out", required=True, help="the repaired plan file (.json or .csv)")
+    rp.add_argument("--max-move", type=_distance_arg, default=None,
+                    help="largest move of a sample, in the scenario's length unit (default: half a step's flight)")
+    rp.set_defaults(func=cmd_repair)
 
     from .export import DEFAULT_TOLERANCE, FORMATS
 

@@ -24,7 +24,7 @@ import numpy as np
 from . import units
 from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
-from .vehicles import Team, Vehicle
+from .vehicles import Team, Vehicle, terrain_within
 from .world import World
 
 
@@ -59,7 +59,8 @@ class Threat:
         """
         p = np.asarray(points, dtype=float)
         d2 = (p[..., 0] - self.position[0]) ** 2 + (p[..., 1] - self.position[1]) ** 2
-        inside = d2 < self.radius ** 2
+        with np.errstate(over="ignore"):
+            inside = d2 < np.square(np.float64(self.radius))  # a huge radius covers everything
         return inside if times is None else inside & self.active(times)
 
 
@@ -106,7 +107,8 @@ class Scenario:
             if not isinstance(v, Vehicle):
                 raise TypeError(f"scenario vehicles must be Vehicle objects, got {type(v).__name__} {v!r}")
             v.check_start(self.world.bounds)
-            v.check_altitude(self.world.altitude, self.sensor)
+            v.check_altitude(self.world.altitude, self.sensor, cell_size=self.world.cell_size,
+                             reach=v.speed * float(self.duration))
             v.check_kinematics(self.world.bounds, float(self.dt))
         names = [v.name for v in self.vehicles]
         if len(set(names)) != len(names):
@@ -131,7 +133,7 @@ class Scenario:
             :meth:`World.from_geotiff` or :meth:`World.from_arrays`).
         vehicles : the team (required): :class:`~trajopt_sat.vehicles.Vehicle`
             objects with distinct names, starting inside the map, flying above
-            its highest terrain.
+            the highest terrain they can reach in ``duration``.
         prior : where targets are: a :class:`~trajopt_sat.targets.Prior` or a
             dict of shares per class (terrain name or ``"road"``). Default:
             uniform over the map (each terrain's share is its share of the
@@ -157,7 +159,7 @@ class Scenario:
 
         Raises ValueError naming the argument and the value.
         """
-        from .sensors import CH3_HALF_ANGLE, TABLE_3_1
+        from .sensors import default_camera
         from .world import TERRAIN_NAMES
 
         if not isinstance(world, World):
@@ -170,13 +172,9 @@ class Scenario:
             raise ValueError(f"vehicles must be a sequence of Vehicle, got {vehicles!r}") from None
         if not vehicles:
             raise ValueError("vehicles must name at least one Vehicle, got an empty sequence")
-        top = float(world.altitude.max())
         for i, v in enumerate(vehicles):
             if not isinstance(v, Vehicle):
                 raise ValueError(f"vehicles[{i}] must be a Vehicle, got {type(v).__name__} {v!r}")
-            if v.altitude <= top:
-                raise ValueError(f"vehicles[{i}] ({v.name!r}) altitude {v.altitude:g} m is not above the map's "
-                                 f"highest terrain ({top:g} m above sea level)")
         if prior is None:
             counts = np.bincount(world.terrain.ravel().astype(np.int64), minlength=len(TERRAIN_NAMES))
             names = {c: n for n, c in TERRAIN_NAMES.items()}
@@ -196,8 +194,7 @@ class Scenario:
                 raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
             dt = float(dt)
         if sensor is None:
-            pd = {n: TABLE_3_1.get(n, TABLE_3_1["desert"]) for n in TERRAIN_NAMES}
-            sensor = CameraSensor(half_angle=CH3_HALF_ANGLE, period=dt if dt is not None else 10.0, pd=pd)
+            sensor = default_camera(dt if dt is not None else 10.0)
         elif not isinstance(sensor, (CameraSensor, DiskSensor)):
             raise ValueError(f"sensor must be a CameraSensor or a DiskSensor, got {sensor!r}")
         if dt is None:
@@ -208,6 +205,11 @@ class Scenario:
         ratio = duration / dt
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 2:
             raise ValueError(f"duration {duration!r} s must be a whole number (>= 2) of dt = {dt!r} s")
+        for i, v in enumerate(vehicles):
+            top = float(terrain_within(world.altitude, world.cell_size, v.start, v.speed * float(duration)).max())
+            if v.altitude <= top:
+                raise ValueError(f"vehicles[{i}] ({v.name!r}) altitude {v.altitude:g} m is not above the highest "
+                                 f"terrain it can reach in {float(duration):g} s ({top:g} m above sea level)")
         threats = tuple(threats)
         for i, t in enumerate(threats):
             if not isinstance(t, Threat):
@@ -277,6 +279,42 @@ class Scenario:
     def length_factor(self) -> float:
         return units.length_factor(self.length_unit)
 
+    @classmethod
+    def from_toml(cls, path_or_text, *, base_dir=None, samples_per_hour: float | None = None,
+                  duration_h: float | None = None) -> "Scenario":
+        """A scenario from a scenario file (a path ending ``.toml``) or its TOML text.
+
+        The format is in ``docs/reference/scenario-files.md``
+        (:mod:`trajopt_sat.scenario_file`). Paths in the file are relative
+        to its folder (for text: to ``base_dir``, default the working
+        directory); ``samples_per_hour`` and ``duration_h`` replace its
+        ``dt`` and ``duration``. Raises
+        :class:`~trajopt_sat.scenario_file.ScenarioFileError` (a ValueError)
+        naming the file, the line and the field.
+        """
+        from .scenario_file import read_scenario
+
+        parts = read_scenario(path_or_text, base_dir=base_dir, samples_per_hour=samples_per_hour,
+                              duration_h=duration_h)
+        return parts.build(cls, Threat)
+
+    def to_toml(self, map=None, prior_raster: str | None = None) -> str:
+        """This scenario as a scenario file's text; :meth:`from_toml` reads it back to an equal scenario.
+
+        ``map`` names the map in the file (a path, or a dict of the map keys
+        such as ``{"map": "elevation.tif", "landcover": "landcover.tif"}``);
+        a built-in map is named ``"builtin:ch3"`` / ``"builtin:park"`` by
+        default. A prior of weights per cell
+        (:class:`~trajopt_sat.targets.RasterPrior`) is written as
+        ``raster = prior_raster``: save its weights there with
+        ``numpy.save``. Raises ValueError for a map that is not built in
+        without ``map``, a raster prior without ``prior_raster``, and a
+        sensor other than the built-in ones.
+        """
+        from .scenario_file import scenario_to_toml
+
+        return scenario_to_toml(self, map, prior_raster)
+
 
 def ch3_vehicles() -> tuple[Vehicle, ...]:
     from .maps import CH3_STARTS
@@ -311,13 +349,18 @@ def ch3_scenario(*, threats: bool = False, samples_per_hour: float = 360.0, dura
     )
 
 
+#: m above sea level: the park's helicopters clear its highest terrain (2,487 m) by ~500 m; the definite-range
+#: sensor sees the same from any altitude, so the altitude changes no score
+PARK_ALTITUDE = 3000.0
+
+
 def park_scenario(*, samples_per_hour: float = 360.0, duration_h: float = 2.0) -> Scenario:
     """The Chapter 5 lost-hiker scenario (Section 5.4)."""
     from .maps import PARK_STARTS, builtin_map
 
     world = builtin_map("park")
     vehicles = tuple(
-        Vehicle(name=f"heli{i + 1}", speed=50 * units.MPH, max_turn_rate=6 * units.DEG, altitude=1000.0,
+        Vehicle(name=f"heli{i + 1}", speed=50 * units.MPH, max_turn_rate=6 * units.DEG, altitude=PARK_ALTITUDE,
                 start=tuple(s[:2]), heading=float(s[2]) if len(s) > 2 else math.pi / 2)
         for i, s in enumerate(PARK_STARTS)
     )
@@ -390,7 +433,19 @@ def available_scenarios() -> list[str]:
 
 
 def get_scenario(name: str, **kwargs) -> Scenario:
-    """A scenario by name (built in, registered, or from an entry point), made with ``kwargs``."""
+    """A scenario by name (built in, registered, or from an entry point) or from a scenario file, made with ``kwargs``.
+
+    A ``name`` ending ``.toml`` (or a :class:`pathlib.Path`) is a scenario
+    file (:meth:`Scenario.from_toml`; relative to the working directory);
+    ``samples_per_hour`` and ``duration_h`` then replace its grid.
+    """
+    from .scenario_file import is_scenario_file
+
+    if is_scenario_file(name):
+        unknown = sorted(set(kwargs) - {"samples_per_hour", "duration_h"})
+        if unknown:
+            raise TypeError(f"get_scenario({str(name)!r}): unknown keyword(s) {unknown} for a scenario file")
+        return Scenario.from_toml(name, **kwargs)
     if name in BUILTIN:
         return BUILTIN[name](**kwargs)
     if name not in _SCENARIOS:

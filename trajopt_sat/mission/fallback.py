@@ -11,38 +11,37 @@ the error is returned with the plan the team flies instead:
    region (:func:`trajopt_sat.steering.loiter`), which exists from every
    *safe* state (:func:`trajopt_sat.steering.loiter_direction`).
 
-The loop keeps the team in safe states at the ends of its windows
-(:func:`safe_window_end`), so the last fallback cannot fail.
+The loop ends its windows in safe states (:func:`safe_window_end`), so the
+team starts every window from one and the last fallback cannot fail.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from ..paths import Path, Plan, check_plan
-from ..planning import Planner, PlanningProblem
+from ..paths import Plan, check_plan
+from ..planning import Budget, Planner, PlanningProblem, PlanResult, Status
 from ..steering import loiter, loiter_direction
 from ..vehicles import Vehicle
 
 
 @dataclass(frozen=True)
 class Planned:
-    """A window's plan on the mission grid, and what made it.
+    """A window's plan on the problem's grid, and what made it.
 
-    status : the planner's status, or ``"solver_error"`` for a fallback;
-    score : the planner's (evaluator) score, the ladder's on the same
-    problem, None for the other fallbacks; error : None, or ``{"error":
-    exception type, "message": its first line, "fallback": "current_plan" |
-    "ladder" | "loiter"}``.
+    result : the planner's :class:`~trajopt_sat.planning.PlanResult`, None
+    when it raised; status : its status, or ``"solver_error"``; score : the
+    evaluator's score of ``plan`` on the problem's score sets; error : None,
+    or ``{"error": the exception's type, "message": its first line,
+    "fallback": "current_plan" | "ladder" | "loiter"}``.
     """
 
     plan: Plan
     status: str
-    score: float | None
-    resteered: bool = False
+    score: float
+    result: PlanResult | None = None
     error: dict | None = None
 
 
@@ -52,47 +51,33 @@ def _message(exc: BaseException) -> str:
 
 
 def plan_or_fall_back(planner: Planner, problem: PlanningProblem, *, rng, warm_start: Plan | None,
-                      remainder: Plan | None, fine: Callable[[Plan], tuple[Plan, bool]], dt: float) -> Planned:
-    """The planner's plan for ``problem`` on the mission grid, or a fallback with the planner's error.
+                      budget: Budget | None, current: Plan | None) -> Planned:
+    """The planner's plan for ``problem``, or a fallback with the planner's error (module docstring).
 
-    remainder : the plan the team is flying, from now on, on the mission
-        grid (None when nothing of it is left); fine : the planning grid's
-        plan onto the mission grid (the loop's exact resampling); dt : the
-        mission grid's step (s).
+    current : the rest of the plan the team is flying, on the problem's grid
+        from its start states (None when nothing of it is left to fly).
     """
     try:
-        res = planner.plan(problem, rng=rng, warm_start=warm_start)
-        plan, resteered = fine(res.plan)
-        return Planned(plan, res.status.value, float(res.score), resteered)
+        res = planner.plan(problem, rng=rng, warm_start=warm_start, budget=budget)
+        return Planned(res.plan, res.status.value, float(res.score), res)
     except Exception as exc:  # noqa: BLE001 - any planner failure: logged, the mission goes on
         err = {"error": type(exc).__name__, "message": _message(exc)}
     sc = problem.scenario
-    if remainder is not None and len(remainder.times) >= 2:
-        return Planned(remainder, "solver_error", None, False, {**err, "fallback": "current_plan"})
+    if current is not None:
+        return Planned(current, Status.SOLVER_ERROR.value, problem.score_plan(current), None,
+                       {**err, "fallback": "current_plan"})
     try:
         from ..planning import get_planner
 
-        res = get_planner("ladder").plan(problem)
-        plan, resteered = fine(res.plan)
+        plan = get_planner("ladder").plan(problem).plan
         if check_plan(plan, sc.vehicles, sc.bounds).ok:
-            return Planned(plan, "solver_error", float(res.score), resteered, {**err, "fallback": "ladder"})
-    except Exception:  # noqa: BLE001 - the ladder too failed: loiter
+            return Planned(plan, Status.SOLVER_ERROR.value, problem.score_plan(plan), None,
+                           {**err, "fallback": "ladder"})
+    except Exception:  # noqa: BLE001 - the ladder failed too: loiter
         pass
-    n = int(round(sc.duration / dt)) + 1
-    paths = tuple(loiter(v, n, dt, sc.bounds) for v in sc.vehicles)
-    return Planned(Plan(paths, tuple(v.name for v in sc.vehicles)), "solver_error", None, False,
-                   {**err, "fallback": "loiter"})
-
-
-def remainder_plan(seg_pos: np.ndarray, seg_head: np.ndarray, times: np.ndarray, offset: int,
-                   names: tuple[str, ...]) -> Plan | None:
-    """The rest of the plan being flown, from its sample ``offset`` on, at ``times`` (the mission grid's
-    from now on); None when fewer than two samples are left."""
-    pos, head = seg_pos[:, offset:], seg_head[:, offset:]
-    n = min(pos.shape[1], len(times))
-    if n < 2:
-        return None
-    return Plan(tuple(Path(times[:n], pos[i, :n], head[i, :n]) for i in range(pos.shape[0])), names)
+    plan = Plan(tuple(loiter(v, sc.n_steps, sc.dt, sc.bounds) for v in sc.vehicles),
+                tuple(v.name for v in sc.vehicles))
+    return Planned(plan, Status.SOLVER_ERROR.value, problem.score_plan(plan), None, {**err, "fallback": "loiter"})
 
 
 def safe_window_end(pos: np.ndarray, head: np.ndarray, vehicles: tuple[Vehicle, ...], bounds, k_end: int) -> int:
@@ -112,4 +97,4 @@ def safe_window_end(pos: np.ndarray, head: np.ndarray, vehicles: tuple[Vehicle, 
     return k_end
 
 
-__all__ = ["Planned", "plan_or_fall_back", "remainder_plan", "safe_window_end"]
+__all__ = ["Planned", "plan_or_fall_back", "safe_window_end"]

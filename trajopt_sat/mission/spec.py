@@ -4,15 +4,7 @@ The file format is documented in :mod:`trajopt_sat.mission`. This module
 turns a file into an immutable :class:`MissionSpec` (all SI) or raises
 :class:`MissionFileError` naming the file, the line and the field.
 
-Line numbers. :mod:`tomllib` reports line numbers for syntax errors only, so
-the line of a value is found by scanning the source text: the table headers
-(``[name]`` and ``[[name]]``, counting array-of-table entries) split the file
-into sections, and the line of ``key`` is the first line of its section that
-starts with ``key =`` (or ``"key" =``). A missing key is reported at its
-table's header (line 1 when the whole table is missing); a key inside an
-inline table (``options = {particles = 32}``) at the line of the inline
-table's key. Dotted keys and multi-line strings that happen to contain
-``key =`` could fool the scan; the field name in the message is always exact.
+Line numbers are found by scanning the text (:mod:`trajopt_sat.tomlfile`).
 """
 
 from __future__ import annotations
@@ -27,68 +19,14 @@ from typing import Any
 
 from .. import units
 from ..sensors import CameraSensor, DiskSensor
+from ..tomlfile import (_NUM, MissionFileError, _finite, _Lines, _pair, _positive, _Reader,  # noqa: F401
+                        _toml_error_line, _type_name, check_tables, load_toml, read_text)
+from ..scenario_file import (MAP_KEYS, MOTION_KEYS, PRIOR_KEYS, SENSOR_KEYS, THREAT_KEYS, VEHICLE_KEYS, length_unit,
+                             load_world, map_table, motion_table, prior_table, read_scenario, sensor_values,
+                             threat_entries, vehicle_entries)
+from ..targets import Motion, Prior
 from ..tracking import ETA_DEFAULT
 from .policies import POLICIES
-
-# --------------------------------------------------------------------------- errors
-
-
-class MissionFileError(ValueError):
-    """A bad mission file: ``FILE:LINE: field: message``."""
-
-    def __init__(self, path: str, line: int, fieldname: str, message: str) -> None:
-        self.path = str(path)
-        self.line = int(line)
-        self.field = fieldname
-        self.message = message
-        super().__init__(f"{self.path}:{self.line}: {fieldname}: {message}")
-
-
-# --------------------------------------------------------------------------- line finder
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]?\s*(#.*)?$")
-
-
-class _Lines:
-    """Where tables and keys are in the source text (see the module notes)."""
-
-    def __init__(self, text: str) -> None:
-        self.sections: dict[tuple[str, int | None], int] = {}
-        self.keys: dict[tuple[str, int | None], dict[str, int]] = {("", None): {}}
-        counts: dict[str, int] = {}
-        current: tuple[str, int | None] = ("", None)
-        for ln, raw in enumerate(text.splitlines(), 1):
-            m = _HEADER.match(raw)
-            if m:
-                name = m.group(2).replace('"', "").replace("'", "").strip()
-                if m.group(1) == "[[":
-                    idx = counts.get(name, 0)
-                    counts[name] = idx + 1
-                    current = (name, idx)
-                else:
-                    current = (name, None)
-                self.sections.setdefault(current, ln)
-                self.keys.setdefault(current, {})
-                continue
-            km = re.match(r"^\s*\"?([A-Za-z0-9_\-]+)\"?\s*=", raw)
-            if km:
-                self.keys[current].setdefault(km.group(1), ln)
-
-    def table(self, table: str, index: int | None = None) -> int:
-        return self.sections.get((table, index), self.sections.get((table, None), 1))
-
-    def key(self, table: str, key: str, index: int | None = None) -> int:
-        found = self.keys.get((table, index), {}).get(key)
-        if found is not None:
-            return found
-        # a sub-table written inline in its parent: "[planner] options = {...}"
-        if "." in table:
-            parent, sub = table.rsplit(".", 1)
-            ln = self.keys.get((parent, None), {}).get(sub)
-            if ln is not None:
-                return ln
-        return self.table(table, index)
-
 
 # --------------------------------------------------------------------------- the spec
 
@@ -122,20 +60,33 @@ class ThreatSpec:
 
 @dataclass(frozen=True)
 class MissionTable:
-    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit."""
+    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit, planning latency.
+
+    ``latency``: ``"none"``, ``"budget"``, ``"measured"`` or seconds
+    (:mod:`trajopt_sat.mission.latency`); ``latency_scale`` multiplies
+    measured wall time; ``max_planning``: seconds one replan may be expected
+    to take (``mission check`` refuses a file whose estimate exceeds it
+    without a ``[planner] budget``).
+    """
 
     name: str
     duration: float  # s
     dt: float  # s
     seed: int
     length_unit: str
+    latency: str | float = "none"
+    latency_scale: float = 1.0
+    max_planning: float = 600.0  # s
 
 
 @dataclass(frozen=True)
 class ScenarioTable:
-    """``[scenario]``: a named scenario, an optional map file replacing its map, whether its threats stay.
+    """``[scenario]``: a named scenario or a scenario file, an optional map file replacing its map, whether its threats stay.
 
-    The map is an ``.npz`` map or a GeoTIFF elevation with, optionally, a
+    ``name`` is what :func:`trajopt_sat.scenario.get_scenario` is given: a
+    registered scenario, or (``file = ...`` in the mission file) the
+    scenario file's resolved path, which ``file`` also holds. The map is an
+    ``.npz`` map, ``builtin:NAME``, or a GeoTIFF elevation with, optionally, a
     land-cover raster, its ``classes`` (raster value -> terrain name), GeoJSON
     roads and trails and a projected ``crs`` (:func:`trajopt_sat.world.load_map`).
     """
@@ -148,15 +99,15 @@ class ScenarioTable:
     trails: str | None = None
     classes: tuple[tuple[int, str], ...] | None = None
     crs: str | None = None
+    file: str | None = None
 
     def load_map(self):
         """The map this table names (a :class:`~trajopt_sat.world.World`), or None."""
         if self.map_file is None:
             return None
-        from ..world import load_map
-
-        return load_map(self.map_file, landcover=self.landcover, roads=self.roads, trails=self.trails,
-                        classes=None if self.classes is None else dict(self.classes), crs=self.crs)
+        geo = {"landcover": self.landcover, "roads": self.roads, "trails": self.trails,
+               "classes": None if self.classes is None else dict(self.classes), "crs": self.crs}
+        return load_world(self.map_file, {k: v for k, v in geo.items() if v is not None})
 
 
 @dataclass(frozen=True)
@@ -179,6 +130,7 @@ class PlannerTable:
     guide_sets: int = 1
     score_sets: int = 2
     track_weight: float = 1.0
+    budget: float | None = None  # s of wall time per replan
 
 
 @dataclass(frozen=True)
@@ -234,6 +186,8 @@ class MissionSpec:
     horizon: HorizonTable
     events: EventsTable
     targets: TargetsTable
+    prior: Prior | None = None  # the file's [prior], replacing the scenario's
+    motion: Motion | None = None  # the file's [motion], replacing the scenario's
     sources: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -262,11 +216,16 @@ class MissionSpec:
             if key in ("vehicles", "threats"):
                 new[key] = tuple(value)
                 continue
+            if key in ("prior", "motion"):  # a Prior / Motion, a dict of shares / speeds, or None
+                new[key] = value if value is None or isinstance(value, (Prior, Motion)) else (
+                    Prior(dict(value)) if key == "prior" else Motion(dict(value)))
+                continue
             if key == "sensor":  # the [sensor] parameters, or a Sensor object replacing the scenario's
                 new[key] = dict(value) if isinstance(value, Mapping) else value
                 continue
             if key not in TABLES:
-                raise ValueError(f"unknown mission table {key!r}; tables: {sorted(TABLES) + ['sensor', 'threats', 'vehicles']}")
+                raise ValueError(f"unknown mission table {key!r}; tables: "
+                                 f"{sorted(TABLES) + ['motion', 'prior', 'sensor', 'threats', 'vehicles']}")
             if isinstance(value, TABLES[key]):
                 new[key] = value
                 continue
@@ -282,12 +241,21 @@ class MissionSpec:
 
 
 #: fields that may be None (absent from the file)
-_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean")}
+_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean"),
+             ("planner", "budget")}
 
 
 def _check_replacement(table: str, name: str, old, value) -> None:
     """A replaced field keeps its kind: a number stays a finite number, a string a string, a flag a flag."""
     where = f"{table}.{name}"
+    if (table, name) == ("mission", "latency"):  # a mode's name or seconds
+        from .latency import Latency
+
+        try:
+            Latency.parse(value, budget=math.inf)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        return
     if value is None:
         if (table, name) not in _OPTIONAL:
             raise ValueError(f"{where} cannot be None")
@@ -314,36 +282,21 @@ def _check_replacement(table: str, name: str, old, value) -> None:
 
 # --------------------------------------------------------------------------- the schema
 
-_NUM = (int, float)
-
-
-def _type_name(t) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array",
-             dict: "a table"}
-    if isinstance(t, tuple):
-        if t == _NUM:
-            return "a number"
-        return " or ".join(names.get(x, x.__name__) for x in t)
-    return names.get(t, t.__name__)
-
-
 # table -> key -> (types, required)
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
-                "length_unit": (str, False)},
-    "scenario": {"name": (str, True), "map": (str, False), "keep_threats": (bool, False), "landcover": (str, False),
-                 "roads": (str, False), "trails": (str, False), "classes": (dict, False), "crs": (str, False)},
-    "vehicles": {"name": (str, False), "speed": (_NUM, False), "turn_rate": (_NUM, False),
-                 "altitude": (_NUM, False), "start": (list, False), "heading": (_NUM, False)},
-    "sensor": {"half_angle": (_NUM, False), "period": (_NUM, False), "sigma0": (_NUM, False),
-               "sigma_slope": (_NUM, False), "radius": (_NUM, False), "pd": (_NUM, False),
-               "sigma": (_NUM, False)},
-    "threats": {"position": (list, True), "radius": (_NUM, True), "cost": (_NUM, False),
-                "appears_at": (_NUM, False)},
+                "length_unit": (str, False), "latency": ((str, int, float), False), "latency_scale": (_NUM, False),
+                "max_planning": (_NUM, False)},
+    "scenario": {"name": (str, False), "file": (str, False), **MAP_KEYS, "keep_threats": (bool, False)},
+    "vehicles": VEHICLE_KEYS,
+    "sensor": SENSOR_KEYS,
+    "prior": PRIOR_KEYS,
+    "motion": MOTION_KEYS,
+    "threats": THREAT_KEYS,
     "objective": {"importance": (str, False), "eta": (_NUM, False), "time_factor": (_NUM, False)},
     "planner": {"name": (str, True), "options": (dict, False), "samples_per_hour": (_NUM, False),
                 "targets": (int, False), "guide_sets": (int, False), "score_sets": (int, False),
-                "track_weight": (_NUM, False)},
+                "track_weight": (_NUM, False), "budget": (_NUM, False)},
     "horizon": {"policy": (str, True), "rho": (_NUM, False), "tau": (_NUM, False), "steps": (int, False),
                 "min_steps": (int, False), "extra_rate": (_NUM, False)},
     "events": {"replan_on": (list, False)},
@@ -351,163 +304,88 @@ _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
 }
 _REQUIRED_TABLES = ("mission", "scenario", "planner", "horizon", "targets")
 _ARRAY_TABLES = ("vehicles", "threats")
-
-
-class _Reader:
-    def __init__(self, path: str, text: str) -> None:
-        self.path = path
-        self.lines = _Lines(text)
-
-    def fail(self, table: str, key: str | None, message: str, index: int | None = None) -> MissionFileError:
-        where = table if index is None else f"{table}[{index}]"
-        fieldname = where if key is None else f"{where}.{key}"
-        line = self.lines.table(table, index) if key is None else self.lines.key(table, key, index)
-        return MissionFileError(self.path, line, fieldname, message)
-
-    def table(self, data: dict, table: str, index: int | None = None) -> dict:
-        schema = _SCHEMA[table]
-        for k in data:
-            if k not in schema:
-                raise self.fail(table, k, f"unknown key; known keys: {', '.join(sorted(schema))}", index)
-        for k, (types, required) in schema.items():
-            if k not in data:
-                if required:
-                    raise self.fail(table, k, "missing required key", index)
-                continue
-            v = data[k]
-            ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in (types if isinstance(types, tuple) else (types,)))
-            if not ok:
-                raise self.fail(table, k, f"expected {_type_name(types)}, got {type(v).__name__} {v!r}", index)
-        return data
-
-
-def _toml_error_line(exc: tomllib.TOMLDecodeError) -> int:
-    m = re.search(r"line (\d+)", str(exc))
-    return int(m.group(1)) if m else 1
+#: the keys each table of a mission file accepts
+KEYS: dict[str, frozenset] = {t: frozenset(k) for t, k in _SCHEMA.items()}
 
 
 def read_mission(path: str | Path) -> MissionSpec:
     """Read and validate a mission file; raises :class:`MissionFileError`."""
-    p = Path(path)
-    src = str(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise MissionFileError(src, 0, "file", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(src, 0, "file", f"cannot be read: {exc}") from None
-    return parse_mission(text, src, base_dir=p.resolve().parent)
+    text = read_text(path)
+    return parse_mission(text, str(path), base_dir=Path(path).resolve().parent)
 
 
 def parse_mission(text: str, source: str = "<mission>", *, base_dir: Path | None = None) -> MissionSpec:
     """Validate mission TOML ``text`` (``source`` names it in errors; map files are relative to ``base_dir``)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
-        raise MissionFileError(source, _toml_error_line(exc), "syntax", msg) from None
-    r = _Reader(source, text)
-    for k in data:
-        if k not in _SCHEMA:
-            raise MissionFileError(source, r.lines.table(k) if (k, None) in r.lines.sections or (k, 0) in r.lines.sections
-                                   else r.lines.key("", k), k,
-                                   f"unknown table; known tables: {', '.join(sorted(_SCHEMA))}")
-    for t in _REQUIRED_TABLES:
-        if t not in data:
-            raise MissionFileError(source, 1, t, f"missing required table [{t}]")
-    for t in data:
-        if t in _ARRAY_TABLES:
-            if not isinstance(data[t], list):
-                raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
-            for i, entry in enumerate(data[t]):
-                if not isinstance(entry, dict):
-                    raise r.fail(t, None, f"expected an array of tables ([[{t}]])")
-                r.table(entry, t, i)
-        else:
-            if not isinstance(data[t], dict):
-                raise MissionFileError(source, r.lines.key("", t), t, "expected a table")
-            r.table(data[t], t)
+    data = load_toml(text, source)
+    r = _Reader(source, text, _SCHEMA)
+    check_tables(data, r, _REQUIRED_TABLES, _ARRAY_TABLES)
     return _build(data, r, source, base_dir)
 
 
-def _positive(r: _Reader, table: str, key: str, value, index=None, *, allow_zero: bool = False) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise r.fail(table, key, f"must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}", index)
-    return v
+def _latency(r: _Reader, m: dict, budget: float | None) -> dict:
+    """``[mission]`` latency, latency_scale and max_planning, checked against the planner's budget."""
+    from .latency import Latency
+
+    scale = _positive(r, "mission", "latency_scale", m.get("latency_scale", 1.0))
+    value = m.get("latency", "none")
+    try:
+        lat = Latency.parse(value, scale=scale, budget=budget)
+    except ValueError as exc:
+        raise r.fail("mission", "latency", str(exc)) from None
+    value = lat.seconds if lat.mode == "fixed" else lat.mode
+    cap = _positive(r, "mission", "max_planning", m.get("max_planning", 600.0))
+    return {"latency": value, "latency_scale": scale, "max_planning": cap}
 
 
-def _finite(r: _Reader, table: str, key: str, value, index=None) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise r.fail(table, key, f"must be finite, got {value!r}", index)
-    return v
+def _scenario_table(r: _Reader, sc: dict, base_dir: Path | None) -> tuple[ScenarioTable, str, str]:
+    """``[scenario]``: the table, the kind of the scenario's sensor and its default length unit.
 
+    With ``file``, the scenario file is read here (its errors name its own
+    file and line) and nothing else but ``keep_threats`` may be given.
+    """
+    keep = bool(sc.get("keep_threats", True))
+    if "file" in sc:
+        other = sorted(set(sc) - {"file", "keep_threats"})
+        if other:
+            raise r.fail("scenario", other[0], "the scenario file names the scenario and its map: give file or "
+                                               "name (and map keys), not both")
+        from ..scenario_file import resolve
 
-def _pair(r: _Reader, table: str, key: str, value, f: float, index=None) -> tuple[float, float]:
-    if len(value) != 2 or not all(isinstance(c, _NUM) and not isinstance(c, bool) for c in value):
-        raise r.fail(table, key, f"expected [x, y] (two numbers), got {value!r}", index)
-    x, y = (float(c) * f for c in value)
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise r.fail(table, key, f"coordinates must be finite, got {value!r}", index)
-    return x, y
-
-
-def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
+        path = resolve(sc["file"], base_dir)
+        if not path.exists():
+            raise r.fail("scenario", "file", f"scenario file {str(path)!r} does not exist")
+        parts = read_scenario(path)
+        return (ScenarioTable(name=str(path), file=str(path), keep_threats=keep), parts.kwargs["sensor"].kind,
+                parts.kwargs["length_unit"])
     from ..scenario import available_scenarios
 
-    m = data["mission"]
-    sc = data["scenario"]
+    if "name" not in sc:
+        raise r.fail("scenario", "name", "missing required key (or give file, a scenario file)")
     names = available_scenarios()
     if sc["name"] not in names:
         raise r.fail("scenario", "name", f"unknown scenario {sc['name']!r}; available: {', '.join(names)}")
-    map_file = None
-    geo: dict[str, Any] = {}
-    for key in ("landcover", "roads", "trails", "classes", "crs"):
-        if key in sc and "map" not in sc:
-            raise r.fail("scenario", key, "belongs to a GeoTIFF map: give map too")
-    if "map" in sc:
-        files = {}
-        for key in ("map", "landcover", "roads", "trails"):
-            if key not in sc:
-                continue
-            mp = Path(sc[key])
-            if not mp.is_absolute() and base_dir is not None:
-                mp = base_dir / mp
-            if not mp.exists():
-                raise r.fail("scenario", key, f"{'map' if key == 'map' else key} file {str(mp)!r} does not exist")
-            files[key] = str(mp)
-        if "classes" in sc:
-            classes = []
-            for k, v in sc["classes"].items():
-                try:
-                    code = int(k)
-                except ValueError:
-                    raise r.fail("scenario", "classes", f"key {k!r} is not a raster value (an integer)") from None
-                if not isinstance(v, str):
-                    raise r.fail("scenario", "classes", f"value for {k!r} must be a terrain name, got {v!r}")
-                classes.append((code, v))
-            geo["classes"] = tuple(classes)
-        if "crs" in sc:
-            geo["crs"] = sc["crs"]
-        geo.update({k: files[k] for k in ("landcover", "roads", "trails") if k in files})
-        map_file = files["map"]
-        try:
-            ScenarioTable(name=sc["name"], map_file=map_file, **geo).load_map()
-        except ValueError as exc:
-            from ..geo import GeoDataError
+    map_file, geo = (map_table(r, sc, base_dir)[:2]) if "map" in sc or set(sc) & set(MAP_KEYS) else (None, {})
+    table = ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=keep, **geo)
+    return table, "disk" if sc["name"] == "park" else "camera", {"park": "mi"}.get(sc["name"], "nmi")
 
-            key = "map"
-            if isinstance(exc, GeoDataError):
-                key = next((k for k in ("landcover", "roads", "trails") if files.get(k) == exc.path), "map")
-            elif "classes" in sc and "terrain" in str(exc):
-                key = "classes"
-            raise r.fail("scenario", key, str(exc)) from None
-    default_unit = {"park": "mi"}.get(sc["name"], "nmi")
+
+def _prior(r: _Reader, data: dict, table: ScenarioTable, base_dir: Path | None) -> Prior | None:
+    """The file's ``[prior]`` (None without one); a raster is read onto the mission's map."""
+    if "prior" not in data:
+        return None
+    world = None
+    if "raster" in data["prior"]:
+        from ..scenario import get_scenario
+
+        world = table.load_map() if table.map_file else get_scenario(table.name).world
+    return prior_table(r, data["prior"], base_dir, world)
+
+
+def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> MissionSpec:
+    m = data["mission"]
+    table, base_kind, default_unit = _scenario_table(r, data["scenario"], base_dir)
     lu = m.get("length_unit", default_unit)
-    if lu not in units.LENGTH_UNITS:
-        raise r.fail("mission", "length_unit", f"unknown unit {lu!r}; one of {', '.join(sorted(units.LENGTH_UNITS))}")
-    f = units.length_factor(lu)
+    f = length_unit(r, "mission", lu)
     duration = _positive(r, "mission", "duration", m["duration"])
     dt = _positive(r, "mission", "dt", m.get("dt", 10.0))
     if not duration / dt < MAX_MISSION_SAMPLES:
@@ -520,51 +398,12 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     seed = int(m.get("seed", 0))
     if seed < 0:
         raise r.fail("mission", "seed", f"must be >= 0, got {seed}")
-
-    vehicles = []
-    for i, v in enumerate(data.get("vehicles", [])):
-        kw: dict[str, Any] = {"index": i}
-        if "name" in v:
-            kw["name"] = v["name"]
-        for key, conv in (("speed", 1.0), ("altitude", None)):
-            if key in v:
-                kw[key] = _positive(r, "vehicles", key, v[key], i) if conv else _finite(r, "vehicles", key, v[key], i)
-        if "turn_rate" in v:
-            kw["turn_rate"] = _positive(r, "vehicles", "turn_rate", v["turn_rate"], i) * units.DEG
-        if "heading" in v:
-            kw["heading"] = _finite(r, "vehicles", "heading", v["heading"], i) * units.DEG
-        if "start" in v:
-            kw["start"] = _pair(r, "vehicles", "start", v["start"], f, i)
-        vehicles.append(VehicleSpec(**kw))
-
+    vehicles = [VehicleSpec(index=i, **kw) for i, kw in enumerate(vehicle_entries(r, data, f))]
     sensor = dict(data.get("sensor", {}))
-    for k, val in sensor.items():
-        if k == "pd":
-            if not (0 <= float(val) <= 1):
-                raise r.fail("sensor", k, f"must lie in [0, 1], got {val!r}")
-        elif k == "sigma_slope":
-            _positive(r, "sensor", k, val, allow_zero=True)
-        else:
-            _positive(r, "sensor", k, val)
-        if k == "half_angle" and not float(val) < 90:
-            raise r.fail("sensor", k, f"must be below 90 degrees, got {val!r}")
-    is_disk = sc["name"] == "park"
-    wrong = set(sensor) - set((DiskSensor if is_disk else CameraSensor).FILE_PARAMETERS)
-    if wrong:
-        k = sorted(wrong)[0]
-        kind = "definite-range (disk)" if is_disk else "camera"
-        raise r.fail("sensor", k, f"not a parameter of the {kind} sensor of scenario {sc['name']!r}")
-
-    threats = []
-    for i, t in enumerate(data.get("threats", [])):
-        pos = _pair(r, "threats", "position", t["position"], f, i)
-        rad = _positive(r, "threats", "radius", t["radius"], i) * f
-        cost = _positive(r, "threats", "cost", t.get("cost", 20_000.0), i, allow_zero=True)
-        at = float(t.get("appears_at", 0.0))
-        if not math.isfinite(at) or at < 0 or at >= duration:
-            raise r.fail("threats", "appears_at",
-                         f"pop-up time {at:g} s is outside the mission [0, {duration:g}) s", i)
-        threats.append(ThreatSpec(pos, rad, cost, at))
+    sensor_values(r, sensor, base_kind)
+    threats = [ThreatSpec(**t) for t in threat_entries(r, data, f, duration)]
+    prior = _prior(r, data, table, base_dir)
+    motion = motion_table(r, data["motion"]) if "motion" in data else None
 
     ob = data.get("objective", {})
     importance = ob.get("importance", "constant")
@@ -604,6 +443,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             raise r.fail("planner", key, f"must be >= {lo}, got {val}")
         ints[key] = val
     track_weight = _positive(r, "planner", "track_weight", pl.get("track_weight", 1.0), allow_zero=True)
+    budget = _positive(r, "planner", "budget", pl["budget"]) if "budget" in pl else None
+    latency = _latency(r, m, budget)
 
     hz = data["horizon"]
     policy = hz["policy"]
@@ -649,13 +490,12 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     return MissionSpec(
         path=source,
         mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
-                             length_unit=lu),
-        scenario=ScenarioTable(name=sc["name"], map_file=map_file, keep_threats=bool(sc.get("keep_threats", True)),
-                               **geo),
-        vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats),
+                             length_unit=lu, **latency),
+        scenario=table, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats), prior=prior, motion=motion,
         objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
         planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
-                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight),
+                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight,
+                             budget=budget),
         horizon=HorizonTable(policy=policy, rho=rho, tau=tau, steps=greedy_steps, min_steps=min_steps,
                              extra_rate=extra),
         events=EventsTable(replan_on=replan_on),
@@ -663,6 +503,6 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     )
 
 
-__all__ = ["MissionFileError", "MissionSpec", "MissionTable", "ScenarioTable", "ObjectiveTable", "PlannerTable",
+__all__ = ["KEYS", "MissionFileError", "MissionSpec", "MissionTable", "ScenarioTable", "ObjectiveTable", "PlannerTable",
            "HorizonTable", "EventsTable", "TargetsTable", "TABLES", "VehicleSpec", "ThreatSpec", "read_mission",
            "parse_mission", "POLICIES", "EVENT_TYPES"]
