@@ -99,6 +99,26 @@ def test_a_worker_that_does_not_find_the_planner_by_name_imports_its_class(tmp_p
     assert (tmp_path / row["plan_file"]).is_file()
 
 
+def test_a_scenario_file_goes_through_get_scenario_and_its_digest_into_the_fingerprint(tmp_path):
+    import math
+
+    from trajopt_sat.scenario import get_scenario
+
+    f = tmp_path / "my_valley.toml"
+    f.write_text(get_scenario("park").replace(duration=1800.0).to_toml())
+    cfg = study.with_scenario(study.quick_config(), str(f))
+    assert cfg.scenarios == (str(f.resolve()),)
+    tasks = _tasks(cfg)
+    assert tasks and all(t.key.startswith("my_valley__") for t in tasks)
+    sha = tasks[0].kwargs["scenario_sha256"]
+    f.write_text(get_scenario("park").replace(duration=1200.0).to_toml())  # an edited file: other rows
+    assert _tasks(cfg)[0].kwargs["scenario_sha256"] != sha
+    row = study.row_task(str(f.resolve()), "ladder", "-", {}, 0, 50, 200, 120.0, 360.0, 0.9, str(tmp_path))
+    assert row["scenario"] == "my_valley" and row["key"] == "my_valley__ladder__-__s0"
+    assert math.isfinite(row["score"]) and row["objective"] == "CDP"  # the park's objective, as planned
+    assert (tmp_path / "plans" / "my_valley__ladder__-__s0.json").is_file()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--planner", "no-such-planner"], "unknown planner 'no-such-planner'"),
     (["--planner", "ladder", "--option", "no_such=1"], "unknown option(s) ['no_such']"),

@@ -201,7 +201,7 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     key = _key(label, planner, budget, seed)
     (out / "plans").mkdir(parents=True, exist_ok=True)
     save_plan(res.plan, out / "plans" / f"{key}.json", sc.length_unit)
-    obj = objective_of(name)
+    obj = objective_of(sc.name)  # as planned (_problem): a scenario file is ranked by its scenario's name
     ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
     bound = cache[("bound", name)]
     path_bound = cache.get(("path_bound", name), float("nan"))
