@@ -385,7 +385,9 @@ def _table(rows: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["scenario"], r["planner"], r["budget"]), []).append(r)
-    head = f"{'scenario':8} {'planner':12} {'budget':10} {'n':>2} {'score':>12} {'CDP %':>13} {'of bound':>9} " \
+    wp = max([12] + [len(p) for _, p, _ in groups])  # a planner's name of any length keeps the columns
+    wb = max([10] + [len(b) for _, _, b in groups])
+    head = f"{'scenario':8} {'planner':{wp}} {'budget':{wb}} {'n':>2} {'score':>12} {'CDP %':>13} {'of bound':>9} " \
            f"{'of path':>8} {'wall s':>8}  status"
     lines = [head, "-" * len(head)]
     for (s, p, b), rs in sorted(groups.items()):
@@ -396,7 +398,7 @@ def _table(rows: list[dict]) -> str:
         wt = np.mean([r["wall_time"] for r in rs])
         st = ",".join(sorted({r["status"] for r in rs}))
         sd = cdp.std(ddof=1) if cdp.size > 1 else float("nan")
-        lines.append(f"{s:8} {p:12} {b:10} {len(rs):>2} {sc.mean():>12.5g} {100 * cdp.mean():>6.1f} ± {100 * sd:<4.1f} "
+        lines.append(f"{s:8} {p:{wp}} {b:{wb}} {len(rs):>2} {sc.mean():>12.5g} {100 * cdp.mean():>6.1f} ± {100 * sd:<4.1f} "
                      f"{100 * fr:>8.1f}% {100 * fp:>7.1f}% {wt:>8.1f}  {st}")
     return "\n".join(lines)
 
