@@ -31,6 +31,16 @@ One run (:func:`run_mission`):
    the event types in ``events.replan_on`` end the window early (policy
    ``none`` never replans). Otherwise the window ends and the team replans.
 
+A planner that raises does not stop the mission
+(:func:`trajopt_sat.mission.fallback.plan_or_fall_back`): a ``planner_error``
+event logs its type and message, the team flies the rest of its current plan,
+else the ladder, else a loiter, and ``metrics["errors"]`` counts the errors.
+A window ends at its last sample from which every UAV has a full-rate loiter
+circle inside the region (:func:`~trajopt_sat.mission.fallback.safe_window_end`;
+``window_end`` says ``"cut": "edge"`` when that is before its planned end),
+so the next window always starts from a state some flyable path stays inside
+from.
+
 Horizon policies (``τ`` in seconds, ``Δ`` the planning step):
 
 * ``poisson``: ``τ = ρ/λ̂`` with λ̂ = the belief's expected detection rate

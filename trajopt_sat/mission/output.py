@@ -5,7 +5,8 @@ Files in the output folder:
 * ``events.jsonl`` -- one JSON object per line, in time order: ``start``,
   ``replan`` (window length, λ̂, the policy's τ and the clamping, planner
   status and score), ``detection``, ``threat_appears``, ``uav_lost``,
-  ``window_end``, ``end``. No wall-clock times: the same mission and seed give
+  ``planner_error`` (a planner raised: its type, message and the fallback
+  flown), ``window_end``, ``end``. No wall-clock times: the same mission and seed give
   the same file byte for byte.
 * ``flown_plan.json`` -- the flown paths (:meth:`trajopt_sat.paths.Plan.save`,
   the format ``trajopt-sat evaluate`` reads), in the scenario's length unit.
@@ -15,11 +16,12 @@ Files in the output folder:
   from the map's lower-left corner, as the log's detections; ``target`` the
   true target's index the track follows). ``trajopt-sat export RUN_DIR
   --format html`` draws it (:mod:`trajopt_sat.webmap`).
-* ``metrics.json`` -- G, G_s, detections, observations, losses accumulated as
+* ``metrics.json`` -- G, G_s, detections, observations, losses, planner ``errors`` accumulated as
   flown; the evaluator's scores of the flown paths against the true targets;
   wall time and the real-time factor (mission time / wall time).
 * ``map.png`` -- the map with the flown paths (solid), every planned window
-  (dashed), the tracks' estimated positions and the true targets' end positions.
+  (dashed), the tracks' estimated positions and the true targets' end positions,
+  axes in the mission's length unit, the legend beside the map.
 * ``phi.png`` -- Φ_k = Σ_n tr(I_{n,k}) over time, replans marked.
 * ``mission.gif`` -- an animation (at most ``frames`` frames, PillowWriter).
 """
