@@ -180,3 +180,21 @@ def test_a_bad_mission_file_still_exits_2(tmp_path, capsys):
     f.write_text(MISSION.replace('policy = "fixed"', 'policy = "sometimes"'))
     assert cli.main(["mission", "run", str(f), "--out", str(tmp_path / "run")]) == 2
     assert "trajopt-sat: error:" in capsys.readouterr().err and not (tmp_path / "run").exists()
+
+
+def test_a_run_that_stops_on_an_error_still_writes_its_events_and_exits_3(tmp_path, capsys, monkeypatch):
+    from trajopt_sat.mission import loop
+
+    def broken(self, wall):
+        raise RuntimeError("scoring the flown paths failed")
+
+    monkeypatch.setattr(loop._Run, "finish", broken)
+    f = tmp_path / "m.toml"
+    f.write_text(MISSION.replace('name = "test-fails-second"', 'name = "ladder"'))
+    out = tmp_path / "run"
+    assert cli.main(["mission", "run", str(f), "--out", str(out)]) == 3
+    assert "the mission stopped: RuntimeError: scoring the flown paths failed" in capsys.readouterr().err
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert events[0]["type"] == "start" and any(e["type"] == "replan" for e in events)
+    assert events[-1] == {**events[-1], "type": "error", "error": "RuntimeError",
+                          "message": "scoring the flown paths failed"}

@@ -145,6 +145,12 @@ def test_solver_comparison_with_the_separately_installed_planner(venv_with_plugi
     assert installed() == before  # the study wrote into --out only, nothing into its installed package
     table = (out / "table.txt").read_text()
     assert re.search(r"park\s+random-waypoints\s+rounds=4\s+2\s", table)
+    # resumable like the other rows: a rerun computes none of them again
+    stored = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    again = _run([str(py), "-m", "studies.solver_comparison", "--planner", "random-waypoints", "--option", "rounds=4",
+                  "--quick", "--out", str(out), "--workers", "2"], cwd, env)
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")} == stored
+    assert "] park__" not in again.stdout  # no "[i/n] key: score ..." line: nothing was planned
 
 
 # ---------------------------------------------------------------------------
