@@ -487,7 +487,7 @@ def _scenario_file_check(file: str) -> int:
     """``trajopt-sat scenario check FILE``: one line and 0 when the file is valid; the error and 2 otherwise."""
     from .scenario import Scenario
 
-    sc = Scenario.from_toml(file)
+    sc = Scenario.from_toml(Path(file))
     w = sc.world
     print(f"{file}: OK: scenario {sc.name!r}, map {w.shape[1]} x {w.shape[0]} cells ({w.width:g} x {w.height:g} m, "
           f"CRS {w.crs or 'none'}), {len(sc.vehicles)} vehicles, {sc.sensor.kind} sensor, "
@@ -503,7 +503,7 @@ def cmd_scenario(args) -> int:
     from .scenario import Scenario
     from .scenario_file import describe
 
-    print(describe(Scenario.from_toml(args.file)))
+    print(describe(Scenario.from_toml(Path(args.file))))
     return 0
 
 

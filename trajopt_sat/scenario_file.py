@@ -328,8 +328,10 @@ class ScenarioParts:
         try:
             return scenario_cls.build(**self.kwargs, threats=threats)
         except ValueError as exc:
-            key = "shares" if "prior" in str(exc) else None
-            raise self.reader.fail("prior" if key else "scenario", key, str(exc)) from None
+            if "prior" in str(exc):
+                key = "raster" if isinstance(self.kwargs.get("prior"), RasterPrior) else "shares"
+                raise self.reader.fail("prior", key, str(exc)) from None
+            raise self.reader.fail("scenario", None, str(exc)) from None
 
 
 def is_scenario_file(name) -> bool:

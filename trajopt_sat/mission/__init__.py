@@ -11,7 +11,8 @@ the outputs in :mod:`trajopt_sat.mission.output`)::
 
 Mission file format
 -------------------
-TOML. Units: times in seconds, speeds in m/s, altitudes in metres, angles
+Every key with its type, unit, default and limits: ``docs/reference/mission-files.md``
+(:data:`trajopt_sat.mission.spec.KEYS` lists the keys per table). TOML. Units: times in seconds, speeds in m/s, altitudes in metres, angles
 and turn rates in degrees (and degrees/s), positions and radii in
 ``mission.length_unit``. Unknown tables or keys are errors.
 
@@ -21,11 +22,15 @@ and turn rates in degrees (and degrees/s), positions and radii in
     default 0; ``--seed`` overrides it), ``name`` (default: the file name),
     ``length_unit`` (m, km, nmi, mi, ft; default nmi, mi for the park).
 ``[scenario]`` (required)
-    ``name``: a built-in scenario (``ch3``, ``ch3-threats``, ``park``) giving
-    map, team, sensor, prior, target motion and threats; ``map``: a map file
-    (``.npz``, :meth:`trajopt_sat.world.World.save`, relative to the mission
-    file) replacing the built-in map; ``keep_threats`` (default true): keep
-    the scenario's own threats.
+    ``name``: a registered scenario (``ch3``, ``ch3-threats``, ``park``, or
+    one a package registers) giving map, team, sensor, prior, target motion
+    and threats, or ``file``: a scenario file (``docs/reference/scenario-files.md``,
+    relative to the mission file) giving them; ``map``: a map file
+    (``.npz``, :meth:`trajopt_sat.world.World.save`, a GeoTIFF elevation
+    with ``landcover``, ``roads``, ``trails``, ``classes``, ``crs``, or
+    ``builtin:NAME``; relative to the mission file) replacing the named
+    scenario's map; ``keep_threats`` (default true): keep the scenario's own
+    threats.
 ``[[vehicles]]`` (optional, one table per vehicle, in order)
     Overrides of the scenario's i-th vehicle: ``name``, ``speed``,
     ``turn_rate``, ``altitude``, ``start = [x, y]``, ``heading`` (degrees
@@ -33,8 +38,16 @@ and turn rates in degrees (and degrees/s), positions and radii in
     a vehicle (then speed, turn_rate, altitude and start are required).
 ``[sensor]`` (optional)
     Camera (ch3): ``half_angle`` (deg), ``period``, ``sigma0`` (m),
-    ``sigma_slope`` (m per m). Disk (park): ``radius`` (length unit), ``pd``,
-    ``sigma`` (m), ``period``.
+    ``sigma_slope`` (m per m), ``pd_by_terrain`` (terrain -> [P_D, road
+    bonus]). Disk (park): ``radius`` (length unit), ``pd``, ``sigma`` (m),
+    ``period``. ``kind`` (``camera`` or ``disk``) other than the scenario
+    sensor's replaces it with that kind's default and these parameters.
+``[prior]`` (optional)
+    Replaces the scenario's prior: ``shares`` per class (terrain names,
+    ``road``) or ``raster`` (a ``.npy`` or GeoTIFF of weights per cell).
+``[motion]`` (optional)
+    Replaces the scenario's target motion: ``kind`` (``stationary`` or
+    ``moving``) and, moving, ``speeds`` (m/s per class, default Table 3.3).
 ``[[threats]]`` (optional)
     ``position = [x, y]``, ``radius``, ``cost`` (G_m, default 20,000),
     ``appears_at`` (s, default 0 = known from the start; a pop-up threat is
@@ -73,8 +86,9 @@ true targets, the planning sets and the planner's population (``particles``
 or ``restarts``) over the longest window must fit in the available memory
 (or ``TRAJOPT_SAT_MAX_MEMORY``); each vehicle needs room to turn back inside
 the region, ``2 * (turn radius + speed * step) <= the region's smaller side``
-on the mission grid and on the planning grid; its sensor must see something
-from its altitude and measure with a noise of at most 10^6 m.
+on the mission grid and on the planning grid; its altitude must be above the
+highest terrain within ``speed * duration`` of its start, and its sensor must
+see something from there and measure with a noise of at most 10^6 m.
 
 Errors name the file, the line and the field:
 ``FILE:LINE: field: message`` (lines of values are found by scanning the
@@ -153,6 +167,8 @@ def check_spec(spec: MissionSpec) -> None:
                 v.check_kinematics(sc.bounds, 3600.0 / rate)
         mission_limits(sc, args["planner"], args["planning"], targets=args["targets"],
                        target_mean=args["target_mean"])
+    except MissionFileError:  # a scenario file the mission names: its own file, line and field
+        raise
     except MissionLimitError as exc:
         table, _, key = exc.field.rpartition(".")
         raise fail(table, key or None, str(exc)) from None
