@@ -60,13 +60,23 @@ class ThreatSpec:
 
 @dataclass(frozen=True)
 class MissionTable:
-    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit."""
+    """``[mission]``: name, the mission grid (``duration``, ``dt``, s), seed, the file's length unit, planning latency.
+
+    ``latency``: ``"none"``, ``"budget"``, ``"measured"`` or seconds
+    (:mod:`trajopt_sat.mission.latency`); ``latency_scale`` multiplies
+    measured wall time; ``max_planning``: seconds one replan may be expected
+    to take (``mission check`` refuses a file whose estimate exceeds it
+    without a ``[planner] budget``).
+    """
 
     name: str
     duration: float  # s
     dt: float  # s
     seed: int
     length_unit: str
+    latency: str | float = "none"
+    latency_scale: float = 1.0
+    max_planning: float = 600.0  # s
 
 
 @dataclass(frozen=True)
@@ -120,6 +130,7 @@ class PlannerTable:
     guide_sets: int = 1
     score_sets: int = 2
     track_weight: float = 1.0
+    budget: float | None = None  # s of wall time per replan
 
 
 @dataclass(frozen=True)
@@ -230,12 +241,21 @@ class MissionSpec:
 
 
 #: fields that may be None (absent from the file)
-_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean")}
+_OPTIONAL = {("scenario", "map_file"), ("horizon", "tau"), ("targets", "count"), ("targets", "mean"),
+             ("planner", "budget")}
 
 
 def _check_replacement(table: str, name: str, old, value) -> None:
     """A replaced field keeps its kind: a number stays a finite number, a string a string, a flag a flag."""
     where = f"{table}.{name}"
+    if (table, name) == ("mission", "latency"):  # a mode's name or seconds
+        from .latency import Latency
+
+        try:
+            Latency.parse(value, budget=math.inf)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        return
     if value is None:
         if (table, name) not in _OPTIONAL:
             raise ValueError(f"{where} cannot be None")
@@ -265,7 +285,8 @@ def _check_replacement(table: str, name: str, old, value) -> None:
 # table -> key -> (types, required)
 _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "mission": {"name": (str, False), "duration": (_NUM, True), "dt": (_NUM, False), "seed": (int, False),
-                "length_unit": (str, False)},
+                "length_unit": (str, False), "latency": ((str, int, float), False), "latency_scale": (_NUM, False),
+                "max_planning": (_NUM, False)},
     "scenario": {"name": (str, False), "file": (str, False), **MAP_KEYS, "keep_threats": (bool, False)},
     "vehicles": VEHICLE_KEYS,
     "sensor": SENSOR_KEYS,
@@ -275,7 +296,7 @@ _SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "objective": {"importance": (str, False), "eta": (_NUM, False), "time_factor": (_NUM, False)},
     "planner": {"name": (str, True), "options": (dict, False), "samples_per_hour": (_NUM, False),
                 "targets": (int, False), "guide_sets": (int, False), "score_sets": (int, False),
-                "track_weight": (_NUM, False)},
+                "track_weight": (_NUM, False), "budget": (_NUM, False)},
     "horizon": {"policy": (str, True), "rho": (_NUM, False), "tau": (_NUM, False), "steps": (int, False),
                 "min_steps": (int, False), "extra_rate": (_NUM, False)},
     "events": {"replan_on": (list, False)},
@@ -299,6 +320,21 @@ def parse_mission(text: str, source: str = "<mission>", *, base_dir: Path | None
     r = _Reader(source, text, _SCHEMA)
     check_tables(data, r, _REQUIRED_TABLES, _ARRAY_TABLES)
     return _build(data, r, source, base_dir)
+
+
+def _latency(r: _Reader, m: dict, budget: float | None) -> dict:
+    """``[mission]`` latency, latency_scale and max_planning, checked against the planner's budget."""
+    from .latency import Latency
+
+    scale = _positive(r, "mission", "latency_scale", m.get("latency_scale", 1.0))
+    value = m.get("latency", "none")
+    try:
+        lat = Latency.parse(value, scale=scale, budget=budget)
+    except ValueError as exc:
+        raise r.fail("mission", "latency", str(exc)) from None
+    value = lat.seconds if lat.mode == "fixed" else lat.mode
+    cap = _positive(r, "mission", "max_planning", m.get("max_planning", 600.0))
+    return {"latency": value, "latency_scale": scale, "max_planning": cap}
 
 
 def _scenario_table(r: _Reader, sc: dict, base_dir: Path | None) -> tuple[ScenarioTable, str, str]:
@@ -407,6 +443,8 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
             raise r.fail("planner", key, f"must be >= {lo}, got {val}")
         ints[key] = val
     track_weight = _positive(r, "planner", "track_weight", pl.get("track_weight", 1.0), allow_zero=True)
+    budget = _positive(r, "planner", "budget", pl["budget"]) if "budget" in pl else None
+    latency = _latency(r, m, budget)
 
     hz = data["horizon"]
     policy = hz["policy"]
@@ -452,11 +490,12 @@ def _build(data: dict, r: _Reader, source: str, base_dir: Path | None) -> Missio
     return MissionSpec(
         path=source,
         mission=MissionTable(name=m.get("name", Path(source).stem), duration=duration, dt=dt, seed=seed,
-                             length_unit=lu),
+                             length_unit=lu, **latency),
         scenario=table, vehicles=tuple(vehicles), sensor=sensor, threats=tuple(threats), prior=prior, motion=motion,
         objective=ObjectiveTable(importance=importance, eta=eta, time_factor=tf),
         planner=PlannerTable(name=pl["name"], options=options, samples_per_hour=rate, targets=ints["targets"],
-                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight),
+                             guide_sets=ints["guide_sets"], score_sets=ints["score_sets"], track_weight=track_weight,
+                             budget=budget),
         horizon=HorizonTable(policy=policy, rho=rho, tau=tau, steps=greedy_steps, min_steps=min_steps,
                              extra_rate=extra),
         events=EventsTable(replan_on=replan_on),
