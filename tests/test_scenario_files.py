@@ -355,3 +355,26 @@ def test_bad_raster_priors_are_refused_at_their_line(tmp_path, weights, message)
     path.write_text(BASE + '[prior]\nraster = "w.npy"\nshares = { forest = 1.0 }\n')
     with pytest.raises(ScenarioFileError, match="exactly one of shares"):
         Scenario.from_toml(path)
+
+
+MISSION_SENSOR = ('[mission]\nduration = 600.0\n[scenario]\nname = "{name}"\n[planner]\nname = "ladder"\n'
+                  '[horizon]\npolicy = "none"\n[targets]\ncount = 1\n[sensor]\n')
+
+
+@pytest.mark.parametrize("name,table,message", [
+    ("park", 'kind = "disk"\npd = 0.5\n', None),  # the park's own disk: no radius needed
+    ("ch3", 'kind = "disk"\n', r"<mission>:11: sensor.radius: missing required key \(a new disk sensor"),
+    ("park", 'kind = "camera"\nradius = 2.0\n', r"<mission>:13: sensor.radius: not a parameter of the camera"),
+    ("ch3", "pd = 0.5\n", r"<mission>:12: sensor.pd: not a parameter of the camera sensor"),
+])
+def test_mission_sensor_kinds(name, table, message):
+    from trajopt_sat.mission import parse_mission
+
+    text = MISSION_SENSOR.format(name=name) + table
+    if message is None:
+        spec = parse_mission(text)
+        sc = mission_scenario(spec)
+        assert sc.sensor.kind == "disk" and sc.sensor.pd_value == 0.5 and sc.sensor.radius == 2 * units.MILE
+    else:
+        with pytest.raises(MissionFileError, match=message):
+            parse_mission(text)

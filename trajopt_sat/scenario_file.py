@@ -185,9 +185,13 @@ def threat_entries(r: _Reader, data: dict, f: float, duration: float) -> list[di
     return out
 
 
-def sensor_values(r: _Reader, table: dict, kind: str | None) -> None:
-    """Check ``[sensor]`` values and that each parameter belongs to the sensor's ``kind`` (None: any)."""
-    kind = table.get("kind", kind)
+def sensor_values(r: _Reader, table: dict, base_kind: str | None) -> None:
+    """Check ``[sensor]`` values and that each parameter belongs to the sensor's kind.
+
+    ``base_kind`` is the kind of the sensor the table changes (None: no
+    sensor yet, a new one is made: a camera unless ``kind`` says otherwise).
+    """
+    kind = table.get("kind", base_kind or "camera")
     if "kind" in table and kind not in SENSOR_KINDS:
         raise r.fail("sensor", "kind", f"must be one of {', '.join(SENSOR_KINDS)}, got {kind!r}")
     for k, val in table.items():
@@ -205,8 +209,8 @@ def sensor_values(r: _Reader, table: dict, kind: str | None) -> None:
         if wrong:
             name = "definite-range (disk)" if kind == "disk" else "camera"
             raise r.fail("sensor", wrong[0], f"not a parameter of the {name} sensor; its keys: {', '.join(sorted(known))}")
-    if kind == "disk" and "radius" not in table and "kind" in table:
-        raise r.fail("sensor", "radius", "missing required key (a disk sensor needs its radius)")
+    if kind == "disk" and base_kind != "disk" and "radius" not in table:
+        raise r.fail("sensor", "radius", "missing required key (a new disk sensor needs its radius)")
     if "pd_by_terrain" in table:
         pd_table(r, table["pd_by_terrain"])
 
@@ -396,7 +400,7 @@ def _grid(r: _Reader, sc: dict, samples_per_hour, duration_h) -> tuple[float, fl
 def _sensor(r: _Reader, table: dict | None, f: float, dt: float | None):
     if table is None:
         return default_camera(10.0 if dt is None else dt)
-    sensor_values(r, table, table.get("kind", "camera"))
+    sensor_values(r, table, None)
     try:
         return apply_sensor(table, None, f, 10.0 if dt is None else dt)
     except ValueError as exc:
