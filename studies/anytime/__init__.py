@@ -1,0 +1,1 @@
+"""Anytime planning: score against wall time for the toolkit's planners and the peer baselines."""
