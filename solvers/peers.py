@@ -41,7 +41,9 @@ Budget
 ------
 A peer checks the :class:`~trajopt_sat.planning.Budget`'s seconds and
 evaluations (plans x score sets) before every batch it scores, so it stops
-at the first limit passed, overshooting it by at most one batch, and
+at the first limit passed, overshooting it by at most one chunk of
+:attr:`Search.chunk` plans (the patterns of the start are not
+interrupted: the trail pattern takes ~5 s on this 2-core machine), and
 returns the best plan scored so far with TIME_LIMIT or EVALUATION_LIMIT;
 ``Budget(iterations=...)`` caps the library's own iteration count (a
 generation of CMA-ES and DE, a swarm iteration of PySwarms, a batch of
@@ -354,7 +356,8 @@ class CMAESPlanner(PeerPlanner):
     the default maximum of iterations; the bounds are the region's,
     handled by pycma's default ``BoundTransform``. Choices: ``sigma0`` (the
     initial standard deviation of every coordinate, 3 km by default: about
-    one sensor footprint radius on both built-in scenarios, so the first
+    one sensor footprint radius (park 3.2 km, Chapter 3 2.1 km typical and
+    2.6 km at most; the distance flown between waypoints is 4.0 and 9.3 km), so the first
     generations move passes onto other targets while staying near the
     start, which is far better than a random plan; pycma's advice of a
     quarter of the search range, ~25 km here, samples random-looking plans),
@@ -412,11 +415,11 @@ class NGOptPlanner(PeerPlanner):
     population; the evaluator scores a batch ~15 times faster per plan than
     one plan at a time, and NGOpt then picks parallel-capable algorithms);
     ``budget`` (the candidates NGOpt plans for) is the budget's evaluations
-    over the score sets, else ``iterations`` batches, else the seconds over
-    the measured time of the first batch (wall-time dependent: a budget of
-    seconds alone does not give one plan per seed); with none of these,
-    100 batches. It keeps asking past its budget while the call's budget
-    lasts.
+    over the score sets, else ``iterations`` batches, else the seconds left
+    over the measured time of one batch (a batch of copies of the start,
+    scored first; wall-time dependent: a budget of seconds alone does not
+    give one plan per seed); with none of these, 100 batches. It keeps
+    asking past its budget while the call's budget lasts.
     """
 
     name = "ngopt"
