@@ -255,7 +255,8 @@ class PeerPlanner(Planner):
         p = self.options.patterns
         out = []
         for e in ((p,) if isinstance(p, str) else tuple(p or ())):
-            name, opts = (e, {}) if isinstance(e, str) else (tuple(e) if isinstance(e, (tuple, list)) else (e, None))
+            pair = isinstance(e, (tuple, list)) and len(e) == 2
+            name, opts = (e, {}) if isinstance(e, str) else (tuple(e) if pair else (e, None))
             if not isinstance(name, str) or not isinstance(opts, dict):
                 raise ValueError(f"option patterns: each entry must be a planner name or a (name, options) pair, "
                                  f"got {e!r}")

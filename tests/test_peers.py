@@ -159,7 +159,7 @@ def test_unknown_option_raises(name):
     ("cma-es", "sigma0", -1.0), ("cma-es", "sigma0", 0.0), ("ngopt", "sigma", float("nan")),
     ("ngopt", "num_workers", 0), ("pyswarms", "particles", 0), ("pyswarms", "c1", -0.5), ("de", "popsize", 0),
     ("de", "waypoint_every", 0), ("cma-es", "iterations", 0), ("cma-es", "patterns", ("mpso",)),
-    ("cma-es", "patterns", (3,)),
+    ("cma-es", "patterns", (3,)), ("cma-es", "patterns", (("ladder", {}, 1),)),
 ])
 def test_bad_option_value_names_the_option(name, option, value):
     with pytest.raises(ValueError, match=option if option != "patterns" else "patterns"):
