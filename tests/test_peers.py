@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import socket
+import importlib.util
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
 
-pytest.importorskip("cma")
-pytest.importorskip("nevergrad")
-pytest.importorskip("pyswarms")
+# found, not imported: importing pyswarms outside a peer writes report.log into the working directory
+if any(importlib.util.find_spec(m) is None for m in ("cma", "nevergrad", "pyswarms")):
+    pytest.skip("the peers extra is not installed", allow_module_level=True)
 
 from solvers import peers  # noqa: E402
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE  # noqa: E402
@@ -135,17 +138,26 @@ def test_warm_start_competes_with_the_patterns(problems):
         get_planner("pyswarms", patterns=()).plan(pr, rng=0, budget=Budget(iterations=1))
 
 
-def test_no_network_and_no_files_written(problems, tmp_path, monkeypatch):
-    """Nothing is downloaded while planning and no log files land in the working directory."""
-    def refuse(*a, **k):
-        raise AssertionError("a peer opened a network connection")
+def test_no_network_and_no_files_written(tmp_path):
+    """In a fresh process (the libraries imported by the peers themselves), nothing is downloaded while
+    planning and no file (pycma's outcmaes/, PySwarms' report.log) lands in the working directory."""
+    script = textwrap.dedent("""
+        import socket
 
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.chdir(tmp_path)
-    pr = problems["park"]
-    for name in PEERS:
-        opts = {"particles": 4} if name == "pyswarms" else {"popsize": 1} if name == "de" else {}
-        get_planner(name, patterns=("ladder",), **opts).plan(pr, rng=0, budget=Budget(evaluations=40))
+        def refuse(*a, **k):
+            raise AssertionError("a peer opened a network connection")
+
+        socket.socket.connect = refuse
+        from trajopt_sat.planning import Budget, PlanningProblem, get_planner
+        from trajopt_sat.scenario import get_scenario
+
+        pr = PlanningProblem.sample(get_scenario("park").with_rate(120.0), n_targets=40, n_guide=1, n_score=1)
+        for name, opts in (("cma-es", {}), ("ngopt", {}), ("pyswarms", {"particles": 4}), ("de", {"popsize": 1})):
+            get_planner(name, patterns=("ladder",), **opts).plan(pr, rng=0, budget=Budget(evaluations=30))
+        print("planned")
+    """)
+    r = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "planned" in r.stdout, r.stderr[-2000:]
     assert list(tmp_path.iterdir()) == []
 
 

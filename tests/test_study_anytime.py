@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 
 import numpy as np
 import pytest
 
-pytest.importorskip("cma")
+if importlib.util.find_spec("cma") is None:
+    pytest.skip("the peers extra is not installed", allow_module_level=True)
 
 from studies.anytime.run import main, summary  # noqa: E402
 from trajopt_sat.paths import check_plan  # noqa: E402
