@@ -369,6 +369,7 @@ class CMAESPlanner(PeerPlanner):
     name = "cma-es"
     Options = CMAOptions
     iteration_unit = "generation"
+    iteration_units = "generations"
     library = ("cma", "cma")
 
     def _validate(self, o) -> None:
@@ -426,6 +427,7 @@ class NGOptPlanner(PeerPlanner):
     name = "ngopt"
     Options = NGOptOptions
     iteration_unit = "batch of num_workers candidates"
+    iteration_units = "batches of num_workers candidates"
     library = ("nevergrad", "nevergrad")
 
     def _validate(self, o) -> None:
@@ -519,6 +521,7 @@ class PySwarmsPlanner(PeerPlanner):
     name = "pyswarms"
     Options = PySwarmsOptions
     iteration_unit = "swarm iteration"
+    iteration_units = "swarm iterations"
     library = ("pyswarms", "pyswarms")
 
     def _validate(self, o) -> None:
@@ -588,6 +591,7 @@ class DEPlanner(PeerPlanner):
     name = "de"
     Options = DEOptions
     iteration_unit = "generation"
+    iteration_units = "generations"
     library = ("scipy", "scipy")
 
     def _validate(self, o) -> None:
