@@ -23,6 +23,7 @@ loaded only when a command needs them.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import sys
@@ -560,8 +561,35 @@ def cmd_export(args) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that states each option's default (not for flags, nor for options whose default is None)."""
+
+    def add_argument(self, action):
+        if action.help is None and _shows_default(action):
+            action = copy.copy(action)
+            action.help = "default: %(default)s"
+        super().add_argument(action)
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        return text if not _shows_default(action) or "default" in text else super()._get_help_string(action)
+
+
+def _shows_default(action: argparse.Action) -> bool:
+    default = action.default
+    return bool(action.option_strings) and not (default is None or default is False or default is argparse.SUPPRESS)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose help shows defaults; its sub-parsers (any depth) are of this class too."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
+    p = _Parser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     r = sub.add_parser("run", help="plan the built-in scenario, compare with ladders, print the table, draw the map")

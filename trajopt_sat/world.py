@@ -97,6 +97,9 @@ def rasterize_polylines(polylines, shape: tuple[int, int], cell_size: float) -> 
 class World:
     """A rectangular region described by rasters (immutable value).
 
+    Every road vertex must lie in the region (a road leaving the map is cut
+    at its edge first: :func:`trajopt_sat.geo.clip_lines`).
+
     Parameters
     ----------
     terrain : (H, W) int array of :class:`Terrain` codes.
@@ -109,9 +112,6 @@ class World:
         ``"EPSG:xxxx"`` string or WKT), or None for a map not placed on
         Earth (the built-in synthetic maps).
     origin : ``(X, Y)`` of the lower-left corner in the CRS, metres.
-
-    Every road vertex must lie in the region (a road leaving the map is cut
-    at its edge first: :func:`trajopt_sat.geo.clip_lines`).
     """
 
     terrain: np.ndarray

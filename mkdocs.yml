@@ -1,0 +1,86 @@
+site_name: trajopt_sat
+site_description: Route planning for teams of fixed-wing UAVs on search-and-track missions
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  font: false          # no web fonts: the site builds and reads without a network
+  features:
+    - navigation.tabs
+    - navigation.sections
+    - navigation.top
+    - navigation.indexes
+    - search.highlight
+    - content.code.copy
+  palette:
+    scheme: default
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - def_list
+  - footnotes
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.superfences
+  - pymdownx.highlight:
+      use_pygments: true
+  - pymdownx.inlinehilite
+
+hooks:
+  - tools/docs_hooks.py   # docs/reference/cli.md: generated from trajopt_sat.cli.build_parser() at build time
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            heading_level: 2
+            members_order: source
+            show_signature_annotations: false
+            separate_signature: true
+            merge_init_into_class: true
+            filters: ["!^_"]
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Tutorials:
+      - Refine your own path: tutorials/refine-your-path.md
+      - Large evaluations: tutorials/large-evaluations.md
+  - Concepts:
+      - The model: concepts/model.md
+      - "The objective: G and G_s": concepts/objective.md
+      - The Poisson horizon: concepts/horizon.md
+      - The NLP and its surrogates: concepts/surrogates.md
+      - The polish: concepts/polish.md
+  - Reference:
+      - Command line: reference/cli.md
+      - Python API: reference/api.md
+      - Map files: reference/map-files.md
+      - Exports: reference/exports.md
+      - Units: reference/units.md
+      - Bad input: reference/errors.md
+  - Results:
+      - results/index.md
+      - The main job: results/main-job.md
+      - Section 3.5 examples: results/ch3-examples.md
+      - Table 3.4: results/table-3-4.md
+      - Poisson horizon: results/poisson-horizon.md
+      - Lost hiker: results/lost-hiker.md
+      - Refiner on fresh targets: results/refine-fresh.md
+      - Solver comparison: results/solver-comparison.md
+      - Receding-horizon missions: results/missions.md
+      - Performance: results/performance.md
+  - Architecture: architecture.md
