@@ -15,7 +15,7 @@ def python_blocks() -> list[str]:
 
 
 def test_readme_has_examples():
-    assert len(python_blocks()) >= 3
+    assert len(python_blocks()) >= 4
 
 
 @pytest.mark.slow
@@ -28,4 +28,6 @@ def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
         except Exception as exc:  # pragma: no cover - the message says which block
             raise AssertionError(f"README python block {i + 1} failed: {type(exc).__name__}: {exc}\n{block}") from exc
     out = capsys.readouterr().out
-    assert "ladder" in out and "time_limit" in out
+    assert "ladder" in out  # example 1's metrics table
+    assert "max_iterations" in out  # example 2: the refiner stopped at its iteration limit, and said so
+    assert "EPSG:32633" in out  # example 3: the GeoTIFF map keeps its CRS

@@ -1,4 +1,4 @@
-"""The README's "Your own area" section runs verbatim (so it cannot rot)."""
+"""The README's "your own area" example runs verbatim in a fresh interpreter (so it cannot rot)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def own_area_code() -> str:
-    text = (ROOT / "README.md").read_text()
-    start = text.index("\n## Your own area")
-    end = text.find("\n## ", start + 1)
-    section = text[start:end if end > 0 else None]
-    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
-    assert blocks, "the README's 'Your own area' section has no python block"
-    return "\n".join(blocks)
+    """The README's python block that reads a GeoTIFF map (it imports all it uses)."""
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    mine = [b for b in blocks if "World.from_geotiff" in b]
+    assert len(mine) == 1, f"expected one README python block reading a GeoTIFF, found {len(mine)}"
+    return mine[0]
 
 
 def test_readme_own_area_runs_verbatim(tmp_path):
@@ -29,5 +27,5 @@ def test_readme_own_area_runs_verbatim(tmp_path):
                        timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "EPSG:32633" in r.stdout
-    for name in ("plan.geojson", "plan_uav1.plan", "plan_uav2.plan", "plan_uav1.waypoints", "plan.kml"):
+    for name in ("plan.geojson", "plan_uav1.plan", "plan_uav2.plan", "plan_uav1.waypoints", "plan.kml", "map.html"):
         assert (tmp_path / "my_area" / name).exists(), name
