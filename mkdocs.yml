@@ -3,6 +3,9 @@ site_description: Route planning for teams of fixed-wing UAVs on search-and-trac
 docs_dir: docs
 site_dir: site
 strict: true
+validation:
+  anchors: warn          # a link to a missing heading fails --strict too
+  unrecognized_links: warn
 
 theme:
   name: material
@@ -42,6 +45,8 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions:
+              - tools/griffe_roles.py:SphinxRoles   # :func:`x` and friends shown as code
             docstring_style: numpy
             show_source: false
             show_root_heading: true
