@@ -18,6 +18,15 @@ def test_readme_has_examples():
     assert len(python_blocks()) >= 4
 
 
+def test_readme_is_a_front_door():
+    """At most 300 lines; the rest lives on the documentation site, whose pages the README links to."""
+    text = README.read_text()
+    assert len(text.splitlines()) <= 300
+    for page in ("docs/getting-started.md", "docs/results/main-job.md", "docs/reference/cli.md"):
+        assert f"]({page})" in text and (README.parent / page).is_file(), page
+    assert "mkdocs serve" in text
+
+
 @pytest.mark.slow
 def test_readme_python_examples_run(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # anything an example writes lands here
