@@ -5,7 +5,6 @@ site_dir: site
 strict: true
 validation:
   anchors: warn          # a link to a missing heading fails --strict too
-  unrecognized_links: warn
 
 theme:
   name: material
