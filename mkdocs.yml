@@ -73,7 +73,7 @@ nav:
       - Command line: reference/cli.md
       - Python API: reference/api.md
       - Map files: reference/map-files.md
-      - Exports: reference/exports.md
+      - The html map: reference/html-map.md
       - Units: reference/units.md
       - Bad input: reference/errors.md
   - Results:
