@@ -62,6 +62,8 @@ nav:
   - Getting started: getting-started.md
   - Tutorials:
       - Refine your own path: tutorials/refine-your-path.md
+      - Your own area: tutorials/own-area.md
+      - Plans by hand: tutorials/plans-by-hand.md
       - Large evaluations: tutorials/large-evaluations.md
   - Concepts:
       - The model: concepts/model.md
@@ -69,10 +71,14 @@ nav:
       - The Poisson horizon: concepts/horizon.md
       - The NLP and its surrogates: concepts/surrogates.md
       - The polish: concepts/polish.md
+      - Real-time missions: concepts/realtime-missions.md
   - Reference:
       - Command line: reference/cli.md
       - Python API: reference/api.md
+      - Plan files: reference/plan-files.md
       - Map files: reference/map-files.md
+      - Scenario files: reference/scenario-files.md
+      - Mission files: reference/mission-files.md
       - The html map: reference/html-map.md
       - Units: reference/units.md
       - Bad input: reference/errors.md
