@@ -79,6 +79,7 @@ nav:
       - Map files: reference/map-files.md
       - Scenario files: reference/scenario-files.md
       - Mission files: reference/mission-files.md
+      - Peer baselines: reference/peers.md
       - The html map: reference/html-map.md
       - Units: reference/units.md
       - Bad input: reference/errors.md
@@ -92,5 +93,6 @@ nav:
       - Refiner on fresh targets: results/refine-fresh.md
       - Solver comparison: results/solver-comparison.md
       - Receding-horizon missions: results/missions.md
+      - Anytime planning: results/anytime.md
       - Performance: results/performance.md
   - Architecture: architecture.md
