@@ -1,6 +1,8 @@
 site_name: trajopt_sat
 site_description: Route planning for teams of fixed-wing UAVs on search-and-track missions
 docs_dir: docs
+exclude_docs: |
+  _hooks/
 site_dir: site
 strict: true
 validation:
@@ -34,7 +36,7 @@ markdown_extensions:
   - pymdownx.inlinehilite
 
 hooks:
-  - tools/docs_hooks.py   # docs/reference/cli.md: generated from trajopt_sat.cli.build_parser() at build time
+  - docs/_hooks/docs_hooks.py   # docs/reference/cli.md: generated from trajopt_sat.cli.build_parser() at build time
 
 plugins:
   - search
@@ -45,7 +47,7 @@ plugins:
           paths: [.]
           options:
             extensions:
-              - tools/griffe_roles.py:SphinxRoles   # :func:`x` and friends shown as code
+              - docs/_hooks/griffe_roles.py:SphinxRoles   # :func:`x` and friends shown as code
             docstring_style: numpy
             show_source: false
             show_root_heading: true
