@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path as FsPath
 from typing import Sequence
 from xml.sax.saxutils import escape
@@ -70,6 +70,7 @@ import numpy as np
 
 from .files import atomic_write_text, check_output
 from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
+from .steering import Loiter, _fly_leg, _fly_loiter, fly_route
 from .vehicles import Vehicle
 
 FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
@@ -77,7 +78,15 @@ SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": "
 DEFAULT_TOLERANCE = 25.0  # m
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
+#: ArduPlane's L1 navigation defaults (NAVL1_PERIOD, s; NAVL1_DAMPING): :func:`default_acceptance`
+L1_PERIOD = 17.0
+L1_DAMPING = 0.75
+#: how an orbit of the plan is written: LOITER_TURNS items, LOITER_TIME items, or waypoints only
+LOITER_MODES = ("turns", "time", "none")
+
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_LOITER_TIME = 19
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_FRAME_GLOBAL = 0
 MAV_TYPE_FIXED_WING = 1
@@ -87,12 +96,14 @@ QGC_ALTITUDE_MODE_ABSOLUTE = 2
 
 @dataclass(frozen=True, eq=False)
 class Route:
-    """One vehicle's thinned waypoints (immutable).
+    """One vehicle's thinned mission (immutable).
 
     indices : (M,) plan sample of each waypoint (first and last included);
     waypoints : (M, 2) local metres; times : (M,) s; flown : the route flown
     by :func:`fly_route` (flyable); deviation : its Hausdorff distance to the
-    plan's track, m; acceptance : the acceptance radius it was flown with, m.
+    plan's track, m; acceptance : the acceptance radius it was flown with, m;
+    loiters : the :class:`~trajopt_sat.steering.Loiter` items, each flown on
+    reaching the waypoint ``after`` (written after it).
     """
 
     name: str
@@ -104,86 +115,30 @@ class Route:
     acceptance: float
     deviation: float
     flown: Path | None
+    loiters: tuple[Loiter, ...] = ()
 
 
-def fly_route(vehicle: Vehicle, waypoints: np.ndarray, dt: float, *, start_heading: float | None = None,
-              acceptance: float, max_steps: int, t0: float = 0.0) -> tuple[Path, bool]:
-    """Fly straight legs between waypoints as an autopilot would, flyably.
+def default_acceptance(vehicle: Vehicle) -> float:
+    """The acceptance radius (m) exported for ``vehicle`` by default: ``min(turn radius, L1 distance)``.
 
-    Starts at ``waypoints[0]`` with ``start_heading`` (default the vehicle's
-    heading). Each step it follows the arc, tangent to its heading, through
-    the waypoint it flies to (pure pursuit, the turn clipped to
-    ``max_turn_rate*dt``; from on a planned arc of constant turn rate that is
-    the planned arc), and moves one exact constant-speed
-    arc of ``speed*dt`` (:func:`~trajopt_sat.vehicles.integrate_headings`). A
-    leg is done within ``acceptance`` metres of its end or once past it; a
-    leg on which it turns a full turn without that is not completed. Returns the flown :class:`~trajopt_sat.vehicles.Path` (up to the step that
-    completed the last leg, or ``max_steps`` samples) and whether every leg
-    was completed.
+    ArduPlane completes a waypoint within ``turn_distance = min(WP_RADIUS, L1
+    distance)`` of it (for a turn of 90 deg or more; less for gentler turns),
+    its L1 distance being ``NAVL1_DAMPING * NAVL1_PERIOD * speed / pi``
+    (defaults 0.75 and 17 s: 4.06 s of flight); PX4's L1 controller switches
+    at ``min(acceptance radius, L1 distance)`` the same way. With WP_RADIUS set
+    to the vehicle's turn radius (ArduPlane's advice: at least the turn
+    radius, the controller turns when it needs to), that is this rule.
     """
-    wp = np.asarray(waypoints, dtype=float)
-    x, y = wp[0]
-    psi = float(vehicle.heading if start_heading is None else start_heading)
-    heads = [psi]
-    done = True
-    for j in range(1, len(wp)):
-        (x, y, psi), hs, ok = _fly_leg(vehicle, (x, y, psi), wp[j - 1], wp[j], dt, acceptance,
-                                       max_steps - len(heads))
-        heads += hs
-        if not ok:
-            done = False
-            break
-    return _as_path(vehicle, wp[0], heads, dt, t0), done
-
-
-def _as_path(vehicle, start, heads, dt, t0) -> Path:
-    h = np.asarray(heads, dtype=float)
-    if h.size < 2:
-        h = np.array([h[0], h[0]])
-    return Path(t0 + dt * np.arange(h.size), integrate_headings(np.asarray(start, dtype=float), h, vehicle.speed, dt), h)
-
-
-def _fly_leg(vehicle, state, a, b, dt, acceptance, max_steps):
-    """One leg of :func:`fly_route` from ``state = (x, y, psi)``: the end state, the headings flown, done."""
-    v, wmax = vehicle.speed, vehicle.max_turn_rate
-    dmax = wmax * dt
-    x, y, psi = state
-    seg = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
-    L = math.hypot(*seg)
-    heads: list[float] = []
-    turned = 0.0
-    if L == 0:
-        return (x, y, psi), heads, True
-    u = seg / L
-    tx, ty = float(b[0]), float(b[1])
-    for _ in range(max(0, max_steps)):
-        s = (x - a[0]) * u[0] + (y - a[1]) * u[1]
-        if math.hypot(tx - x, ty - y) <= acceptance or s >= L:
-            return (x, y, psi), heads, True
-        alpha = float(wrap_angle(math.atan2(ty - y, tx - x) - psi))
-        dist = math.hypot(tx - x, ty - y)
-        # pure pursuit: the arc tangent to the heading through the target point (curvature 2 sin(alpha)/dist)
-        if abs(alpha) >= math.pi / 2 or dist <= 0:
-            turn = math.copysign(dmax, alpha)
-        else:
-            turn = float(np.clip(2 * math.sin(alpha) * v * dt / dist, -dmax, dmax))
-        mid = psi + 0.5 * turn
-        step = v * dt * float(np.sinc(turn / (2 * np.pi)))
-        x, y, psi = x + step * math.cos(mid), y + step * math.sin(mid), psi + turn
-        heads.append(psi)
-        turned += abs(turn)
-        if turned > 2 * math.pi:  # circling a waypoint it cannot reach
-            return (x, y, psi), heads, False
-    s = (x - a[0]) * u[0] + (y - a[1]) * u[1]
-    return (x, y, psi), heads, math.hypot(b[0] - x, b[1] - y) <= acceptance or s >= L
+    return float(min(vehicle.turn_radius, L1_DAMPING * L1_PERIOD * vehicle.speed / math.pi))
 
 
 def _track_distances(points: np.ndarray, track: np.ndarray) -> np.ndarray:
     """Distance of each point (N, 2) to the polyline ``track`` (M, 2)."""
     import shapely
 
-    line = shapely.LineString(track)
-    return shapely.distance(shapely.points(points), line)
+    if len(track) < 2:
+        return np.hypot(*(np.asarray(points) - np.asarray(track)[0]).T)
+    return shapely.distance(shapely.points(points), shapely.LineString(track))
 
 
 def route_deviation(flown: Path, path: Path) -> float:
@@ -199,143 +154,278 @@ def _check_tolerance(tolerance) -> None:
         raise ValueError(f"tolerance must be a number of metres >= 0, got {tolerance!r}")
 
 
+def _check_acceptance(acceptance) -> float:
+    if isinstance(acceptance, bool) or not isinstance(acceptance, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(acceptance) and acceptance > 0):
+        raise ValueError(f"acceptance must be a positive number of metres, got {acceptance!r}")
+    return float(acceptance)
+
+
+def _check_loiter(loiter) -> str:
+    if loiter not in LOITER_MODES:
+        raise ValueError(f"loiter must be one of {', '.join(LOITER_MODES)}, got {loiter!r}")
+    return loiter
+
+
 def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE, *, name: str | None = None,
-              acceptance: float | None = None, substeps: int = 1) -> Route:
-    """Few waypoints of ``path`` such that :func:`fly_route` through them stays within ``tolerance`` of it.
+              acceptance: float | None = None, substeps: int = 1, loiter: str = "turns") -> Route:
+    """Few waypoints (and loiter items) of ``path`` such that :func:`fly_route` through them stays within ``tolerance``.
 
-    path : a flyable path of ``vehicle``; tolerance : m (0 keeps every sample);
-    acceptance : the acceptance radius flown and exported, m (default 2 % of
-    the tolerance, at least 0.5 m; legs also end once past their waypoint,
-    as autopilots do); substeps : the modelled autopilot steers ``substeps``
-    times per plan step (default once; more is a faster control loop, and
-    slower to thin).
+    path : a flyable path of ``vehicle``; tolerance : m (0 keeps every sample,
+    no loiter); acceptance : the acceptance radius flown and exported, m
+    (default :func:`default_acceptance`; legs also end once past their
+    waypoint, as autopilots do); substeps : the modelled autopilot steers
+    ``substeps`` times per plan step (default once; more is a faster control
+    loop, and slower to thin); loiter : where the plan circles a point,
+    ``"turns"`` writes ``MAV_CMD_NAV_LOITER_TURNS``, ``"time"``
+    ``MAV_CMD_NAV_LOITER_TIME``, ``"none"`` waypoints only.
 
-    Forward and depth first: from each waypoint (and the state the vehicle
-    reaches it in) the next one is the farthest sample whose leg *holds*:
-    flown, it keeps every plan sample it passes and every flown sample within
-    ``tolerance`` of the plan's track and arrives with a heading within
-    ``min(tolerance / R, 0.1)`` rad (``R`` the turn radius) of the plan's there; when
-    no leg holds after a waypoint, the leg to it becomes the one-sample leg
-    (from the plan's state, pursuit of the next sample flies the plan's own
-    arc exactly), and so on backwards. A search that gives up (after ``50 n``
-    leg flights) is run again holding legs to half the tolerance, up to three
-    times, before ValueError.
-    A leg that circles (turns a full turn) without reaching its waypoint does
-    not hold. The whole route is then flown
-    again and its Hausdorff distance to the plan's track is
-    ``Route.deviation``. Raises ValueError when that exceeds the tolerance
-    (a tolerance far below what the vehicle's step ``speed*dt`` resolves).
+    The search (:class:`_Thinning`) goes forward from the start: from each
+    waypoint, the farthest sample whose leg holds within the tolerance;
+    where none does (S-turns at the turn limit leave pursuit no margin),
+    back to the last waypoint reached in the plan's own state and on through
+    the plan's constant-turn-rate arcs (each flown exactly) past that point.
+    The route found is flown again whole and its Hausdorff distance to the
+    plan's track is ``Route.deviation``. Raises ValueError when no route is
+    found (an acceptance radius beyond the plan's step, a tolerance far below
+    what the step ``speed*dt`` resolves).
     """
     _check_tolerance(tolerance)
     label = vehicle.name if name is None else name
-    n = len(path)
-    acc = max(0.5, 0.02 * tolerance) if acceptance is None else float(acceptance)
-    if not (math.isfinite(acc) and acc > 0):
-        raise ValueError(f"acceptance must be a positive number of metres, got {acceptance!r}")
+    acc = default_acceptance(vehicle) if acceptance is None else _check_acceptance(acceptance)
+    _check_loiter(loiter)
     if tolerance == 0:
-        idx = np.arange(n)
+        idx = np.arange(len(path))
         return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    err = None
-    for k in range(4):  # a search that dead-ends at one tolerance often succeeds at a tighter one
-        try:
-            return _thin(path, vehicle, tolerance, tolerance / 2 ** k, label=label, acc=acc, substeps=substeps)
-        except ValueError as exc:
-            err = exc
-    raise err
+    return _Thinning(path, vehicle, float(tolerance), acc, int(substeps), loiter, label).run()
 
 
-def _thin(path, vehicle, tolerance, target, *, label, acc, substeps):
-    """:func:`thin_path`'s search with the legs held to ``target`` (<= ``tolerance``)."""
-    n = len(path)
-    dpsi_max = min(target / vehicle.turn_radius, MAX_HEADING_ERROR)
-    # the autopilot steers every dt/m (the plan on that grid is exact: resample_path)
-    m = int(substeps)
-    fine = resample_path(path, vehicle, m) if m > 1 else path
-    p = fine.positions
-    h = fine.headings
-    dt = fine.dt
-    budget = [50 * n]  # leg flights before giving up
+def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares circle through ``pts`` (N, 2): centre, radius, largest radial residual (m)."""
+    mean = pts.mean(axis=0)
+    q = pts - mean
+    A = np.column_stack([2 * q, np.ones(len(q))])
+    sol = np.linalg.lstsq(A, (q ** 2).sum(axis=1), rcond=None)[0]
+    c = sol[:2]
+    r = math.sqrt(max(sol[2] + float(c @ c), 0.0))
+    return c + mean, r, float(np.abs(np.hypot(*(q - c).T) - r).max())
 
-    def leg(state, i, j):
-        budget[0] -= 1
-        a, b = i * m, j * m
-        end, hs, ok = _fly_leg(vehicle, state, p[a], p[b], dt, acc, 4 * (b - a) + 20 * m)
+
+def find_orbits(path: Path, vehicle: Vehicle, fit: float) -> list[Loiter]:
+    """Where ``path`` circles a point: runs of one turning direction of at least one whole turn on a circle.
+
+    From each sample, the most whole turns ``N >= 1`` of heading change
+    without a reversal whose samples all lie within ``fit`` metres of one
+    circle (least squares); the orbit found is skipped over. Returns
+    :class:`~trajopt_sat.steering.Loiter` items (``after`` unset, ``start``
+    the entry sample, ``end`` the sample after the ``N`` turns, never the
+    last; radius at least the vehicle's turn radius, rounded to 1 cm).
+    """
+    h = np.unwrap(path.headings)
+    p = path.positions
+    n = len(h)
+    s = np.sign(np.where(np.abs(np.diff(h)) > 1e-12, np.diff(h), 0.0))
+    nxt = {+1: np.full(n, n - 1), -1: np.full(n, n - 1)}  # next step index >= i turning each way
+    for k in range(n - 2, -1, -1):
+        for sg in (+1, -1):
+            nxt[sg][k] = k if s[k] == sg else nxt[sg][k + 1]
+    out: list[Loiter] = []
+    i = 0
+    while i < n - 2:
+        sg = +1 if nxt[+1][i] <= nxt[-1][i] else -1
+        e = min(nxt[-sg][i], n - 2)  # samples i..e turn one way (the last sample is never an orbit's end)
+        turned = np.abs(h[i:e + 1] - h[i])
+        best = None
+        for N in range(int(turned[-1] // (2 * math.pi)), 0, -1):
+            j = i + int(np.searchsorted(turned, 2 * math.pi * N - 1e-9))
+            c, r, resid = _fit_circle(p[i:j + 1])
+            if resid <= fit:
+                best = Loiter(after=-1, center=(float(c[0]), float(c[1])),
+                              radius=math.ceil(max(r, vehicle.turn_radius) * 100) / 100,
+                              clockwise=sg < 0, turns=N, start=i, end=j)
+                break
+        if best is None:
+            i += 1
+            continue
+        out.append(best)
+        i = best.end
+    return out
+
+
+class _Thinning:
+    """:func:`thin_path`'s search on one path (see there); :meth:`run` returns the :class:`Route`.
+
+    A node is ``[sample, state, exact, loiter, resume, a, before, covered]``:
+    the waypoint's plan sample, the state the vehicle leaves it in (after
+    its loiter, if any), whether that state is the plan's own there, the
+    loiter item, the sample the next leg starts from, the point the next
+    leg's finish line is measured from, (with a loiter) the node without it,
+    and whether the resume sample is already within the tolerance of the
+    flight so far.
+    """
+
+    def __init__(self, path, vehicle, tolerance, acc, substeps, loiter, label):
+        self.path, self.v, self.tol, self.acc, self.m, self.label = path, vehicle, tolerance, acc, substeps, label
+        self.mode = loiter
+        self.fine = resample_path(path, vehicle, substeps) if substeps > 1 else path
+        self.p, self.h, self.dt = self.fine.positions, self.fine.headings, self.fine.dt
+        self.n = len(path)
+        self.dpsi_max = min(tolerance / vehicle.turn_radius, MAX_HEADING_ERROR)
+        self.orbits = {} if loiter == "none" else {o.start: o for o in find_orbits(path, vehicle, tolerance)}
+        self.arc_end = self._arc_ends()
+
+    def _arc_ends(self) -> np.ndarray:
+        """For each sample, the last sample of the plan's constant-turn-rate arc from it (under 120 deg of turn)."""
+        h = np.unwrap(self.path.headings)
+        d = np.diff(h)
+        out = np.arange(1, self.n + 1)
+        out[-1] = self.n - 1
+        for i in range(self.n - 3, -1, -1):
+            j = out[i + 1]
+            same = abs(d[i] - d[i + 1]) <= 1e-9 * max(abs(d[i]), 1e-12) + 1e-12
+            out[i] = j if same and abs(h[j] - h[i]) < 2 * math.pi / 3 else i + 1
+        return out
+
+    def leg(self, node, j):
+        """``(state, covered)`` at sample ``j`` flying the leg from ``node`` when it holds, else None.
+
+        The plan's samples from the node's (unless its arriving leg or loiter covered it) up to ``j``
+        must lie within the tolerance of this leg's flight, but ``j``'s own may be left to the next leg
+        (the leg ends up to the acceptance radius before it), except the last's; ``covered`` says whether
+        this leg covered it.
+        """
+        m, p = self.m, self.p
+        A, B = node[4] * m, j * m
+        end, hs, ok = _fly_leg(self.v, node[1], node[5], p[B], self.dt, self.acc, 4 * (B - A) + 20 * m)
+        if not ok or abs(float(wrap_angle(end[2] - self.h[B]))) > self.dpsi_max:
+            return None
+        flown = integrate_headings(np.array(node[1][:2]), np.array([node[1][2]] + hs), self.v.speed, self.dt)
+        lo, hi = max(A - m, 0), min(B + m + 1, len(p))
+        if _track_distances(flown, p[lo:hi]).max() > self.tol:
+            return None
+        d = _track_distances(p[A + (m if node[7] else 0):B + 1], flown)
+        covered = bool(d[-1] <= self.tol)
+        if (d[:-1] > self.tol).any() or (j == self.n - 1 and not covered):
+            return None
+        return end, covered
+
+    def _holds(self, flown, A, B) -> bool:
+        """Flown samples within the tolerance of the plan near ``A..B``, and the plan's there of the flown track."""
+        lo, hi = max(A - self.m, 0), min(B + self.m + 1, len(self.p))
+        return (_track_distances(flown, self.p[lo:hi]).max() <= self.tol
+                and _track_distances(self.p[A:B + 1], flown).max() <= self.tol)
+
+    def loiter(self, node, orbit):
+        """``node`` with ``orbit`` flown from it as a loiter item when that holds, else None."""
+        m = self.m
+        item = orbit if self.mode == "turns" else replace(
+            orbit, seconds=float(round(orbit.turns * 2 * math.pi * orbit.radius / self.v.speed)))
+        steps = 2 * (orbit.end - orbit.start) * m + 20 * m
+        end, hs, ok = _fly_loiter(self.v, node[1], item, self.dt, steps)
         if not ok:
             return None
-        flown = integrate_headings(np.array(state[:2]), np.array([state[2]] + hs), vehicle.speed, dt)
-        lo, hi = max(a - m, 0), min(b + m + 1, len(p))
-        if _track_distances(flown, p[lo:hi]).max() > target:
+        flown = integrate_headings(np.array(node[1][:2]), np.array([node[1][2]] + hs), self.v.speed, self.dt)
+        if not self._holds(flown, orbit.start * m, orbit.end * m):
             return None
-        if len(flown) < 2:  # a leg done before a step (its waypoint already passed): the samples it skips
-            d = np.hypot(*(p[a:b + 1] - flown[0]).T)
-        else:
-            d = _track_distances(p[a:b + 1], flown)
-        if d.max() > target:
-            return None
-        if abs(float(wrap_angle(end[2] - h[b]))) > dpsi_max:
-            return None
-        return end
+        return [node[0], end, False, item, orbit.end, np.array(end[:2]), None, True]
 
-    def farthest(state, i):
-        """The farthest j (and the state there) whose leg holds: gallop i+1, i+2, i+4, ..., then bisect."""
-        best = None
-        step, j, bad = 1, i + 1, None
+    def farthest(self, node, limit):
+        """The farthest ``(j, state)`` up to ``limit`` whose leg holds: gallop 1, 2, 4, ... samples on, then bisect."""
+        i = node[4]
+        best, bad, step, j = None, None, 1, i + 1
         while True:
-            end = leg(state, i, j)
+            end = self.leg(node, j)
             if end is None:
                 bad = j
                 break
             best = (j, end)
-            if j == n - 1:
+            if j == limit:
                 break
             step *= 2
-            j = min(n - 1, i + step)
+            j = min(limit, i + step)
         if best is not None and bad is not None:
             lo, hi = best[0], bad
             while hi - lo > 1:
                 mid = (lo + hi) // 2
-                end = leg(state, i, mid)
+                end = self.leg(node, mid)
                 if end is None:
                     hi = mid
                 else:
                     lo, best = mid, (mid, end)
         return best
 
-    def shorter(state, i, last):
-        """After a dead end: the one-sample leg (the plan's own arc), unless that was the leg tried."""
-        if last <= i + 1:
-            return None
-        end = leg(state, i, i + 1)
-        return None if end is None else (i + 1, end)
+    def along_arcs(self, node, limit):
+        """The leg along the plan's own arc from ``node`` (exact from the plan's state), else the one-sample leg."""
+        i = node[4]
+        for j in dict.fromkeys((min(int(self.arc_end[i]), limit), i + 1)):
+            end = self.leg(node, j)
+            if end is not None:
+                return j, end
+        return None
 
-    # depth first: the farthest leg from each waypoint; when nothing holds after a waypoint, a
-    # shorter leg to it (every sample as a waypoint reproduces the plan, so this ends)
-    nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), None]]
-    while nodes[-1][0] < n - 1:
-        if budget[0] < 0:
-            raise ValueError(f"vehicle {label!r}: no thinned route within tolerance {tolerance:g} m found; "
-                             f"raise the tolerance")
-        i, state, last = nodes[-1]
-        got = farthest(state, i) if last is None else shorter(state, i, last)
-        if got is None:
-            if len(nodes) == 1:
-                raise ValueError(f"vehicle {label!r}: no leg from the start holds within tolerance "
-                                 f"{tolerance:g} m; raise the tolerance")
-            nodes.pop()
-            continue
-        nodes[-1][2] = got[0]
-        nodes.append([got[0], got[1], None])
-    idx = np.asarray([nd[0] for nd in nodes])
-    flown, done = fly_route(vehicle, path.positions[idx], dt, start_heading=float(h[0]), acceptance=acc,
-                            max_steps=4 * len(p) + 100, t0=float(path.times[0]))
-    worst = route_deviation(flown, fine) if done else math.inf
-    if worst > tolerance:
-        raise ValueError(f"vehicle {label!r}: the thinned route strays {worst:.3g} m from the plan, more than "
-                         f"the tolerance {tolerance:g} m; raise the tolerance")
-    return Route(label, idx, path.positions[idx].copy(), path.times[idx].copy(), vehicle, float(tolerance), acc,
-                 worst, flown)
+    def exact(self, j, state) -> bool:
+        P, psi = self.p[j * self.m], self.h[j * self.m]
+        return math.hypot(state[0] - P[0], state[1] - P[1]) <= 1e-3 and abs(float(wrap_angle(state[2] - psi))) <= 1e-6
+
+    def run(self) -> Route:
+        n, m, p, h = self.n, self.m, self.p, self.h
+        nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), True, None, 0, p[0], None, True]]
+        dense_until, tried = 0, set()
+        self.stuck = 0
+        for _ in range(20 * n):  # each stuck event moves dense_until on, drops a loiter or raises
+            if nodes[-1][4] >= n - 1:
+                return self._route(nodes)
+            node = nodes[-1]
+            i = node[4]
+            limit = min([s for s in self.orbits if s > i and s >= dense_until] + [n - 1])
+            got = self.along_arcs(node, limit) if i < dense_until else self.farthest(node, limit)
+            if got is not None:
+                nodes.append(self._node(got, dense_until))
+                continue
+            self.stuck += 1
+            k = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)  # the last anchor
+            if i >= dense_until:  # from the anchor on through the plan's own arcs, past this sample
+                del nodes[k + 1:]
+                dense_until = i + 1
+            elif k < len(nodes) - 1 and (k, dense_until) not in tried:  # again from the anchor
+                tried.add((k, dense_until))
+                del nodes[k + 1:]
+            elif nodes[k][3] is not None:  # the loiter's end leads nowhere: waypoints there
+                self.orbits.pop(nodes[k][3].start, None)
+                nodes[k:] = [nodes[k][6]]
+            else:
+                raise ValueError(f"vehicle {self.label!r}: no leg from plan sample {i} holds within tolerance "
+                                 f"{self.tol:g} m with acceptance radius {self.acc:g} m (is it beyond the plan's "
+                                 f"step of {self.v.speed * self.path.dt:.4g} m?); lower the acceptance radius or "
+                                 f"raise the tolerance")
+        raise ValueError(f"vehicle {self.label!r}: no thinned route within tolerance {self.tol:g} m found; raise "
+                         f"the tolerance")
+
+    def _node(self, got, dense_until):
+        """The node reached by a leg ``got = (j, state)``, with the loiter of an orbit starting there if it holds."""
+        j, (end, covered) = got
+        nd = [j, end, self.exact(j, end), None, j, self.p[j * self.m], None, covered]
+        if j in self.orbits and j >= dense_until:
+            lo = self.loiter(nd, self.orbits[j])
+            if lo is not None:
+                lo[6] = nd
+                return lo
+        return nd
+
+    def _route(self, nodes) -> Route:
+        idx = np.asarray([nd[0] for nd in nodes])
+        loiters = tuple(replace(nd[3], after=k) for k, nd in enumerate(nodes) if nd[3] is not None)
+        path, v = self.path, self.v
+        flown, done = fly_route(v, path.positions[idx], self.dt, start_heading=float(self.h[0]), acceptance=self.acc,
+                                max_steps=4 * len(self.p) + 100, t0=float(path.times[0]), loiters=loiters)
+        worst = route_deviation(flown, self.fine) if done else math.inf
+        if worst > self.tol * (1 + 1e-9):
+            raise ValueError(f"vehicle {self.label!r}: the thinned route strays {worst:.3g} m from the plan, more "
+                             f"than the tolerance {self.tol:g} m; raise the tolerance")
+        return Route(self.label, idx, path.positions[idx].copy(), path.times[idx].copy(), v, self.tol, self.acc,
+                     worst, flown, loiters)
 
 
 def _check_flyable(plan: Plan, vehicles: Sequence[Vehicle]) -> None:

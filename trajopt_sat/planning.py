@@ -45,7 +45,8 @@ import numpy as np
 from .evaluation import G1_OBJECTIVE, Objective, score_batch
 from .scenario import Scenario
 from .targets import TargetSet
-from .paths import Plan, check_plan
+from .paths import Path, Plan, check_plan
+from .steering import steer_to_waypoints
 
 #: the entry-point group planners register under
 ENTRY_POINT_GROUP = "trajopt_sat.planners"
@@ -227,6 +228,14 @@ class PlanningProblem:
                 for i, c in enumerate(children)]
         return cls(scenario, tuple(sets[:n_guide]), tuple(sets[n_guide:]), objective, seed)
 
+    def for_planning(self) -> "PlanningProblem":
+        """This problem on :meth:`Scenario.for_planning <trajopt_sat.scenario.Scenario.for_planning>`: the turn
+        rates a planner plans with, ``(1 - turn_margin) * max_turn_rate`` (itself when the margin is 0)."""
+        view = self.scenario.for_planning()
+        if view is self.scenario:
+            return self
+        return PlanningProblem(view, self.guide_sets, self.score_sets, self.objective, self.seed)
+
     def score_positions(self, positions: np.ndarray, set_index: int | None = None) -> np.ndarray:
         """Evaluator scores (B,) of candidate positions (B, U, K, 2): mean over score sets, or one set."""
         need_info = self.objective.metric != "CDP"
@@ -345,6 +354,9 @@ class Planner:
         if budget is not None and termination is not None:
             raise ValueError("give a budget or a running termination, not both")
         term = termination if termination is not None else Termination(budget)
+        problem = problem.for_planning()
+        if warm_start is not None:
+            warm_start = _within_planning_limit(warm_start, problem.scenario)
         return self._plan(problem, rng=rng, warm_start=warm_start, initial=initial, termination=term,
                           progress=progress)
 
@@ -363,6 +375,26 @@ class Planner:
         return PlanResult(plan=plan, status=status, score=score, history=tuple(float(h) for h in history),
                           stats=SolveStats(name, time.perf_counter() - t0, evaluations + 1, iterations, dict(extra)),
                           message=message)
+
+
+def _within_planning_limit(plan: Plan, scenario: Scenario) -> Plan:
+    """``plan`` if it is flyable at ``scenario``'s (planning) turn rates, else re-flown through its own samples.
+
+    A warm start made at the full turn rate (an older plan file, a mission's
+    previous plan re-steered from the vehicles' states) turns faster than
+    the planning limit; :func:`~trajopt_sat.steering.steer_to_waypoints`
+    flies it again through its samples, each due at its step, at the
+    planning limit (flyable and inside the region by construction).
+    """
+    if plan.positions.shape[:2] != (len(scenario.vehicles), scenario.n_steps) or check_plan(
+            plan, scenario.vehicles, scenario.bounds, tol=1e-6).ok:
+        return plan  # a plan off the grid is the planner's to refuse, with its own message
+    team = scenario.team
+    K = scenario.n_steps
+    H, P = steer_to_waypoints(team.starts, team.headings, plan.positions[:, 1:], np.arange(1, K), K,
+                              speed=team.speeds, max_turn_rate=team.turn_rates, dt=scenario.dt,
+                              bounds=scenario.bounds)
+    return Plan(tuple(Path(plan.times, P[i], H[i]) for i in range(len(scenario.vehicles))), plan.names)
 
 
 def positive_int(name: str, value: Any) -> int:

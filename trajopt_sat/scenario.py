@@ -24,7 +24,7 @@ import numpy as np
 from . import units
 from .sensors import CameraSensor, DiskSensor, Sensor
 from .targets import HIKER_PRIOR, STATIONARY, Motion, Prior, TargetSet, sample_targets
-from .vehicles import Team, Vehicle
+from .vehicles import DEFAULT_TURN_MARGIN, Team, Vehicle, VehicleError, check_turn_margin
 from .world import World
 
 
@@ -87,6 +87,7 @@ class Scenario:
     accel_var: float = (units.NMI ** 2) / units.HOUR ** 4  # Q = I nmi^2/h^4, in m^2/s^4
     velocity_prior_std: float = 10.0  # m/s, velocity std per axis right after a first detection
     length_unit: str = "m"  # display unit for tables and figures
+    turn_margin: float = DEFAULT_TURN_MARGIN  # fraction of each turn-rate limit planners keep in reserve
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -117,6 +118,7 @@ class Scenario:
             raise ValueError(f"velocity_prior_std must be positive, got {self.velocity_prior_std!r}")
         object.__setattr__(self, "vehicles", tuple(self.vehicles))
         object.__setattr__(self, "threats", tuple(self.threats))
+        object.__setattr__(self, "turn_margin", check_turn_margin(self.turn_margin))
 
     @classmethod
     def build(cls, world: World, *, vehicles: Sequence[Vehicle], prior: Prior | dict | None = None,
@@ -124,7 +126,7 @@ class Scenario:
               duration: float = units.HOUR, dt: float | None = None, threats: Sequence[Threat] = (),
               name: str | None = None, length_unit: str = "m",
               accel_var: float = (units.NMI ** 2) / units.HOUR ** 4,
-              velocity_prior_std: float = 10.0) -> "Scenario":
+              velocity_prior_std: float = 10.0, turn_margin: float = DEFAULT_TURN_MARGIN) -> "Scenario":
         """A scenario from its parts, on any map; every default is stated here (none comes from Chapter 3 silently).
 
         world : the map (:class:`~trajopt_sat.world.World`, e.g. from
@@ -153,7 +155,10 @@ class Scenario:
             and figures, default ``"m"``.
         accel_var : the tracker's Q = accel_var I, m^2/s^4 (default 1 nmi^2/h^4,
             the seed's). velocity_prior_std : m/s per axis right after a
-            first detection (default 10).
+            first detection (default 10). turn_margin : the fraction of each
+            vehicle's turn-rate limit the planners keep in reserve for the
+            autopilot (default :data:`~trajopt_sat.vehicles.DEFAULT_TURN_MARGIN`;
+            :meth:`Scenario.for_planning`).
 
         Raises ValueError naming the argument and the value.
         """
@@ -219,7 +224,8 @@ class Scenario:
         prior.effective_shares(world)
         return cls(name=world.name if name is None else str(name), world=world, vehicles=vehicles, sensor=sensor,
                    prior=prior, motion=motion, duration=float(duration), dt=dt, threats=threats,
-                   accel_var=accel_var, velocity_prior_std=velocity_prior_std, length_unit=length_unit)
+                   accel_var=accel_var, velocity_prior_std=velocity_prior_std, length_unit=length_unit,
+                   turn_margin=check_turn_margin(turn_margin))
 
     @property
     def n_steps(self) -> int:
@@ -254,6 +260,30 @@ class Scenario:
     def replace(self, **changes) -> "Scenario":
         changes.setdefault("_cache", {})
         return replace(self, **changes)
+
+    def for_planning(self) -> "Scenario":
+        """The scenario the planners plan on: each turn rate ``(1 - turn_margin) * max_turn_rate``.
+
+        The autopilot that flies a plan needs turn rate left to win back its
+        errors (a plan turning at the full limit leaves it none), so every
+        planner (through :meth:`trajopt_sat.planning.Planner.plan`) plans on
+        this view; :func:`~trajopt_sat.paths.check_plan` on the scenario
+        itself still checks the vehicles' true limits. The view has
+        ``turn_margin`` 0 (a view of the view is itself) and shares the
+        scenario's cache. Raises ValueError naming ``turn_margin`` when the
+        region is too small for the larger planning turn radius.
+        """
+        if self.turn_margin == 0.0:
+            return self
+        if "for_planning" not in self._cache:  # one view per scenario: planners' caches see one object
+            try:
+                view = replace(self, vehicles=tuple(v.with_turn_margin(self.turn_margin) for v in self.vehicles),
+                               turn_margin=0.0, _cache=self._cache)
+            except VehicleError as exc:
+                raise ValueError(f"scenario {self.name!r} with turn_margin {self.turn_margin:g}: {exc}; "
+                                 f"use a smaller turn_margin") from None
+            self._cache["for_planning"] = view
+        return self._cache["for_planning"]
 
     def density(self) -> np.ndarray:
         """(H, W) prior probability mass per cell (sums to 1)."""

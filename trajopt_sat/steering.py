@@ -2,19 +2,23 @@
 
 :func:`steer_to_waypoints` flies a batch of vehicles through time-stamped
 waypoints (a pursuit controller); :func:`follow_route` flies one vehicle
-along an ordered route. Both clip the turn to the vehicle's limit, fly exact
-constant-speed arcs and turn back inward near the region's edge, so what they
-return is flyable by construction (:func:`trajopt_sat.paths.check_plan`).
+along an ordered route; :func:`fly_route` is the exports' model of an
+autopilot flying a mission's waypoints and loiter items
+(:mod:`trajopt_sat.export`). All clip the turn to the vehicle's limit and fly
+exact constant-speed arcs, so what they return is flyable by construction
+(:func:`trajopt_sat.paths.check_plan`); the first two also turn back inward
+near the region's edge.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from .paths import Path, _region_excess, arc_extreme_points, wrap_angle
+from .paths import Path, _region_excess, arc_extreme_points, integrate_headings, wrap_angle
 from .vehicles import Vehicle
 
 
@@ -219,4 +223,159 @@ def follow_route(
     return Path(t0 + dt * np.arange(n_steps), P, H)
 
 
-__all__ = ["follow_route", "steer_to_waypoints"]
+
+
+# --------------------------------------------------------------------------- the exports' autopilot model
+
+@dataclass(frozen=True)
+class Loiter:
+    """A loiter item of an exported route (immutable): circle ``center`` at ``radius`` after a waypoint.
+
+    after : index, in the route's waypoints, of the waypoint the loiter starts at (on the circle);
+    center : (x, y) m; radius : m; clockwise : the direction seen from above (x east, y north);
+    turns : whole turns (``MAV_CMD_NAV_LOITER_TURNS``) or, with ``seconds`` given, the loiter lasts
+    ``seconds`` (``MAV_CMD_NAV_LOITER_TIME``); start, end : the plan samples it covers (entry and
+    the sample the plan reaches after the turns).
+    """
+
+    after: int
+    center: tuple[float, float]
+    radius: float
+    clockwise: bool
+    turns: int
+    seconds: float | None = None
+    start: int = 0
+    end: int = 0
+
+    @property
+    def command(self) -> int:
+        """The MAVLink command: 18 (``MAV_CMD_NAV_LOITER_TURNS``) or 19 (``MAV_CMD_NAV_LOITER_TIME``)."""
+        return 18 if self.seconds is None else 19
+
+    @property
+    def signed_radius(self) -> float:
+        """MAVLink's loiter radius: positive clockwise, negative counter-clockwise."""
+        return self.radius if self.clockwise else -self.radius
+
+
+def _pursuit_turn(x, y, psi, tx, ty, v, dt, dmax) -> float:
+    """The turn of one step along the arc tangent to the heading through ``(tx, ty)`` (clipped to ``dmax``)."""
+    dist = math.hypot(tx - x, ty - y)
+    alpha = math.remainder(math.atan2(ty - y, tx - x) - psi, 2 * math.pi)
+    if abs(alpha) >= math.pi / 2 or dist <= 0:
+        return math.copysign(dmax, alpha)
+    return min(dmax, max(-dmax, 2 * math.sin(alpha) * v * dt / dist))
+
+
+def _step(x, y, psi, turn, v, dt):
+    """One exact constant-rate arc of length ``v*dt`` turning by ``turn`` (scalars)."""
+    half = 0.5 * turn
+    s = v * dt * (math.sin(half) / half if half != 0 else 1.0)
+    mid = psi + half
+    return x + s * math.cos(mid), y + s * math.sin(mid), psi + turn
+
+
+def _fly_leg(vehicle, state, a, b, dt, acceptance, max_steps):
+    """One leg of :func:`fly_route` from ``state = (x, y, psi)`` toward ``b`` (from ``a``): end state, headings, done.
+
+    Pure pursuit of ``b`` once per step; done within ``acceptance`` of ``b`` or once past the line through
+    ``b`` perpendicular to ``a -> b``; not done after a full turn without that.
+    """
+    v, dmax = vehicle.speed, vehicle.max_turn_rate * dt
+    x, y, psi = state
+    ax, ay = float(a[0]), float(a[1])
+    tx, ty = float(b[0]), float(b[1])
+    L = math.hypot(tx - ax, ty - ay)
+    heads: list[float] = []
+    if L == 0:
+        return (x, y, psi), heads, True
+    ux, uy = (tx - ax) / L, (ty - ay) / L
+    turned = 0.0
+    for _ in range(max(0, max_steps)):
+        if math.hypot(tx - x, ty - y) <= acceptance or (x - ax) * ux + (y - ay) * uy >= L:
+            return (x, y, psi), heads, True
+        turn = _pursuit_turn(x, y, psi, tx, ty, v, dt, dmax)
+        x, y, psi = _step(x, y, psi, turn, v, dt)
+        heads.append(psi)
+        turned += abs(turn)
+        if turned > 2 * math.pi:  # circling a waypoint it cannot reach
+            return (x, y, psi), heads, False
+    return (x, y, psi), heads, math.hypot(tx - x, ty - y) <= acceptance or (x - ax) * ux + (y - ay) * uy >= L
+
+
+def _fly_loiter(vehicle, state, loiter: Loiter, dt, max_steps):
+    """Fly ``loiter`` from ``state``: end state, headings, done.
+
+    Each step pursues the point of the circle one step (``speed*dt`` of arc) ahead of the vehicle's own
+    bearing from the centre (from on the circle and tangent to it, that flies the circle exactly), the
+    turn clipped to the limit. It ends at the step nearest to ``turns`` whole turns of heading change
+    (or ``seconds`` of time) counted from the start.
+    """
+    v, dmax = vehicle.speed, vehicle.max_turn_rate * dt
+    cx, cy = loiter.center
+    r = loiter.radius
+    sgn = -1.0 if loiter.clockwise else 1.0
+    goal = 2 * math.pi * loiter.turns if loiter.seconds is None else float(loiter.seconds)
+    x, y, psi = state
+    heads: list[float] = []
+    done = 0.0
+    for _ in range(max(0, max_steps)):
+        th = math.atan2(y - cy, x - cx) + sgn * v * dt / r
+        turn = _pursuit_turn(x, y, psi, cx + r * math.cos(th), cy + r * math.sin(th), v, dt, dmax)
+        gain = sgn * turn if loiter.seconds is None else dt
+        if done + 0.5 * max(gain, 0.0) >= goal:
+            return (x, y, psi), heads, True
+        x, y, psi = _step(x, y, psi, turn, v, dt)
+        heads.append(psi)
+        done += gain
+    return (x, y, psi), heads, False
+
+
+def fly_route(vehicle: Vehicle, waypoints: np.ndarray, dt: float, *, start_heading: float | None = None,
+              acceptance: float, max_steps: int, t0: float = 0.0,
+              loiters: Sequence[Loiter] = ()) -> tuple[Path, bool]:
+    """Fly a route (waypoints and loiter items) as the exports' model of an autopilot does, flyably.
+
+    Starts at ``waypoints[0]`` with ``start_heading`` (default the vehicle's
+    heading). Each step it follows the arc, tangent to its heading, through
+    the waypoint it flies to (pure pursuit, the turn clipped to
+    ``max_turn_rate*dt``; from on a planned arc of constant turn rate that is
+    the planned arc), and moves one exact constant-speed arc of ``speed*dt``.
+    A leg is done within ``acceptance`` metres of its end or once past it (the
+    line through the waypoint perpendicular to the leg, as ArduPlane and PX4
+    do); a leg on which it turns a full turn without that is not completed. A
+    :class:`Loiter` whose ``after`` is a waypoint's index is flown on reaching
+    that waypoint (:func:`_fly_loiter`); the next leg then starts where the
+    loiter ends (its finish line from there). Returns the flown
+    :class:`~trajopt_sat.paths.Path` (up to the step that completed the last
+    item, or ``max_steps`` samples) and whether every item was completed.
+    """
+    wp = np.asarray(waypoints, dtype=float)
+    by_wp = {int(lo.after): lo for lo in loiters}
+    state = (float(wp[0, 0]), float(wp[0, 1]), float(vehicle.heading if start_heading is None else start_heading))
+    heads = [state[2]]
+    a = wp[0]
+    for j in range(len(wp)):
+        if j > 0:
+            state, hs, ok = _fly_leg(vehicle, state, a, wp[j], dt, acceptance, max_steps - len(heads))
+            heads += hs
+            a = wp[j]
+            if not ok:
+                return _as_path(wp[0], heads, vehicle.speed, dt, t0), False
+        if j in by_wp:
+            state, hs, ok = _fly_loiter(vehicle, state, by_wp[j], dt, max_steps - len(heads))
+            heads += hs
+            a = np.array(state[:2])
+            if not ok:
+                return _as_path(wp[0], heads, vehicle.speed, dt, t0), False
+    return _as_path(wp[0], heads, vehicle.speed, dt, t0), True
+
+
+def _as_path(start, heads, speed, dt, t0) -> Path:
+    h = np.asarray(heads, dtype=float)
+    if h.size < 2:
+        h = np.array([h[0], h[0]])
+    return Path(t0 + dt * np.arange(h.size), integrate_headings(np.asarray(start, dtype=float), h, speed, dt), h)
+
+
+__all__ = ["Loiter", "follow_route", "fly_route", "steer_to_waypoints"]

@@ -7,7 +7,7 @@ Paths and plans are in :mod:`trajopt_sat.paths`, steering in
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -34,6 +34,18 @@ def _finite_positive(name: str, value) -> float:
 
 #: m: the largest measurement noise a look may have (larger than any map: it tells nothing)
 MAX_SIGMA = 1e6
+
+#: the fraction of each vehicle's turn-rate limit the planners keep in reserve for the autopilot
+#: (``Scenario.turn_margin``): every planner plans with ``(1 - turn_margin) * max_turn_rate``
+DEFAULT_TURN_MARGIN = 0.1
+
+
+def check_turn_margin(value) -> float:
+    """``value`` as a turn margin (a fraction in [0, 1)); ValueError naming ``turn_margin`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
+            0.0 <= float(value) < 1.0):
+        raise ValueError(f"turn_margin must be a fraction in [0, 1) of the turn-rate limit, got {value!r}")
+    return float(value)
 
 
 class VehicleError(ValueError):
@@ -81,6 +93,11 @@ class Vehicle:
     def turn_radius(self) -> float:
         """Minimum turn radius v / omega_max, metres."""
         return self.speed / self.max_turn_rate
+
+    def with_turn_margin(self, turn_margin: float) -> "Vehicle":
+        """This vehicle with the planning limit ``(1 - turn_margin) * max_turn_rate`` as its turn rate."""
+        m = check_turn_margin(turn_margin)
+        return self if m == 0.0 else replace(self, max_turn_rate=self.max_turn_rate * (1.0 - m))
 
     def check_kinematics(self, bounds: tuple[float, float, float, float], dt: float) -> None:
         """Refuse a vehicle the time grid and the region cannot represent (:class:`VehicleError`).
@@ -198,4 +215,4 @@ class Team:
             len(self.vehicles), 3)
 
 
-__all__ = ["Team", "Vehicle", "VehicleError"]
+__all__ = ["DEFAULT_TURN_MARGIN", "Team", "Vehicle", "VehicleError", "check_turn_margin"]
