@@ -10,7 +10,8 @@ Commands::
     trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
-                       [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
+                       [--scenario NAME | --map FILE | --mission FILE] [--tolerance M] [--acceptance M]
+                       [--loiter turns|time|none]
                        [--crs EPSG:xxxx --origin X Y] [--altitude M]
 
 Bad input (a bad file, an unknown planner or option, a value out of range)
@@ -552,7 +553,8 @@ def cmd_export(args) -> int:
         raise CliError(f"map {world.name!r} has no CRS (a synthetic map is not placed on Earth): give --crs "
                        f"EPSG:xxxx and --origin X Y, or a map with a CRS (--map FILE.tif)")
     files = export_plan(plan, world, vehicles, args.format, args.out, tolerance=args.tolerance, crs=args.crs,
-                        origin=None if args.origin is None else tuple(args.origin), layers=layers)
+                        origin=None if args.origin is None else tuple(args.origin), layers=layers,
+                        acceptance=args.acceptance, loiter=args.loiter)
     what = (f", {len(layers.detections)} detections, {len(layers.tracks)} tracks"
             if run and args.format == "html" else "")
     print(f"{Path(args.plan).name}: {len(plan.paths)} vehicle(s){what}, {args.format}, tolerance "
@@ -629,6 +631,12 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--altitude", type=float, default=None, help="vehicles' altitude, m above sea level")
     x.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help="how far (m) the thinned route flown may stray from the plan; 0 keeps every sample")
+    x.add_argument("--acceptance", type=float, default=None, metavar="M",
+                   help="waypoint acceptance radius, m (default min(turn radius, L1 distance 4.06 s x speed), "
+                        "ArduPlane's rule)")
+    x.add_argument("--loiter", choices=("turns", "time", "none"), default="turns",
+                   help="where the plan circles a point: LOITER_TURNS items (default), LOITER_TIME items, or "
+                        "waypoints only")
     x.add_argument("--crs", default=None, help="place a map without a CRS: its projected CRS, e.g. EPSG:32633")
     x.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="with --crs: the map's lower-left corner in that CRS, m")

@@ -436,13 +436,22 @@ def _check_flyable(plan: Plan, vehicles: Sequence[Vehicle]) -> None:
         raise ValueError(f"plan is not flyable for the vehicles: {f.summary(3)}")
 
 
-def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE) -> tuple[Route, ...]:
-    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`)."""
+def thin_plan(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float = DEFAULT_TOLERANCE, *,
+              acceptance: float | None = None, loiter: str = "turns") -> tuple[Route, ...]:
+    """:func:`thin_path` for every vehicle of a flyable plan (checked with :func:`check_plan`).
+
+    acceptance : m, one radius for every vehicle (default each vehicle's :func:`default_acceptance`);
+    loiter : as :func:`thin_path`.
+    """
     _check_flyable(plan, vehicles)
-    return tuple(thin_path(p, v, tolerance, name=n) for p, v, n in zip(plan.paths, vehicles, plan.names))
+    if acceptance is not None:
+        _check_acceptance(acceptance)
+    return tuple(thin_path(p, v, tolerance, name=n, acceptance=acceptance, loiter=loiter)
+                 for p, v, n in zip(plan.paths, vehicles, plan.names))
 
 
-def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, layers) -> list:
+def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, layers, acceptance=None,
+                 loiter="turns") -> list:
     """:func:`thin_plan` for the html page: each path up to its vehicle's loss; a reason where none is found."""
     from .webmap import flown_until, lost_at
 
@@ -452,7 +461,8 @@ def _page_routes(plan: Plan, vehicles: Sequence[Vehicle], tolerance: float, laye
     out: list = []
     for p, v, n in zip(plan.paths, vehicles, plan.names):
         try:
-            out.append(thin_path(flown_until(p, lost.get(n)), v, tolerance, name=n))
+            out.append(thin_path(flown_until(p, lost.get(n)), v, tolerance, name=n, acceptance=acceptance,
+                                 loiter=loiter))
         except ValueError as exc:  # no route within the tolerance: the page draws the track and says so
             out.append(str(exc))
     return out
@@ -506,25 +516,56 @@ def geojson_dict(routes: Sequence[Route], world) -> dict:
                 "vehicle": r.name, "times_s": [float(t) for t in r.times], "speed_m_s": float(r.vehicle.speed),
                 "altitude_m": float(alt), "max_turn_rate_deg_s": math.degrees(r.vehicle.max_turn_rate),
                 "tolerance_m": r.tolerance, "max_deviation_m": r.deviation, "acceptance_radius_m": r.acceptance,
-                "crs": world.crs,
+                "crs": world.crs, "loiters": _loiter_dicts(r, world),
             },
         })
     return {"type": "FeatureCollection", "features": feats}
 
 
+def mission_items(route: Route, world) -> list[tuple[int, list, float, float]]:
+    """The route's navigation items in order: ``(command, [p1, p2, p3, p4], lat, lon)``.
+
+    A waypoint is ``MAV_CMD_NAV_WAYPOINT`` ``[hold 0, acceptance radius,
+    pass radius 0, yaw NaN]``; a loiter after it ``MAV_CMD_NAV_LOITER_TURNS``
+    ``[turns, heading required 0, radius (positive clockwise), xtrack 1]``
+    or ``MAV_CMD_NAV_LOITER_TIME`` ``[seconds, 0, radius, 1]`` at its centre.
+    """
+    lon, lat = _lonlat(world, route.waypoints)
+    by_wp = {lo.after: lo for lo in route.loiters}
+    out: list[tuple[int, list, float, float]] = []
+    for k, (a, b) in enumerate(zip(lat, lon)):
+        out.append((MAV_CMD_NAV_WAYPOINT, [0.0, float(route.acceptance), 0.0, math.nan], float(a), float(b)))
+        if k in by_wp:
+            lo = by_wp[k]
+            c_lon, c_lat = (float(c) for c in _lonlat(world, np.array(lo.center)))
+            first = float(lo.turns) if lo.seconds is None else float(lo.seconds)
+            out.append((lo.command, [first, 0.0, float(lo.signed_radius), 1.0], c_lat, c_lon))
+    return out
+
+
+def _loiter_dicts(route: Route, world) -> list[dict]:
+    """The route's loiter items as GeoJSON / KML properties (centre ``[lon, lat]``)."""
+    out = []
+    for lo in route.loiters:
+        c_lon, c_lat = (float(c) for c in _lonlat(world, np.array(lo.center)))
+        out.append({"after_waypoint": int(lo.after), "command": lo.command, "center": [c_lon, c_lat],
+                    "radius_m": float(lo.radius), "clockwise": bool(lo.clockwise), "turns": int(lo.turns),
+                    "seconds": lo.seconds, "plan_samples": [int(lo.start), int(lo.end)]})
+    return out
+
+
 def qgc_plan_dict(route: Route, world) -> dict:
     """The QGroundControl ``.plan`` document of one vehicle's route (module docstring)."""
-    lon, lat = _lonlat(world, route.waypoints)
     alt = float(route.vehicle.altitude)
     items = [{
         "autoContinue": True, "command": MAV_CMD_DO_CHANGE_SPEED, "doJumpId": 1, "frame": 2,
         "params": [0, float(route.vehicle.speed), -1, 0, 0, 0, 0], "type": "SimpleItem",
     }]
-    for k, (a, b) in enumerate(zip(lat, lon)):
+    for k, (cmd, prm, a, b) in enumerate(mission_items(route, world)):
         items.append({
             "AMSLAltAboveTerrain": None, "Altitude": alt, "AltitudeMode": QGC_ALTITUDE_MODE_ABSOLUTE,
-            "autoContinue": True, "command": MAV_CMD_NAV_WAYPOINT, "doJumpId": k + 2, "frame": MAV_FRAME_GLOBAL,
-            "params": [0, float(route.acceptance), 0, None, float(a), float(b), alt], "type": "SimpleItem",
+            "autoContinue": True, "command": cmd, "doJumpId": k + 2, "frame": MAV_FRAME_GLOBAL,
+            "params": [None if math.isnan(x) else x for x in prm] + [a, b, alt], "type": "SimpleItem",
         })
     home_lon, home_lat = (float(c) for c in _lonlat(world, route.waypoints[0]))
     return {
@@ -552,7 +593,7 @@ def wpl_text(route: Route, world) -> str:
     alt = float(route.vehicle.altitude)
 
     def line(i, current, frame, cmd, p1, p2, p3, p4, la, lo, z):
-        f = [str(i), str(current), str(frame), str(cmd), f"{p1:.6g}", f"{p2:.6g}", f"{p3:.6g}", f"{p4:.6g}",
+        f = [str(i), str(current), str(frame), str(cmd), *(_param(x) for x in (p1, p2, p3, p4)),
              f"{la:.12f}", f"{lo:.12f}", f"{z:.3f}", "1"]
         return "\t".join(f)
 
@@ -560,9 +601,14 @@ def wpl_text(route: Route, world) -> str:
             line(0, 1, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, lat[0], lon[0],
                  _ground(world, route.waypoints[0])),
             line(1, 0, 2, MAV_CMD_DO_CHANGE_SPEED, 0, route.vehicle.speed, -1, 0, 0, 0, 0)]
-    for k, (a, b) in enumerate(zip(lat, lon)):
-        rows.append(line(k + 2, 0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, route.acceptance, 0, 0, a, b, alt))
+    for k, (cmd, prm, a, b) in enumerate(mission_items(route, world)):
+        rows.append(line(k + 2, 0, MAV_FRAME_GLOBAL, cmd, *[0.0 if math.isnan(x) else x for x in prm], a, b, alt))
     return "\n".join(rows) + "\n"
+
+
+def _param(x: float) -> str:
+    """A WPL parameter: 8 significant digits (a float32 holds about 7)."""
+    return f"{float(x):.8g}"
 
 
 def kml_text(routes: Sequence[Route], world, name: str = "plan") -> str:
@@ -574,7 +620,8 @@ def kml_text(routes: Sequence[Route], world, name: str = "plan") -> str:
         alt = r.vehicle.altitude
         coords = " ".join(f"{a:.12f},{b:.12f},{alt:.3f}" for a, b in zip(lon, lat))
         data = {"speed_m_s": r.vehicle.speed, "altitude_m": alt, "tolerance_m": r.tolerance,
-                "max_deviation_m": r.deviation, "times_s": " ".join(f"{t:g}" for t in r.times)}
+                "max_deviation_m": r.deviation, "acceptance_radius_m": r.acceptance,
+                "times_s": " ".join(f"{t:g}" for t in r.times), "loiters": json.dumps(_loiter_dicts(r, world))}
         ext = "".join(f'<Data name="{k}"><value>{escape(str(v))}</value></Data>' for k, v in data.items())
         parts.append(f"<Placemark><name>{escape(r.name)}</name><ExtendedData>{ext}</ExtendedData>"
                      f"<LineString><altitudeMode>absolute</altitudeMode><coordinates>{coords}</coordinates>"
@@ -592,10 +639,14 @@ def per_vehicle_paths(out: FsPath, names: Sequence[str]) -> list[FsPath]:
 
 
 def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *,
-                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None, layers=None) -> list[FsPath]:
+                tolerance: float = DEFAULT_TOLERANCE, crs=None, origin=None, layers=None,
+                acceptance: float | None = None, loiter: str = "turns") -> list[FsPath]:
     """Write ``plan`` (made on ``world`` for ``vehicles``) as ``fmt`` to ``out``; returns the files written.
 
     fmt : one of :data:`FORMATS`; tolerance : m (see the module docstring);
+    acceptance : the waypoints' acceptance radius, m (default each vehicle's
+    :func:`default_acceptance`); loiter : ``"turns"``, ``"time"`` or
+    ``"none"`` (:func:`thin_path`);
     crs, origin : place a world without a CRS on Earth
     (:func:`trajopt_sat.geo.georeference`); layers : for ``html``, a
     :class:`trajopt_sat.webmap.MapLayers` (prior, threats, a mission's
@@ -607,6 +658,9 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
 
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if acceptance is not None:
+        _check_acceptance(acceptance)
+    _check_loiter(loiter)
     world = georeference(world, crs, origin)
     xmin, xmax, ymin, ymax = world.bounds
     pos = plan.positions
@@ -621,10 +675,10 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
         from .webmap import check_layers, html_page, page_data
 
         check_layers(layers, world)
-        routes = _page_routes(plan, vehicles, tolerance, layers)
+        routes = _page_routes(plan, vehicles, tolerance, layers, acceptance, loiter)
         atomic_write_text(out, html_page(page_data(plan, routes, world, layers, title=out.stem)))
         return [out]
-    routes = thin_plan(plan, vehicles, tolerance)
+    routes = thin_plan(plan, vehicles, tolerance, acceptance=acceptance, loiter=loiter)
     if fmt == "geojson":
         atomic_write_text(out, json.dumps(geojson_dict(routes, world)))
         return [out]
@@ -640,6 +694,7 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
     return files
 
 
-__all__ = ["FORMATS", "SUFFIXES", "DEFAULT_TOLERANCE", "Route", "fly_route", "route_deviation", "thin_path",
-           "thin_plan", "vehicles_from_plan", "geojson_dict", "qgc_plan_dict", "wpl_text", "kml_text",
-           "per_vehicle_paths", "export_plan"]
+__all__ = ["FORMATS", "SUFFIXES", "DEFAULT_TOLERANCE", "LOITER_MODES", "Loiter", "Route", "default_acceptance",
+           "find_orbits", "fly_route", "route_deviation", "thin_path", "thin_plan", "vehicles_from_plan",
+           "geojson_dict", "mission_items", "qgc_plan_dict", "wpl_text", "kml_text", "per_vehicle_paths",
+           "export_plan"]
