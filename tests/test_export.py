@@ -14,6 +14,7 @@ pyproj = pytest.importorskip("pyproj")
 shapely = pytest.importorskip("shapely")
 
 from solvers.patterns import ladder_plan  # noqa: E402
+from mission_files import check_qgc_plan, check_wpl  # noqa: E402
 from trajopt_sat import cli  # noqa: E402
 from trajopt_sat.export import (export_plan, fly_route, route_deviation, thin_path, thin_plan,  # noqa: E402
                                 vehicles_from_plan)
@@ -68,7 +69,7 @@ def test_thinned_route_flown_stays_within_tolerance(tol):
         assert len(r.indices) < len(path)
         np.testing.assert_array_equal(r.waypoints, path.positions[r.indices])
         flown, done = fly_route(veh, r.waypoints, path.dt, start_heading=float(path.headings[0]),
-                                acceptance=r.acceptance, max_steps=4 * len(path))
+                                acceptance=r.acceptance, max_steps=4 * len(path), loiters=r.loiters)
         assert done
         assert check_path(flown, veh, check_start=False).ok  # flyable at the vehicle's speed and turn rate
         d = route_deviation(flown, path)
@@ -111,7 +112,7 @@ def test_export_round_trip_every_format(area_plan, tmp_path):
         # and the route through them, flown, is within the tolerance of every plan sample
         flown, done = fly_route(sc.vehicles[plan.names.index(name)], xy, plan.dt,
                                 start_heading=float(samples[name].headings[0]), acceptance=r.acceptance,
-                                max_steps=4 * len(plan.times))
+                                max_steps=4 * len(plan.times), loiters=r.loiters)
         assert done and route_deviation(flown, samples[name]) <= tol + 0.01
 
     gj = json.loads(files["geojson"][0].read_text())
@@ -127,13 +128,14 @@ def test_export_round_trip_every_format(area_plan, tmp_path):
 
     for fpath, name in zip(files["qgc"], plan.names):
         doc = json.loads(fpath.read_text())
+        check_qgc_plan(doc, routes[name], world)  # the fields QGroundControl reads
         assert doc["fileType"] == "Plan" and doc["version"] == 1 and doc["groundStation"]
         m = doc["mission"]
         assert m["version"] == 2 and m["cruiseSpeed"] == 25.0 and m["vehicleType"] == 1
         assert len(m["plannedHomePosition"]) == 3 and "geoFence" in doc and "rallyPoints" in doc
         assert [it["doJumpId"] for it in m["items"]] == list(range(1, len(m["items"]) + 1))
         assert m["items"][0]["command"] == 178 and m["items"][0]["params"][1] == 25.0
-        wps = m["items"][1:]
+        wps = [it for it in m["items"][1:] if it["command"] != 18]  # loiter items: tests/test_export_missions.py
         for it in wps:
             assert it["type"] == "SimpleItem" and it["command"] == 16 and it["frame"] == 0
             assert len(it["params"]) == 7 and it["params"][6] == 1500.0 and it["Altitude"] == 1500.0
@@ -141,6 +143,7 @@ def test_export_round_trip_every_format(area_plan, tmp_path):
         check(name, [it["params"][5] for it in wps], [it["params"][4] for it in wps])
 
     for fpath, name in zip(files["wpl"], plan.names):
+        check_wpl(fpath, routes[name], world)  # pymavlink's MAVWPLoader reads what was written
         lines = fpath.read_text().splitlines()
         assert lines[0] == "QGC WPL 110"
         rows = [ln.split("\t") for ln in lines[1:]]
@@ -148,7 +151,7 @@ def test_export_round_trip_every_format(area_plan, tmp_path):
         assert [int(r[0]) for r in rows] == list(range(len(rows)))
         assert rows[0][1] == "1" and all(r[1] == "0" for r in rows[1:])  # home is current
         assert rows[1][3] == "178" and float(rows[1][5]) == 25.0
-        wps = rows[2:]
+        wps = [r for r in rows[2:] if r[3] != "18"]
         assert all(r[3] == "16" and r[2] == "0" and float(r[10]) == 1500.0 and r[11] == "1" for r in wps)
         check(name, [float(r[9]) for r in wps], [float(r[8]) for r in wps])
 
@@ -182,6 +185,9 @@ def test_cli_export(tmp_path, capsys, area_plan):
     rc = cli.main(["export", str(pf), "--map", str(folder / "elevation.tif"), "--altitude", "1500", "--format",
                    "wpl", "--out", str(tmp_path / "m.waypoints")])
     assert rc == 0 and (tmp_path / "m_uav1.waypoints").exists()
+    placed = world  # the GeoTIFF's own CRS
+    for r, n in zip(thin_plan(plan, vehicles_from_plan(plan, 1500.0)), plan.names):
+        check_wpl(tmp_path / f"m_{n}.waypoints", r, placed)
     inferred = vehicles_from_plan(plan, 1500.0)
     assert inferred[0].speed == pytest.approx(25.0) and inferred[0].max_turn_rate <= math.radians(6) * (1 + 1e-6)
     park = save_plan(ladder_plan(builtin_scenario("park")), tmp_path / "park.json")

@@ -76,6 +76,8 @@ from .vehicles import Vehicle
 FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
 SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml", "html": ".html"}
 DEFAULT_TOLERANCE = 25.0  # m
+DEPTH_FIRST_FLIGHTS = 5  # leg flights per plan sample the depth-first search may take
+BACKTRACK = 8  # shorter legs tried at a dead end before flying the plan's own arcs from the last anchor
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
 #: ArduPlane's L1 navigation defaults (NAVL1_PERIOD, s; NAVL1_DAMPING): :func:`default_acceptance`
@@ -199,7 +201,109 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
         return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    return _Thinning(path, vehicle, float(tolerance), acc, int(substeps), loiter, label).run()
+    found = _Thinning(path, vehicle, float(tolerance), acc, int(substeps), loiter, label).run()
+    if found.loiters:
+        return found
+    try:  # smooth plans: a depth-first search finds fewer waypoints, when it ends in a few leg flights
+        other = _thin_depth_first(path, vehicle, float(tolerance), label=label, acc=acc, substeps=int(substeps),
+                                  flights=DEPTH_FIRST_FLIGHTS * len(path))
+    except ValueError:
+        return found
+    return other if len(other.indices) < len(found.indices) else found
+
+
+def _thin_depth_first(path, vehicle, tolerance, *, label, acc, substeps, flights):
+    """The depth-first search (the farthest leg from each waypoint, shorter legs back from a dead end) within
+    ``flights`` leg flights: the fewer waypoints on smooth plans; ValueError when it gives up."""
+    target = tolerance
+    n = len(path)
+    dpsi_max = min(target / vehicle.turn_radius, MAX_HEADING_ERROR)
+    # the autopilot steers every dt/m (the plan on that grid is exact: resample_path)
+    m = int(substeps)
+    fine = resample_path(path, vehicle, m) if m > 1 else path
+    p = fine.positions
+    h = fine.headings
+    dt = fine.dt
+    budget = [flights]  # leg flights before giving up
+
+    def leg(state, i, j):
+        budget[0] -= 1
+        a, b = i * m, j * m
+        end, hs, ok = _fly_leg(vehicle, state, p[a], p[b], dt, acc, 4 * (b - a) + 20 * m)
+        if not ok:
+            return None
+        flown = integrate_headings(np.array(state[:2]), np.array([state[2]] + hs), vehicle.speed, dt)
+        lo, hi = max(a - m, 0), min(b + m + 1, len(p))
+        if _track_distances(flown, p[lo:hi]).max() > target:
+            return None
+        if len(flown) < 2:  # a leg done before a step (its waypoint already passed): the samples it skips
+            d = np.hypot(*(p[a:b + 1] - flown[0]).T)
+        else:
+            d = _track_distances(p[a:b + 1], flown)
+        if d.max() > target:
+            return None
+        if abs(float(wrap_angle(end[2] - h[b]))) > dpsi_max:
+            return None
+        return end
+
+    def farthest(state, i):
+        """The farthest j (and the state there) whose leg holds: gallop i+1, i+2, i+4, ..., then bisect."""
+        best = None
+        step, j, bad = 1, i + 1, None
+        while True:
+            end = leg(state, i, j)
+            if end is None:
+                bad = j
+                break
+            best = (j, end)
+            if j == n - 1:
+                break
+            step *= 2
+            j = min(n - 1, i + step)
+        if best is not None and bad is not None:
+            lo, hi = best[0], bad
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                end = leg(state, i, mid)
+                if end is None:
+                    hi = mid
+                else:
+                    lo, best = mid, (mid, end)
+        return best
+
+    def shorter(state, i, last):
+        """After a dead end: the one-sample leg (the plan's own arc), unless that was the leg tried."""
+        if last <= i + 1:
+            return None
+        end = leg(state, i, i + 1)
+        return None if end is None else (i + 1, end)
+
+    # depth first: the farthest leg from each waypoint; when nothing holds after a waypoint, a
+    # shorter leg to it (every sample as a waypoint reproduces the plan, so this ends)
+    nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), None]]
+    while nodes[-1][0] < n - 1:
+        if budget[0] < 0:
+            raise ValueError(f"vehicle {label!r}: no thinned route within tolerance {tolerance:g} m found; "
+                             f"raise the tolerance")
+        i, state, last = nodes[-1]
+        got = farthest(state, i) if last is None else shorter(state, i, last)
+        if got is None:
+            if len(nodes) == 1:
+                raise ValueError(f"vehicle {label!r}: no leg from the start holds within tolerance "
+                                 f"{tolerance:g} m; raise the tolerance")
+            nodes.pop()
+            continue
+        nodes[-1][2] = got[0]
+        nodes.append([got[0], got[1], None])
+    idx = np.asarray([nd[0] for nd in nodes])
+    flown, done = fly_route(vehicle, path.positions[idx], dt, start_heading=float(h[0]), acceptance=acc,
+                            max_steps=4 * len(p) + 100, t0=float(path.times[0]))
+    worst = route_deviation(flown, fine) if done else math.inf
+    if worst > tolerance:
+        raise ValueError(f"vehicle {label!r}: the thinned route strays {worst:.3g} m from the plan, more than "
+                         f"the tolerance {tolerance:g} m; raise the tolerance")
+    return Route(label, idx, path.positions[idx].copy(), path.times[idx].copy(), vehicle, float(tolerance), acc,
+                 worst, flown)
 
 
 def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -257,13 +361,14 @@ def find_orbits(path: Path, vehicle: Vehicle, fit: float) -> list[Loiter]:
 class _Thinning:
     """:func:`thin_path`'s search on one path (see there); :meth:`run` returns the :class:`Route`.
 
-    A node is ``[sample, state, exact, loiter, resume, a, before, covered]``:
+    A node is ``[sample, state, exact, loiter, resume, a, before, covered, cap]``:
     the waypoint's plan sample, the state the vehicle leaves it in (after
     its loiter, if any), whether that state is the plan's own there, the
     loiter item, the sample the next leg starts from, the point the next
     leg's finish line is measured from, (with a loiter) the node without it,
-    and whether the resume sample is already within the tolerance of the
-    flight so far.
+    whether the resume sample is already within the tolerance of the flight
+    so far, and the farthest sample its next leg may go to (lowered when a
+    leg from it led to a dead end).
     """
 
     def __init__(self, path, vehicle, tolerance, acc, substeps, loiter, label):
@@ -329,7 +434,7 @@ class _Thinning:
         flown = integrate_headings(np.array(node[1][:2]), np.array([node[1][2]] + hs), self.v.speed, self.dt)
         if not self._holds(flown, orbit.start * m, orbit.end * m):
             return None
-        return [node[0], end, False, item, orbit.end, np.array(end[:2]), None, True]
+        return [node[0], end, False, item, orbit.end, np.array(end[:2]), None, True, self.n - 1]
 
     def farthest(self, node, limit):
         """The farthest ``(j, state)`` up to ``limit`` whose leg holds: gallop 1, 2, 4, ... samples on, then bisect."""
@@ -371,8 +476,8 @@ class _Thinning:
 
     def run(self) -> Route:
         n, m, p, h = self.n, self.m, self.p, self.h
-        nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), True, None, 0, p[0], None, True]]
-        dense_until, tried = 0, set()
+        nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), True, None, 0, p[0], None, True, n - 1]]
+        dense_until, tried, frontier, retries = 0, set(), -1, 0
         self.stuck = 0
         for _ in range(20 * n):  # each stuck event moves dense_until on, drops a loiter or raises
             if nodes[-1][4] >= n - 1:
@@ -380,11 +485,22 @@ class _Thinning:
             node = nodes[-1]
             i = node[4]
             limit = min([s for s in self.orbits if s > i and s >= dense_until] + [n - 1])
-            got = self.along_arcs(node, limit) if i < dense_until else self.farthest(node, limit)
+            got = None
+            if i < dense_until:
+                got = self.along_arcs(node, limit)
+            elif min(limit, node[8]) > i:
+                got = self.farthest(node, min(limit, node[8]))
             if got is not None:
                 nodes.append(self._node(got, dense_until))
                 continue
             self.stuck += 1
+            if i > frontier:
+                frontier, retries = i, BACKTRACK
+            if i >= dense_until and retries > 0 and len(nodes) > 1 and nodes[-2][3] is None:
+                retries -= 1  # a shorter leg into this waypoint
+                nodes.pop()
+                nodes[-1][8] = node[0] - 1
+                continue
             k = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)  # the last anchor
             if i >= dense_until:  # from the anchor on through the plan's own arcs, past this sample
                 del nodes[k + 1:]
@@ -406,7 +522,7 @@ class _Thinning:
     def _node(self, got, dense_until):
         """The node reached by a leg ``got = (j, state)``, with the loiter of an orbit starting there if it holds."""
         j, (end, covered) = got
-        nd = [j, end, self.exact(j, end), None, j, self.p[j * self.m], None, covered]
+        nd = [j, end, self.exact(j, end), None, j, self.p[j * self.m], None, covered, self.n - 1]
         if j in self.orbits and j >= dense_until:
             lo = self.loiter(nd, self.orbits[j])
             if lo is not None:
