@@ -55,10 +55,8 @@ def park_page(tmp_path_factory):
     sc = builtin_scenario("park")
     problem = PlanningProblem.sample(sc, n_targets=10, n_guide=0, n_score=1)
     plan = get_planner("trail").plan(problem, rng=0).plan
-    # a 5 m acceptance radius (the default, 91 m for the park's helicopters, cuts the trails' corners more);
-    # the trail plan needs about 420 of its 721 samples as waypoints to stay within 25 m
     (f,) = export_plan(plan, sc.world, sc.vehicles, "html", d / "park.html", crs=CRS, origin=ORIGIN,
-                       layers=MapLayers(prior=sc.density(), threats=sc.threats), acceptance=5.0)
+                       layers=MapLayers(prior=sc.density(), threats=sc.threats))
     return f, plan, sc
 
 
@@ -130,7 +128,7 @@ def test_page_holds_the_routes_coordinates(park_page):
         wp = np.asarray(r["waypoints"])
         idx = np.rint((wp[:, 2] - path.times[0]) / path.dt).astype(int)
         np.testing.assert_allclose(path.times[idx], wp[:, 2], atol=1e-3)
-        assert idx[0] == 0 and idx[-1] == len(path) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 1.5
+        assert idx[0] == 0 and idx[-1] == len(path) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 3
         np.testing.assert_allclose(wp[:, :2], got[idx], atol=2e-7)
     (s, w), (n, e) = d["bounds"]
     corners = to_lonlat(world, np.array([[0, 0], [world.width, 0], [0, world.height], [world.width, world.height]]))

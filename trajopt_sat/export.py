@@ -77,6 +77,10 @@ FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
 SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml", "html": ".html"}
 DEFAULT_TOLERANCE = 25.0  # m
 DEPTH_FIRST_FLIGHTS = 5  # leg flights per plan sample the depth-first search may take
+#: the searches thin_path runs: (legs held to this fraction of the tolerance, arrival heading error allowed as a
+#: fraction of min(held tolerance / turn radius, MAX_HEADING_ERROR))
+SEARCHES = ((1.0, 1.0), (1.0, 0.25), (0.7, 0.5))
+GALLOP_WITHOUT_A_LEG = 8  # samples on: the gallop gives up when no leg up to this one held
 BACKTRACK = 8  # shorter legs tried at a dead end before flying the plan's own arcs from the last anchor
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
 
@@ -201,7 +205,17 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
         return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    found = _Thinning(path, vehicle, float(tolerance), acc, int(substeps), loiter, label).run()
+    found, err = None, None
+    for hold, heading in SEARCHES:  # the search is chaotic in its settings: a few of them, the fewest items kept
+        try:
+            r = _Thinning(path, vehicle, float(tolerance), acc, int(substeps), loiter, label, hold, heading).run()
+        except ValueError as exc:
+            err = exc
+            continue
+        if found is None or len(r.indices) + len(r.loiters) < len(found.indices) + len(found.loiters):
+            found = r
+    if found is None:
+        raise err
     if found.loiters:
         return found
     try:  # smooth plans: a depth-first search finds fewer waypoints, when it ends in a few leg flights
@@ -371,13 +385,14 @@ class _Thinning:
     leg from it led to a dead end).
     """
 
-    def __init__(self, path, vehicle, tolerance, acc, substeps, loiter, label):
+    def __init__(self, path, vehicle, tolerance, acc, substeps, loiter, label, hold=1.0, heading=1.0):
         self.path, self.v, self.tol, self.acc, self.m, self.label = path, vehicle, tolerance, acc, substeps, label
+        self.target = hold * tolerance  # legs and loiters hold to this (the route is checked at the tolerance)
         self.mode = loiter
         self.fine = resample_path(path, vehicle, substeps) if substeps > 1 else path
         self.p, self.h, self.dt = self.fine.positions, self.fine.headings, self.fine.dt
         self.n = len(path)
-        self.dpsi_max = min(tolerance / vehicle.turn_radius, MAX_HEADING_ERROR)
+        self.dpsi_max = heading * min(self.target / vehicle.turn_radius, MAX_HEADING_ERROR)
         self.orbits = {} if loiter == "none" else {o.start: o for o in find_orbits(path, vehicle, tolerance)}
         self.arc_end = self._arc_ends()
 
@@ -408,19 +423,19 @@ class _Thinning:
             return None
         flown = integrate_headings(np.array(node[1][:2]), np.array([node[1][2]] + hs), self.v.speed, self.dt)
         lo, hi = max(A - m, 0), min(B + m + 1, len(p))
-        if _track_distances(flown, p[lo:hi]).max() > self.tol:
+        if _track_distances(flown, p[lo:hi]).max() > self.target:
             return None
         d = _track_distances(p[A + (m if node[7] else 0):B + 1], flown)
-        covered = bool(d[-1] <= self.tol)
-        if (d[:-1] > self.tol).any() or (j == self.n - 1 and not covered):
+        covered = bool(d[-1] <= self.target)
+        if (d[:-1] > self.target).any() or (j == self.n - 1 and not covered):
             return None
         return end, covered
 
     def _holds(self, flown, A, B) -> bool:
         """Flown samples within the tolerance of the plan near ``A..B``, and the plan's there of the flown track."""
         lo, hi = max(A - self.m, 0), min(B + self.m + 1, len(self.p))
-        return (_track_distances(flown, self.p[lo:hi]).max() <= self.tol
-                and _track_distances(self.p[A:B + 1], flown).max() <= self.tol)
+        return (_track_distances(flown, self.p[lo:hi]).max() <= self.target
+                and _track_distances(self.p[A:B + 1], flown).max() <= self.target)
 
     def loiter(self, node, orbit):
         """``node`` with ``orbit`` flown from it as a loiter item when that holds, else None."""
@@ -437,19 +452,20 @@ class _Thinning:
         return [node[0], end, False, item, orbit.end, np.array(end[:2]), None, True, self.n - 1]
 
     def farthest(self, node, limit):
-        """The farthest ``(j, state)`` up to ``limit`` whose leg holds: gallop 1, 2, 4, ... samples on, then bisect."""
+        """The farthest ``(j, state)`` up to ``limit`` whose leg holds: 1, 2, 4, ... samples on (all of them:
+        whether a leg holds is not monotone in its length), then bisect beyond the farthest that held."""
         i = node[4]
-        best, bad, step, j = None, None, 1, i + 1
+        best, bad, step = None, None, 1
         while True:
+            j = min(limit, i + step)
             end = self.leg(node, j)
-            if end is None:
+            if end is not None:
+                best, bad = (j, end), None
+            elif bad is None:
                 bad = j
-                break
-            best = (j, end)
-            if j == limit:
+            if j == limit or (best is None and step >= GALLOP_WITHOUT_A_LEG):
                 break
             step *= 2
-            j = min(limit, i + step)
         if best is not None and bad is not None:
             lo, hi = best[0], bad
             while hi - lo > 1:
@@ -477,7 +493,7 @@ class _Thinning:
     def run(self) -> Route:
         n, m, p, h = self.n, self.m, self.p, self.h
         nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), True, None, 0, p[0], None, True, n - 1]]
-        dense_until, tried, frontier, retries = 0, set(), -1, 0
+        dense_until, tried, frontier, retries, level = 0, set(), -1, 0, 0
         self.stuck = 0
         for _ in range(20 * n):  # each stuck event moves dense_until on, drops a loiter or raises
             if nodes[-1][4] >= n - 1:
@@ -495,27 +511,28 @@ class _Thinning:
                 continue
             self.stuck += 1
             if i > frontier:
-                frontier, retries = i, BACKTRACK
+                frontier, retries, level = i, BACKTRACK, 0
             if i >= dense_until and retries > 0 and len(nodes) > 1 and nodes[-2][3] is None:
                 retries -= 1  # a shorter leg into this waypoint
                 nodes.pop()
                 nodes[-1][8] = node[0] - 1
                 continue
-            k = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)  # the last anchor
-            if i >= dense_until:  # from the anchor on through the plan's own arcs, past this sample
-                del nodes[k + 1:]
-                dense_until = i + 1
-            elif k < len(nodes) - 1 and (k, dense_until) not in tried:  # again from the anchor
-                tried.add((k, dense_until))
-                del nodes[k + 1:]
-            elif nodes[k][3] is not None:  # the loiter's end leads nowhere: waypoints there
-                self.orbits.pop(nodes[k][3].start, None)
-                nodes[k:] = [nodes[k][6]]
-            else:
-                raise ValueError(f"vehicle {self.label!r}: no leg from plan sample {i} holds within tolerance "
-                                 f"{self.tol:g} m with acceptance radius {self.acc:g} m (is it beyond the plan's "
-                                 f"step of {self.v.speed * self.path.dt:.4g} m?); lower the acceptance radius or "
-                                 f"raise the tolerance")
+            anchor = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)
+            k = max(anchor, len(nodes) - 1 - 2 ** level)  # 1, 2, 4, ... waypoints back, at most to the anchor
+            level += 1
+            if k == anchor and (anchor, frontier) in tried or k == len(nodes) - 1 and i < dense_until:
+                if nodes[anchor][3] is None:
+                    raise ValueError(f"vehicle {self.label!r}: no leg from plan sample {i} holds within tolerance "
+                                     f"{self.tol:g} m with acceptance radius {self.acc:g} m (is it beyond the "
+                                     f"plan's step of {self.v.speed * self.path.dt:.4g} m?); lower the acceptance "
+                                     f"radius or raise the tolerance")
+                self.orbits.pop(nodes[anchor][3].start, None)  # the loiter's end leads nowhere: waypoints there
+                nodes[anchor:] = [nodes[anchor][6]]
+                continue
+            if k == anchor:
+                tried.add((anchor, frontier))
+            del nodes[k + 1:]  # and from there on along the plan's own arcs, past this sample
+            dense_until = max(dense_until, i + 1)
         raise ValueError(f"vehicle {self.label!r}: no thinned route within tolerance {self.tol:g} m found; raise "
                          f"the tolerance")
 
