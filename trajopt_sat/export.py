@@ -7,20 +7,28 @@ Formats (all WGS84 longitude/latitude, altitudes in metres above sea level):
     coordinates are ``[lon, lat, alt]`` waypoints, with the properties
     ``vehicle``, ``times_s`` (the plan's time at each waypoint, s from the
     plan's start), ``speed_m_s``, ``altitude_m``, ``max_turn_rate_deg_s``,
-    ``tolerance_m``, ``max_deviation_m``, ``acceptance_radius_m`` and ``crs``
-    (the map's projected CRS).
+    ``tolerance_m``, ``max_deviation_m``, ``acceptance_radius_m``, ``crs``
+    (the map's projected CRS) and ``loiters`` (the loiter items: ``after_waypoint``,
+    ``command``, ``center`` ``[lon, lat]``, ``radius_m``, ``clockwise``,
+    ``turns``, ``seconds``, ``plan_samples``).
 ``qgc``
     QGroundControl ``.plan`` files (JSON, ``fileType`` ``"Plan"``, ``version``
     1): a mission of a ``MAV_CMD_DO_CHANGE_SPEED`` (178) item setting the
     cruise speed, then one ``MAV_CMD_NAV_WAYPOINT`` (16) item per waypoint,
     frame ``MAV_FRAME_GLOBAL`` (0, altitude above sea level, QGC altitude mode
     2 "absolute"), ``params = [hold 0, acceptance radius, pass radius 0, yaw
-    NaN (null), lat, lon, alt]``; ``cruiseSpeed`` is the vehicle's speed and
+    NaN (null), lat, lon, alt]``, and after a waypoint where the plan enters
+    an orbit a ``MAV_CMD_NAV_LOITER_TURNS`` (18, ``[whole turns, heading
+    required 0, radius, xtrack 1, centre lat, lon, alt]``, the radius positive
+    clockwise, negative counter-clockwise, as MAVLink defines it) or
+    ``MAV_CMD_NAV_LOITER_TIME`` (19, ``[whole seconds, 0, radius, 1, ...]``)
+    item (:func:`mission_items`); ``cruiseSpeed`` is the vehicle's speed and
     ``plannedHomePosition`` its start over the terrain there. The mission
     begins in the air at the plan's first sample (no take-off or landing).
 ``wpl``
     The MAVLink plain-text mission ``QGC WPL 110``: line 0 is the home
-    position (the start), then the speed item and the waypoints, each line 12
+    position (the start), then the speed item and the navigation items (as
+    ``qgc``; the yaw written 0), each line 12
     tab-separated fields ``INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 LAT LON ALT
     AUTOCONTINUE``.
 ``kml``
@@ -45,13 +53,18 @@ one file per vehicle, ``STEM_VEHICLE.SUFFIX`` beside it (``area.plan`` ->
 :func:`thin_path` keeps the samples that a modelled autopilot needs to stay
 within ``tolerance`` metres of the plan: flying from waypoint to waypoint at
 the vehicle's speed and turn rate, steering once per plan step along the
-pure-pursuit arc through the next waypoint, and switching legs within the
-acceptance radius or once past a waypoint (:func:`fly_route`), the Hausdorff
-distance between its track and the plan's (both as polylines through their
-samples) is at most ``tolerance``; every export measures it and a tolerance
-that cannot be met is an error. Each leg is the longest that, flown, holds.
-``tolerance=0`` keeps every sample. A real autopilot's guidance (L1, turn
-anticipation, wind) differs from this model: the tolerance is the model's.
+pure-pursuit arc through the next waypoint, switching legs within the
+acceptance radius (default :func:`default_acceptance`, ArduPlane's rule) or
+once past a waypoint, and flying loiter items around their circle
+(:func:`~trajopt_sat.steering.fly_route`), the Hausdorff distance between its
+track and the plan's (both as polylines through their samples) is at most
+``tolerance``; every export measures it and a tolerance that cannot be met is
+an error. Where no long leg holds (S-turns at the turn limit) the waypoints
+follow the plan's own arcs; where the plan circles a point it becomes a
+loiter item (:func:`find_orbits`). ``tolerance=0`` keeps every sample. A real
+autopilot's guidance (L1, turn anticipation, wind) differs from this model:
+the tolerance is the model's. ``docs/reference/exports.md`` has the details
+and the figures.
 
 A plan on a map without a CRS (the built-in synthetic maps) is placed with
 :func:`trajopt_sat.geo.georeference` (``crs=`` and ``origin=``) or refused.
@@ -76,7 +89,6 @@ from .vehicles import Vehicle
 FORMATS = ("geojson", "qgc", "wpl", "kml", "html")
 SUFFIXES = {"geojson": ".geojson", "qgc": ".plan", "wpl": ".waypoints", "kml": ".kml", "html": ".html"}
 DEFAULT_TOLERANCE = 25.0  # m
-DEPTH_FIRST_FLIGHTS = 5  # leg flights per plan sample the depth-first search may take
 #: the searches thin_path runs: (legs held to this fraction of the tolerance, arrival heading error allowed as a
 #: fraction of min(held tolerance / turn radius, MAX_HEADING_ERROR))
 SEARCHES = ((1.0, 1.0), (1.0, 0.25), (0.7, 0.5))
@@ -188,11 +200,14 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
 
     The search (:class:`_Thinning`) goes forward from the start: from each
     waypoint, the farthest sample whose leg holds within the tolerance;
-    where none does (S-turns at the turn limit leave pursuit no margin),
-    back to the last waypoint reached in the plan's own state and on through
-    the plan's constant-turn-rate arcs (each flown exactly) past that point.
-    The route found is flown again whole and its Hausdorff distance to the
-    plan's track is ``Route.deviation``. Raises ValueError when no route is
+    at a dead end (S-turns at the turn limit leave pursuit no margin),
+    shorter legs into the last waypoints, then back 1, 2, 4, ... waypoints
+    (at most to the last one reached in the plan's own state, or a loiter's
+    end) and on through the plan's constant-turn-rate arcs (each flown
+    exactly from the plan's state) past that point. It runs with the
+    :data:`SEARCHES` settings and keeps the route of fewest items. The route
+    found is flown again whole and its Hausdorff distance to the plan's
+    track is ``Route.deviation``. Raises ValueError when no route is
     found (an acceptance radius beyond the plan's step, a tolerance far below
     what the step ``speed*dt`` resolves).
     """
@@ -216,108 +231,7 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
             found = r
     if found is None:
         raise err
-    if found.loiters:
-        return found
-    try:  # smooth plans: a depth-first search finds fewer waypoints, when it ends in a few leg flights
-        other = _thin_depth_first(path, vehicle, float(tolerance), label=label, acc=acc, substeps=int(substeps),
-                                  flights=DEPTH_FIRST_FLIGHTS * len(path))
-    except ValueError:
-        return found
-    return other if len(other.indices) < len(found.indices) else found
-
-
-def _thin_depth_first(path, vehicle, tolerance, *, label, acc, substeps, flights):
-    """The depth-first search (the farthest leg from each waypoint, shorter legs back from a dead end) within
-    ``flights`` leg flights: the fewer waypoints on smooth plans; ValueError when it gives up."""
-    target = tolerance
-    n = len(path)
-    dpsi_max = min(target / vehicle.turn_radius, MAX_HEADING_ERROR)
-    # the autopilot steers every dt/m (the plan on that grid is exact: resample_path)
-    m = int(substeps)
-    fine = resample_path(path, vehicle, m) if m > 1 else path
-    p = fine.positions
-    h = fine.headings
-    dt = fine.dt
-    budget = [flights]  # leg flights before giving up
-
-    def leg(state, i, j):
-        budget[0] -= 1
-        a, b = i * m, j * m
-        end, hs, ok = _fly_leg(vehicle, state, p[a], p[b], dt, acc, 4 * (b - a) + 20 * m)
-        if not ok:
-            return None
-        flown = integrate_headings(np.array(state[:2]), np.array([state[2]] + hs), vehicle.speed, dt)
-        lo, hi = max(a - m, 0), min(b + m + 1, len(p))
-        if _track_distances(flown, p[lo:hi]).max() > target:
-            return None
-        if len(flown) < 2:  # a leg done before a step (its waypoint already passed): the samples it skips
-            d = np.hypot(*(p[a:b + 1] - flown[0]).T)
-        else:
-            d = _track_distances(p[a:b + 1], flown)
-        if d.max() > target:
-            return None
-        if abs(float(wrap_angle(end[2] - h[b]))) > dpsi_max:
-            return None
-        return end
-
-    def farthest(state, i):
-        """The farthest j (and the state there) whose leg holds: gallop i+1, i+2, i+4, ..., then bisect."""
-        best = None
-        step, j, bad = 1, i + 1, None
-        while True:
-            end = leg(state, i, j)
-            if end is None:
-                bad = j
-                break
-            best = (j, end)
-            if j == n - 1:
-                break
-            step *= 2
-            j = min(n - 1, i + step)
-        if best is not None and bad is not None:
-            lo, hi = best[0], bad
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                end = leg(state, i, mid)
-                if end is None:
-                    hi = mid
-                else:
-                    lo, best = mid, (mid, end)
-        return best
-
-    def shorter(state, i, last):
-        """After a dead end: the one-sample leg (the plan's own arc), unless that was the leg tried."""
-        if last <= i + 1:
-            return None
-        end = leg(state, i, i + 1)
-        return None if end is None else (i + 1, end)
-
-    # depth first: the farthest leg from each waypoint; when nothing holds after a waypoint, a
-    # shorter leg to it (every sample as a waypoint reproduces the plan, so this ends)
-    nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), None]]
-    while nodes[-1][0] < n - 1:
-        if budget[0] < 0:
-            raise ValueError(f"vehicle {label!r}: no thinned route within tolerance {tolerance:g} m found; "
-                             f"raise the tolerance")
-        i, state, last = nodes[-1]
-        got = farthest(state, i) if last is None else shorter(state, i, last)
-        if got is None:
-            if len(nodes) == 1:
-                raise ValueError(f"vehicle {label!r}: no leg from the start holds within tolerance "
-                                 f"{tolerance:g} m; raise the tolerance")
-            nodes.pop()
-            continue
-        nodes[-1][2] = got[0]
-        nodes.append([got[0], got[1], None])
-    idx = np.asarray([nd[0] for nd in nodes])
-    flown, done = fly_route(vehicle, path.positions[idx], dt, start_heading=float(h[0]), acceptance=acc,
-                            max_steps=4 * len(p) + 100, t0=float(path.times[0]))
-    worst = route_deviation(flown, fine) if done else math.inf
-    if worst > tolerance:
-        raise ValueError(f"vehicle {label!r}: the thinned route strays {worst:.3g} m from the plan, more than "
-                         f"the tolerance {tolerance:g} m; raise the tolerance")
-    return Route(label, idx, path.positions[idx].copy(), path.times[idx].copy(), vehicle, float(tolerance), acc,
-                 worst, flown)
+    return found
 
 
 def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
