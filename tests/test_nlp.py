@@ -466,7 +466,7 @@ def test_models_are_built_once_per_cache_and_reused(park):
     from solvers.nlp_model import ModelCache
     from solvers.pso import waypoint_steps
 
-    sc = park
+    sc = park.replace(turn_margin=0.0)  # the planners plan on sc itself: the caches are keyed by it
     pr = PlanningProblem.sample(sc, n_targets=100, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=2)
     warm = ladder_plan(sc, use_prior=True)
     models = ModelCache()

@@ -79,10 +79,11 @@ def test_history_non_decreasing_and_prefix(park_problem) -> None:
 
 
 def test_initial_swarm_shared(park_problem) -> None:
-    sw = initial_swarm(park_problem, 10, np.random.default_rng(5), waypoint_every=4)
+    planning = park_problem.for_planning()  # what the planners plan on (the turn margin kept in reserve)
+    sw = initial_swarm(planning, 10, np.random.default_rng(5), waypoint_every=4)
     steps = waypoint_steps(park_problem.scenario.n_steps, 4)
     assert sw.shape == (10, 2, steps.size, 2)
-    pos, _ = repair_geometric(park_problem.scenario, sw, steps)
+    pos, _ = repair_geometric(planning.scenario, sw, steps)
     best0 = float(park_problem.score_positions(pos).max())
     ra = get_planner("pso", particles=10, iterations=1, waypoint_every=4).plan(park_problem, rng=1, initial=sw)
     rb = get_planner("mpso", particles=10, iterations=1, waypoint_every=4).plan(park_problem, rng=9, initial=sw)
