@@ -405,50 +405,61 @@ class _Thinning:
         return math.hypot(state[0] - P[0], state[1] - P[1]) <= 1e-3 and abs(float(wrap_angle(state[2] - psi))) <= 1e-6
 
     def run(self) -> Route:
-        n, m, p, h = self.n, self.m, self.p, self.h
+        n, p, h = self.n, self.p, self.h
         nodes = [[0, (float(p[0, 0]), float(p[0, 1]), float(h[0])), True, None, 0, p[0], None, True, n - 1]]
-        dense_until, tried, frontier, retries, level = 0, set(), -1, 0, 0
+        st = {"dense_until": 0, "tried": set(), "frontier": -1, "retries": 0, "level": 0}
         self.stuck = 0
-        for _ in range(20 * n):  # each stuck event moves dense_until on, drops a loiter or raises
+        for _ in range(20 * n):  # each dead end shortens a leg, moves dense_until on, drops a loiter or raises
             if nodes[-1][4] >= n - 1:
                 return self._route(nodes)
-            node = nodes[-1]
+            node, du = nodes[-1], st["dense_until"]
             i = node[4]
-            limit = min([s for s in self.orbits if s > i and s >= dense_until] + [n - 1])
+            limit = min([s for s in self.orbits if s > i and s >= du] + [n - 1])
             got = None
-            if i < dense_until:
+            if i < du:
                 got = self.along_arcs(node, limit)
             elif min(limit, node[8]) > i:
                 got = self.farthest(node, min(limit, node[8]))
             if got is not None:
-                nodes.append(self._node(got, dense_until))
-                continue
-            self.stuck += 1
-            if i > frontier:
-                frontier, retries, level = i, BACKTRACK, 0
-            if i >= dense_until and retries > 0 and len(nodes) > 1 and nodes[-2][3] is None:
-                retries -= 1  # a shorter leg into this waypoint
-                nodes.pop()
-                nodes[-1][8] = node[0] - 1
-                continue
-            anchor = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)
-            k = max(anchor, len(nodes) - 1 - 2 ** level)  # 1, 2, 4, ... waypoints back, at most to the anchor
-            level += 1
-            if k == anchor and (anchor, frontier) in tried or k == len(nodes) - 1 and i < dense_until:
-                if nodes[anchor][3] is None:
-                    raise ValueError(f"vehicle {self.label!r}: no leg from plan sample {i} holds within tolerance "
-                                     f"{self.tol:g} m with acceptance radius {self.acc:g} m (is it beyond the "
-                                     f"plan's step of {self.v.speed * self.path.dt:.4g} m?); lower the acceptance "
-                                     f"radius or raise the tolerance")
-                self.orbits.pop(nodes[anchor][3].start, None)  # the loiter's end leads nowhere: waypoints there
-                nodes[anchor:] = [nodes[anchor][6]]
-                continue
-            if k == anchor:
-                tried.add((anchor, frontier))
-            del nodes[k + 1:]  # and from there on along the plan's own arcs, past this sample
-            dense_until = max(dense_until, i + 1)
+                nodes.append(self._node(got, du))
+            else:
+                self.stuck += 1
+                self._dead_end(nodes, i, st)
         raise ValueError(f"vehicle {self.label!r}: no thinned route within tolerance {self.tol:g} m found; raise "
                          f"the tolerance")
+
+    def _dead_end(self, nodes, i, st) -> None:
+        """No leg from the last node (at sample ``i``): change ``nodes`` and the search state ``st`` to go on.
+
+        First a shorter leg into the last waypoint (:data:`BACKTRACK` times per new farthest sample), then
+        back 1, 2, 4, ... waypoints, at most to the last anchor (a node in the plan's own state, or a
+        loiter's end), and along the plan's own arcs past ``i``; stuck on those from the anchor, its loiter
+        is dropped, or ValueError.
+        """
+        node = nodes[-1]
+        if i > st["frontier"]:
+            st.update(frontier=i, retries=BACKTRACK, level=0)
+        if i >= st["dense_until"] and st["retries"] > 0 and len(nodes) > 1 and nodes[-2][3] is None:
+            st["retries"] -= 1
+            nodes.pop()
+            nodes[-1][8] = node[0] - 1
+            return
+        anchor = max(q for q, nd in enumerate(nodes) if nd[2] or nd[3] is not None)
+        k = max(anchor, len(nodes) - 1 - 2 ** st["level"])
+        st["level"] += 1
+        if k == anchor and (anchor, st["frontier"]) in st["tried"] or k == len(nodes) - 1 and i < st["dense_until"]:
+            if nodes[anchor][3] is None:
+                raise ValueError(f"vehicle {self.label!r}: no leg from plan sample {i} holds within tolerance "
+                                 f"{self.tol:g} m with acceptance radius {self.acc:g} m (is it beyond the plan's "
+                                 f"step of {self.v.speed * self.path.dt:.4g} m?); lower the acceptance radius or "
+                                 f"raise the tolerance")
+            self.orbits.pop(nodes[anchor][3].start, None)  # the loiter's end leads nowhere: waypoints there
+            nodes[anchor:] = [nodes[anchor][6]]
+            return
+        if k == anchor:
+            st["tried"].add((anchor, st["frontier"]))
+        del nodes[k + 1:]
+        st["dense_until"] = max(st["dense_until"], i + 1)
 
     def _node(self, got, dense_until):
         """The node reached by a leg ``got = (j, state)``, with the loiter of an orbit starting there if it holds."""
