@@ -163,6 +163,8 @@ def test_acceptance_radius_rule_and_option(ch3_popup, tmp_path, capsys):
     # ArduPlane: min(WP_RADIUS = turn radius, L1 distance = 0.75 * 17 s * speed / pi)
     assert default_acceptance(ch3) == pytest.approx(0.75 * 17 * ch3.speed / math.pi)
     assert default_acceptance(ch3) == pytest.approx(208.78, abs=0.01)
+    assert default_acceptance(ch3, step=10.0) == default_acceptance(ch3)  # 514 m steps: no cap
+    assert default_acceptance(ch3, step=3.0) == pytest.approx(0.5 * ch3.speed * 3.0)  # half a 3 s step
     tight = Vehicle("t", speed=20.0, max_turn_rate=math.radians(30), altitude=500.0, start=(0.0, 0.0))
     assert default_acceptance(tight) == pytest.approx(tight.turn_radius)
     v = Vehicle("u", speed=25.0, max_turn_rate=math.radians(6), altitude=1500.0, start=(3000.0, 10000.0),

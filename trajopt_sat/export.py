@@ -136,7 +136,7 @@ class Route:
     loiters: tuple[Loiter, ...] = ()
 
 
-def default_acceptance(vehicle: Vehicle) -> float:
+def default_acceptance(vehicle: Vehicle, step: float | None = None) -> float:
     """The acceptance radius (m) exported for ``vehicle`` by default: ``min(turn radius, L1 distance)``.
 
     ArduPlane completes a waypoint within ``turn_distance = min(WP_RADIUS, L1
@@ -146,8 +146,16 @@ def default_acceptance(vehicle: Vehicle) -> float:
     at ``min(acceptance radius, L1 distance)`` the same way. With WP_RADIUS set
     to the vehicle's turn radius (ArduPlane's advice: at least the turn
     radius, the controller turns when it needs to), that is this rule.
+
+    step : s between the modelled autopilot's steering steps (the plan's
+    ``dt`` / ``substeps``); given, the radius is at most half the distance
+    flown in a step, so that waypoints one step apart (the dense waypoints
+    of S-turns) are each reached rather than skipped (on a fine grid:
+    ArduPlane's turn distance shrinks the same way for the small turn
+    angles between such waypoints, ``turn_angle / 90 deg`` of it).
     """
-    return float(min(vehicle.turn_radius, L1_DAMPING * L1_PERIOD * vehicle.speed / math.pi))
+    r = min(vehicle.turn_radius, L1_DAMPING * L1_PERIOD * vehicle.speed / math.pi)
+    return float(r if step is None else min(r, 0.5 * vehicle.speed * step))
 
 
 def _track_distances(points: np.ndarray, track: np.ndarray) -> np.ndarray:
@@ -191,7 +199,7 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
 
     path : a flyable path of ``vehicle``; tolerance : m (0 keeps every sample,
     no loiter); acceptance : the acceptance radius flown and exported, m
-    (default :func:`default_acceptance`; legs also end once past their
+    (default :func:`default_acceptance` with the steering step; legs also end once past their
     waypoint, as autopilots do); substeps : the modelled autopilot steers
     ``substeps`` times per plan step (default once; more is a faster control
     loop, and slower to thin); loiter : where the plan circles a point,
@@ -213,13 +221,13 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     """
     _check_tolerance(tolerance)
     label = vehicle.name if name is None else name
-    acc = default_acceptance(vehicle) if acceptance is None else _check_acceptance(acceptance)
     _check_loiter(loiter)
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    acc = default_acceptance(vehicle, path.dt / substeps) if acceptance is None else _check_acceptance(acceptance)
     if tolerance == 0:
         idx = np.arange(len(path))
         return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     found, err = None, None
     for hold, heading in SEARCHES:  # the search is chaotic in its settings: a few of them, the fewest items kept
         try:
