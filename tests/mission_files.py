@@ -3,10 +3,11 @@
 ``check_wpl`` loads a ``QGC WPL 110`` file with pymavlink's ``mavwp.MAVWPLoader`` (the loader MAVProxy
 and pymavlink tools use) and compares every item with the text written and with the route's thinned
 waypoints and loiter items; ``check_qgc_plan`` checks a ``.plan`` document against the fields
-QGroundControl's plan reader requires (``MissionController::load``, ``SimpleMissionItem::load``:
-fileType, version, groundStation, mission version, items of type SimpleItem with command, frame, seven
-params, autoContinue, doJumpId, the altitude fields; plannedHomePosition; cruiseSpeed, hoverSpeed,
-firmwareType, vehicleType; geoFence and rallyPoints objects) and with the route.
+QGroundControl reads (its developer guide, "Plan File Format": fileType "Plan", version 1,
+groundStation; the mission object's required version 2, firmwareType, vehicleType, cruiseSpeed,
+hoverSpeed, items, plannedHomePosition [lat, lon, alt] and globalPlanAltitudeMode; items of type
+SimpleItem with command, frame, seven params, autoContinue, doJumpId and the altitude fields
+AMSLAltAboveTerrain, Altitude, AltitudeMode; geoFence and rallyPoints objects) and with the route.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def check_qgc_plan(doc: dict, route, world) -> list:
     assert doc["rallyPoints"]["points"] == []
     m = doc["mission"]
     assert m["version"] == 2 and m["firmwareType"] in (0, 3, 12) and m["vehicleType"] == 1  # fixed wing
+    assert m["globalPlanAltitudeMode"] == 2  # absolute (AMSL)
     assert m["cruiseSpeed"] == pytest.approx(route.vehicle.speed) and m["hoverSpeed"] > 0
     home = m["plannedHomePosition"]
     assert len(home) == 3 and all(isinstance(c, float) and math.isfinite(c) for c in home)
