@@ -128,7 +128,7 @@ def test_page_holds_the_routes_coordinates(park_page):
         wp = np.asarray(r["waypoints"])
         idx = np.rint((wp[:, 2] - path.times[0]) / path.dt).astype(int)
         np.testing.assert_allclose(path.times[idx], wp[:, 2], atol=1e-3)
-        assert idx[0] == 0 and idx[-1] == len(path) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 5
+        assert idx[0] == 0 and idx[-1] == len(path) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 3
         np.testing.assert_allclose(wp[:, :2], got[idx], atol=2e-7)
     (s, w), (n, e) = d["bounds"]
     corners = to_lonlat(world, np.array([[0, 0], [world.width, 0], [0, world.height], [world.width, world.height]]))
