@@ -781,6 +781,10 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
+class _ExitCodesFormatter(_DefaultsFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults shown, the epilog (a table of exit codes) kept as written."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -831,7 +835,7 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("mission", help="receding-horizon missions")
     msub = m.add_subparsers(dest="mission_cmd", required=True)
     mr = msub.add_parser("run", help="run a mission file and write its outputs into --out",
-                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=MISSION_EXIT_CODES)
+                         formatter_class=_ExitCodesFormatter, epilog=MISSION_EXIT_CODES)
     mr.add_argument("file")
     mr.add_argument("--out", required=True)
     mr.add_argument("--seed", type=_int_arg(0), default=None)
