@@ -1168,6 +1168,7 @@ class FlowPlanner(Planner):
     name = "flow"
     anytime = True
     iteration_unit = "column-generation round"
+    iteration_units = "column-generation rounds"
 
     @dataclass(frozen=True)
     class Options:

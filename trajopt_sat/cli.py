@@ -18,7 +18,9 @@ Commands::
 
 Every ``--scenario`` takes a scenario name or a scenario file (``.toml``).
 Bad input (a bad file, an unknown planner or option, a value out of range)
-prints one line ``trajopt-sat: error: ...`` and exits with code 2.
+prints one line ``trajopt-sat: error: ...`` and exits with code 2. ``mission
+run`` exits with code 3 when the run finished with errors (a planner raised
+in a window; see ``trajopt-sat mission run --help``).
 Planners are found by name through the registry of
 :mod:`trajopt_sat.planning` (the ``trajopt_sat.planners`` entry points),
 loaded only when a command needs them.
@@ -203,6 +205,65 @@ def _chunk_progress(done: int, total: int) -> None:
     sys.stderr.write(f"evaluate: chunk {done}/{total}\n")
 
 
+#: an evaluation estimated to take longer than this (s) prints the estimate and its progress (unless --quiet)
+PROGRESS_AFTER_S = 5.0
+#: targets of the measured sample the estimate extrapolates from (evaluations of fewer targets run unmeasured)
+ESTIMATE_TARGETS = 4096
+
+
+def _duration(seconds: float) -> str:
+    """``42 s``, ``12 min``, ``2.1 h``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def _evaluate_estimate(plan, sc, args, memory: float) -> tuple[float, float] | None:
+    """(estimated seconds, measured targets per second) of ``evaluate``'s work, or None when it is small.
+
+    Measured, not assumed: after a tiny evaluation that compiles the kernels,
+    :data:`ESTIMATE_TARGETS` targets (in as many runs as the same share of
+    the work has) are timed here and the rate extrapolated to every target.
+    """
+    from .evaluation import G1_OBJECTIVE
+    from .streaming import evaluate_stream
+
+    total = args.targets * args.runs
+    n = ESTIMATE_TARGETS
+    if total <= 4 * n or args.scheduler:  # small work (or a cluster's, whose speed this process does not show)
+        return None
+    runs = min(n, max(1, round(args.runs * n / total)))
+    kw = dict(seed=args.seed, objective=G1_OBJECTIVE, memory=memory, check=False)
+    evaluate_stream(plan, sc, 64, runs=1, **kw)
+    t0 = time.perf_counter()
+    evaluate_stream(plan, sc, n, runs=runs, **kw)
+    rate = n / max(time.perf_counter() - t0, 1e-9)
+    return total / rate / max(1, args.workers or 1), rate
+
+
+def _stream_progress(estimate: float | None):
+    """A chunk-progress callback for ``evaluate``: done/total, elapsed and time left, on stderr.
+
+    A line at most every 5 s (every 0.5 s redrawn in place on a terminal), and at the last chunk.
+    """
+    t0 = time.perf_counter()
+    tty = sys.stderr.isatty()
+    last = [-math.inf]
+
+    def cb(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if done < total and now - last[0] < (0.5 if tty else 5.0):
+            return
+        last[0] = now
+        el = now - t0
+        left = el / done * (total - done) if done else (estimate or math.nan)
+        msg = f"evaluate: chunk {done}/{total} ({100 * done / total:.0f} %), {el:.0f} s, about {left:.0f} s left"
+        sys.stderr.write(("\r" + msg + ("\n" if done >= total else "")) if tty else msg + "\n")
+        sys.stderr.flush()
+
+    return cb
+
+
 def cmd_evaluate(args) -> int:
     from .evaluation import G1_OBJECTIVE, metrics_table
     from .executor import make_executor
@@ -225,6 +286,14 @@ def cmd_evaluate(args) -> int:
     plan = read_plan(args.plan, start_headings=[v.heading for v in base.vehicles])
     plan, sc = _plan_on_scenario(plan, base)
     total = args.targets * args.runs
+    progress = _chunk_progress if args.progress and not args.quiet else None
+    if not args.quiet:
+        est = _evaluate_estimate(plan, sc, args, memory)
+        if est is not None and est[0] > PROGRESS_AFTER_S:
+            print(f"evaluate: {total:,} targets ({args.runs:,} runs x {args.targets:,}): about {_duration(est[0])} "
+                  f"at the {est[1]:,.0f} targets/s measured on {ESTIMATE_TARGETS:,} of them; --quiet silences this",
+                  file=sys.stderr, flush=True)
+            progress = _stream_progress(est[0])
     t0 = time.perf_counter()
     info: list = []
     from .executor import StaleResultsError, TaskError
@@ -233,7 +302,7 @@ def cmd_evaluate(args) -> int:
         with make_executor(args.scheduler, workers) as ex:
             e = evaluate_stream(plan, sc, total, runs=args.runs, seed=args.seed, objective=G1_OBJECTIVE,
                                 memory=memory, executor=ex, store=args.store, recompute=args.recompute,
-                                check=False, info=info, progress=_chunk_progress if args.progress else None)
+                                check=False, info=info, progress=progress)
     except (ValueError, StaleResultsError) as exc:
         raise CliError(str(exc)) from None
     except TaskError as exc:
@@ -307,7 +376,7 @@ def cmd_planners(args) -> int:
         cls = planner_class(n)
         ab = cls.abilities()
         said = [k for k in flags if ab[k]]
-        unit = f"; Budget.iterations counts: {ab['iteration_unit']}s" if ab["iteration_unit"] else ""
+        unit = f"; Budget.iterations counts: {cls.iterations_text()}" if ab["iteration_unit"] else ""
         print(f"{n:16s} {cls.__module__}.{cls.__qualname__}: {', '.join(said) or '-'}{unit}")
     return 0
 
@@ -426,6 +495,14 @@ def cmd_run(args) -> int:
     return 0
 
 
+MISSION_EXIT_CODES = """exit status:
+  0  the mission ran and its outputs are written
+  2  bad input (the mission file, --out, --seed): nothing is run
+  3  the run finished with errors: a planner raised in a window (logged as planner_error in
+     events.jsonl; the team flew its current plan, the ladder or a loiter instead) or the run
+     stopped (events.jsonl holds the events so far and the error)"""
+
+
 def _mission_error(exc: Exception) -> int:
     print(f"trajopt-sat: error: {exc}", file=sys.stderr)
     return 2
@@ -483,7 +560,14 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     def progress(frac: float, msg: str) -> None:
         print(f"[{100 * frac:5.1f}%] {msg}", file=sys.stderr, flush=True)
 
-    result = run_mission(spec, progress=progress)
+    from .mission.loop import MissionLimitError
+
+    try:
+        result = run_mission(spec, progress=progress)
+    except MissionLimitError as exc:
+        return _mission_error(exc)
+    except Exception as exc:  # noqa: BLE001 - the run stopped: write what there is, exit 3
+        return _mission_stopped(exc, Path(out))
     paths = write_outputs(result, Path(out))
     m = result.metrics
     ev = m["evaluator"] or {}
@@ -497,7 +581,28 @@ def _mission_run(file: str, out: str, seed: int | None = None) -> int:
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
     print(f"simulated {spec.mission.duration / 60:g} min in {m['wall_time']:.1f} s "
           f"(planning {m['planning_time']:.1f} s): real-time factor {m['real_time_factor']:.0f}x")
+    if m.get("errors"):
+        first = next(e for e in result.log if e["type"] == "planner_error")
+        print(f"trajopt-sat: the mission finished with {m['errors']} planner error(s), the first at t = "
+              f"{first['t']:g} s: {first['error']}: {first['message']} (see events.jsonl)", file=sys.stderr)
+        return 3
     return 0
+
+
+def _mission_stopped(exc: Exception, out: Path) -> int:
+    """A mission run that stopped on an error: ``events.jsonl`` (the log so far and the error) in ``out``, exit 3."""
+    from .files import atomic_write_text
+
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    log = list(getattr(exc, "mission_log", []))
+    last = log[-1] if log else {"t": 0.0, "step": 0}
+    log.append({"t": last.get("t", 0.0), "step": last.get("step", 0), "type": "error",
+                "error": type(exc).__name__, "message": msg})
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "events.jsonl", "".join(json.dumps(e, sort_keys=True) + "\n" for e in log))
+    print(f"trajopt-sat: error: the mission stopped: {type(exc).__name__}: {msg} (events so far in "
+          f"{out / 'events.jsonl'})", file=sys.stderr)
+    return 3
 
 
 def cmd_mission(args) -> int:
@@ -676,6 +781,10 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
+class _ExitCodesFormatter(_DefaultsFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults shown, the epilog (a table of exit codes) kept as written."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -703,6 +812,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--store", default=None, help="keep each finished chunk here; run again with it to resume")
     e.add_argument("--recompute", action="store_true", help="with --store: recompute chunks stored by other code")
     e.add_argument("--progress", action="store_true", help="print progress per chunk")
+    e.add_argument("--quiet", action="store_true",
+                   help="print no estimate and no progress (by default both go to stderr when the work is "
+                        f"estimated to take more than {PROGRESS_AFTER_S:g} s)")
     e.set_defaults(func=cmd_evaluate)
 
     pl = sub.add_parser("plan", help="plan with a named planner and write a plan file")
@@ -722,7 +834,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("mission", help="receding-horizon missions")
     msub = m.add_subparsers(dest="mission_cmd", required=True)
-    mr = msub.add_parser("run")
+    mr = msub.add_parser("run", help="run a mission file and write its outputs into --out",
+                         formatter_class=_ExitCodesFormatter, epilog=MISSION_EXIT_CODES)
     mr.add_argument("file")
     mr.add_argument("--out", required=True)
     mr.add_argument("--seed", type=_int_arg(0), default=None)

@@ -31,6 +31,16 @@ One run (:func:`run_mission`):
    the event types in ``events.replan_on`` end the window early (policy
    ``none`` never replans). Otherwise the window ends and the team replans.
 
+A planner that raises does not stop the mission
+(:func:`trajopt_sat.mission.fallback.plan_or_fall_back`): a ``planner_error``
+event logs its type and message, the team flies the rest of its current plan,
+else the ladder, else a loiter, and ``metrics["errors"]`` counts the errors.
+A window ends at its last sample from which every UAV has a full-rate loiter
+circle inside the region (:func:`~trajopt_sat.mission.fallback.safe_window_end`;
+``window_end`` says ``"cut": "edge"`` when that is before its planned end),
+so the next window always starts from a state some flyable path stays inside
+from.
+
 Horizon policies (``τ`` in seconds, ``Δ`` the planning step):
 
 * ``poisson``: ``τ = ρ/λ̂`` with λ̂ = the belief's expected detection rate
@@ -69,6 +79,7 @@ from ..paths import Path, Plan, check_plan, resample_plan
 from ..steering import follow_route, steer_to_waypoints
 from ..vehicles import Team, Vehicle
 from .belief import Belief, moving_targets
+from .fallback import plan_or_fall_back, safe_window_end
 from .latency import Latency, steps_for
 from .policies import POLICIES, HorizonPolicy, clamp_window
 from .spec import EVENT_TYPES, MAX_MISSION_SAMPLES, MissionSpec
@@ -479,14 +490,21 @@ class _Run:
         rate, lam_det, H0, dt_p = w["rate"], w["lam_det"], w["H0"], w["dt_p"]
         current = self.warm_start(ks, vehicles, alive, W, m, dt_p, sc.bounds)
         warm = current if self.planner.takes_warm_start else None
+        left = current is not None and self.seg_pos.shape[1] - 1 - (ks - self.seg_k) >= 1
         t0 = time.perf_counter()
-        res = self.planner.plan(problem, rng=rng, warm_start=warm, budget=self.planner_budget())
+        got = plan_or_fall_back(self.planner, problem, rng=rng, warm_start=warm, budget=self.planner_budget(),
+                                current=current if left else None)
         wall = time.perf_counter() - t0
         self.plan_time += wall
-        chosen, score, kept, flying_on = res.plan, res.score, "new", None
-        if current is not None:  # flying on is a candidate too: a replan never returns a worse plan on its score sets
+        chosen, score, kept, flying_on = got.plan, got.score, "new", None
+        if got.error is not None:  # the planner raised: logged, the team flies the fallback
+            self.errors += 1
+            kept = got.error["fallback"]
+            self.log.append({"t": _r(float(self.times[k])), "step": k, "type": "planner_error",
+                             "index": self.replans, "planner": self.planner.name, **got.error})
+        elif current is not None:  # flying on is a candidate too: a replan never returns a worse plan on its score sets
             flying_on = problem.score_plan(current)
-            if flying_on > res.score:
+            if flying_on > got.score:
                 chosen, score, kept = current, flying_on, "current"
         plan, repaired = self.fine_plan(chosen, vehicles, m)
         heads = plan.headings
@@ -501,8 +519,9 @@ class _Run:
             **{k_: (None if v_ is None else _r(v_)) for k_, v_ in self.policy.log_fields().items()},
             "tau_rule": _r(win["tau_rule"]), "tau": _r(win["tau"]), "clamped": win["clamped"],
             "plan_steps": W, "plan_dt": _r(dt_p), "window": _r(W * dt_p),
-            "planner": self.planner.name, "status": res.status.value, "score": _r(score), "kept": kept,
-            "score_new": _r(res.score), "score_current": None if flying_on is None else _r(flying_on),
+            "planner": self.planner.name, "status": got.status, "score": _r(score), "kept": kept,
+            "score_new": None if got.result is None else _r(got.score),
+            "score_current": None if flying_on is None else _r(flying_on),
             "tracks": self.tracks.count, "uavs": [sc.vehicles[u].name for u in alive],
             "warm_start": warm is not None, "resteered": repaired,
             "compute_start": _r(t), "wall_time": _r(wall), "latency_mode": self.latency.name,
@@ -513,7 +532,9 @@ class _Run:
             clamp = f" (clamped: {win['clamped']})" if win["clamped"] else ""
             self.progress(k / (self.K1 - 1), f"t={t / 60:6.1f} min replan #{entry['index']} ({reason}) "
                           f"tau={win['tau'] / 60:.1f} min{clamp} lambda_hat={rate:.3g}/s "
-                          f"detections={self.tracks.count} status={res.status.value}")
+                          f"detections={self.tracks.count} status={got.status}"
+                          + (f" ERROR {got.error['error']}: {got.error['message']} (flying the "
+                             f"{got.error['fallback'].replace('_', ' ')})" if got.error else ""))
         return {"pos": plan.positions, "head": heads, "alive": alive, "m": m, "entry": entry, "wall": wall}
 
     def install(self, new: dict, ks: int, k_switch: int) -> None:
@@ -585,8 +606,17 @@ class _Run:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> MissionResult:
+        """The mission; an exception that still stops it carries the log so far as ``mission_log``."""
+        try:
+            return self._run()
+        except Exception as exc:
+            exc.mission_log = list(self.log)  # type: ignore[attr-defined] - read by the command line
+            raise
+
+    def _run(self) -> MissionResult:
         t_start = time.perf_counter()
         self.plan_time = 0.0
+        self.errors = 0
         self.last_latency = 0.0
         self.log.append({"t": 0.0, "step": 0, "type": "start", "mission": self.name, "seed": self.seed,
                          "policy": self.policy.name, "planner": self.planner.name, "true_targets": self.truth.n,
@@ -611,13 +641,19 @@ class _Run:
     def fly_window(self, ks: int) -> tuple[int, str, list[str]]:
         """Fly the plan installed at ``ks`` until an event, or until the next replan must start to be ready at its end."""
         k_end = min(ks + self.seg_pos.shape[1] - 1, self.K1 - 1)
+        cut = False
+        if k_end < self.K1 - 1:  # end the window where every UAV can still stay inside whatever comes next
+            vs = tuple(self.sc.vehicles[u] for u in self.seg_alive)
+            j = ks + safe_window_end(self.seg_pos, self.seg_head, vs, self.sc.bounds, k_end - ks)
+            cut, k_end = j < k_end, j
         k_trig = k_end if k_end >= self.K1 - 1 else max(ks, k_end - self.lead_steps())
         stop, trig = self.fly(ks, k_trig, stop_on_events=True)
         if stop is not None:
             return stop, trig[0], []
         if k_trig < self.K1 - 1:
             self.log.append({"t": _r(float(self.times[k_trig])), "step": k_trig, "type": "window_end",
-                             **({"window_ends": _r(float(self.times[k_end]))} if k_trig < k_end else {})})
+                             **({"window_ends": _r(float(self.times[k_end]))} if k_trig < k_end else {}),
+                             **({"cut": "edge"} if cut else {})})
         return k_trig, "window_end", []
 
     def finish(self, wall: float) -> MissionResult:
@@ -643,7 +679,7 @@ class _Run:
             "loss_cost": loss, "replans": self.replans,
             "windows": [e["window"] for e in self.log if e["type"] == "replan"],
             "evaluator": None if ev is None else {k: v for k, v in ev.row().items() if not k.endswith("_se")},
-            "flyable": True,
+            "flyable": True, "errors": self.errors,
         }
         self.log.append({"t": _r(float(self.times[-1])), "step": self.K1 - 1, "type": "end",
                          "G": _r(metrics["G"]), "G_s": _r(metrics["G_s"]), "detections": det,
