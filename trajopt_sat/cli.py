@@ -878,8 +878,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="waypoint acceptance radius, m (default min(turn radius, L1 distance 4.06 s x speed), "
                         "ArduPlane's rule)")
     x.add_argument("--loiter", choices=("turns", "time", "none"), default="turns",
-                   help="where the plan circles a point: LOITER_TURNS items (default), LOITER_TIME items, or "
-                        "waypoints only")
+                   help="where the plan circles a point: LOITER_TURNS items (turns), LOITER_TIME items (time, for PX4), "
+                        "or waypoints only (none)")
     x.add_argument("--crs", default=None, help="place a map without a CRS: its projected CRS, e.g. EPSG:32633")
     x.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="with --crs: the map's lower-left corner in that CRS, m")
