@@ -66,6 +66,8 @@ nav:
       - Refine your own path: tutorials/refine-your-path.md
       - Your own area: tutorials/own-area.md
       - Plans by hand: tutorials/plans-by-hand.md
+      - Missions: tutorials/missions.md
+      - Compare your planner: tutorials/compare-your-planner.md
       - Large evaluations: tutorials/large-evaluations.md
   - Concepts:
       - The model: concepts/model.md
@@ -81,7 +83,9 @@ nav:
       - Map files: reference/map-files.md
       - Scenario files: reference/scenario-files.md
       - Mission files: reference/mission-files.md
+      - The planner contract: reference/planner-contract.md
       - Peer baselines: reference/peers.md
+      - Exports: reference/exports.md
       - The html map: reference/html-map.md
       - Units: reference/units.md
       - Bad input: reference/errors.md
