@@ -100,5 +100,6 @@ nav:
       - Solver comparison: results/solver-comparison.md
       - Receding-horizon missions: results/missions.md
       - Anytime planning: results/anytime.md
+      - Real-time missions: results/realtime.md
       - Performance: results/performance.md
   - Architecture: architecture.md

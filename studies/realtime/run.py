@@ -111,15 +111,16 @@ def summarise(results: dict, cells: list[tuple], seeds: list[int]) -> dict:
             if other in have and other != key:
                 if name == "poisson_vs_one_plan" and horizon != "poisson":
                     continue
-                d = _values(results, key, seeds, "G") - _values(results, other, seeds, "G")
-                row[f"dG_{name}"] = interval(d)
+                for metric, tag in (("G", "dG"), ("cdp", "dCDP")):
+                    d = _values(results, key, seeds, metric) - _values(results, other, seeds, metric)
+                    row[f"{tag}_{name}"] = interval(d)
         out[key] = row
     return out
 
 
 def table(summary: dict) -> str:
     lines = [f"{'cell':<44} {'G (1e6)':>24} {'CDP':>7} {'RTF':>7} {'ΔG latency':>22} {'ΔG vs mpso':>22} "
-             f"{'ΔG poisson-none':>22}"]
+             f"{'ΔCDP vs mpso (pt)':>22} {'ΔG poisson-none':>22}"]
 
     def iv(r, scale=1e6):
         if r is None:
@@ -129,7 +130,7 @@ def table(summary: dict) -> str:
     for key, r in summary.items():
         lines.append(f"{key:<44} {iv(r['G']):>24} {100 * r['cdp']['mean']:6.1f}% {r['real_time_factor']['mean']:6.0f}x "
                      f"{iv(r.get('dG_latency_cost')):>22} {iv(r.get('dG_vs_mpso')):>22} "
-                     f"{iv(r.get('dG_poisson_vs_one_plan')):>22}")
+                     f"{iv(r.get('dCDP_vs_mpso'), 0.01):>22} {iv(r.get('dG_poisson_vs_one_plan')):>22}")
     return "\n".join(lines)
 
 
