@@ -560,6 +560,66 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _fly_inputs(args, base):
+    """``(plan, mission files or None)`` of ``fly``: a plan file (exported later) or mission files with --plan."""
+    from .flightcheck import is_mission_file
+    from .planfile import read_plan
+
+    heads = [v.heading for v in base.vehicles]
+    missions = [is_mission_file(f) for f in args.input]
+    if not any(missions):
+        if len(args.input) != 1 or args.plan is not None:
+            raise CliError("give one plan file (it is exported and flown), or mission files with --plan PLAN")
+        return read_plan(args.input[0], start_headings=heads), None
+    if not all(missions):
+        bad = [f for f, m in zip(args.input, missions) if not m][0]
+        raise CliError(f"input {bad!r} is not a QGroundControl .plan or QGC WPL mission; give mission files only "
+                       f"(one per vehicle) with --plan PLAN")
+    if args.plan is None:
+        raise CliError("mission files need --plan PLAN: the plan they were exported from (compared and scored)")
+    if len(args.input) != len(base.vehicles):
+        raise CliError(f"{len(args.input)} mission file(s) for scenario {base.name!r}'s {len(base.vehicles)} "
+                       f"vehicles: give one per vehicle, in the team's order")
+    return read_plan(args.plan, start_headings=heads), list(args.input)
+
+
+def cmd_fly(args) -> int:
+    """Fly a plan's exported missions in JSBSim; write the track, a figure and the summary (value retained)."""
+    from .evaluation import CDP_OBJECTIVE, G1_OBJECTIVE
+    from .export import export_plan
+    from .files import check_output
+    from .flight import FlightSettings
+    from .flightcheck import check_flights, write_flight
+    from .geo import georeference
+    from .scenario import get_scenario
+
+    out = check_output(args.out, option="--out", folder=True, inputs=list(args.input) + [args.plan])
+    base = get_scenario(args.scenario)
+    plan, files = _fly_inputs(args, base)
+    plan, sc = _plan_on_scenario(plan, base)
+    if sc.world.crs is None and (args.crs is None or args.origin is None):
+        raise CliError(f"map {sc.world.name!r} has no CRS (a synthetic map is not placed on Earth): give --crs "
+                       f"EPSG:xxxx and --origin X Y")
+    world = georeference(sc.world, args.crs, None if args.origin is None else tuple(args.origin))
+    sc = sc.replace(world=world)
+    if files is None:
+        files = export_plan(plan, world, sc.vehicles, "qgc", out / "export" / "mission.plan")
+    wind = None if args.wind is None else (float(args.wind[0]), float(args.wind[1]))
+    settings = FlightSettings(aircraft=args.aircraft, wind=wind)
+    metric = args.metric or ("CDP" if sc.name == "park" else "G")
+    targets = sc.sample_runs(args.runs, args.targets, args.seed)
+    summary, flights = check_flights(plan, sc, files, targets=targets, runs=args.runs, seed=args.seed,
+                                     objective=CDP_OBJECTIVE if metric == "CDP" else G1_OBJECTIVE, settings=settings)
+    summary["targets"] = {"per_run": args.targets, "runs": args.runs, "seed": args.seed}
+    written = write_flight(out, summary, flights, plan)
+    v = summary["value"]
+    print(f"{len(files)} mission(s) flown ({', '.join(sorted({f.aircraft for f in flights}))}): cross-track max "
+          f"{summary['cross_track_max_m']:.1f} m, p95 {summary['cross_track_p95_m']:.1f} m, lag max "
+          f"{summary['lag_max_s']:.1f} s; {v['metric']} planned {v['planned']:.6g}, flown {v['flown']:.6g}, "
+          f"retained {v['retained']:.4f} -> {', '.join(str(f) for f in written)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -633,6 +693,26 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="with --crs: the map's lower-left corner in that CRS, m")
     x.set_defaults(func=cmd_export)
+
+    fl = sub.add_parser("fly", help="fly a plan's exported missions in JSBSim and score the flown tracks "
+                                    "(the flight check; needs the flight extra)")
+    fl.add_argument("input", nargs="+", help="a plan file (exported to QGroundControl first), or the mission files "
+                                             "(.plan / QGC WPL), one per vehicle, with --plan")
+    fl.add_argument("--plan", default=None, help="with mission files: the plan they were exported from")
+    fl.add_argument("--scenario", default="ch3", help="the plan's scenario (a name or a .toml file)")
+    fl.add_argument("--crs", default=None, help="place a map without a CRS: its projected CRS, e.g. EPSG:32633")
+    fl.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                    help="with --crs: the map's lower-left corner in that CRS, m")
+    fl.add_argument("--wind", type=float, nargs=2, default=None, metavar=("SPEED", "DIR"),
+                    help="steady wind: speed m/s and the direction it blows from, deg clockwise from north")
+    fl.add_argument("--aircraft", default=None, help="JSBSim model (default c172x above 30 m/s, J3Cub below)")
+    fl.add_argument("--metric", default=None, choices=("G", "CDP"), help="value scored (default CDP on park, "
+                                                                        "else G)")
+    fl.add_argument("--targets", type=_int_arg(1), default=2000, help="targets per run")
+    fl.add_argument("--runs", type=_int_arg(1), default=5)
+    fl.add_argument("--seed", type=_int_arg(0), default=0)
+    fl.add_argument("--out", required=True, help="output folder")
+    fl.set_defaults(func=cmd_fly)
     return p
 
 

@@ -73,6 +73,7 @@ def _need_jsbsim():
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("the flight check needs JSBSim: pip install 'trajopt_sat[flight]' (jsbsim, pymavlink)"
                           ) from exc
+    jsbsim.FGJSBBase().debug_lvl = 0  # no start-up banner on stdout
     return jsbsim
 
 
@@ -187,7 +188,7 @@ def aircraft_for(speed: float) -> str:
     return "J3Cub" if speed < 30.0 else "c172x"
 
 
-class _Geo:
+class LocalFrame:
     """WGS84 <-> the map's local metres, cached transformers (one call per control step)."""
 
     def __init__(self, world) -> None:
@@ -227,14 +228,14 @@ class _Geo:
         return float(self.geod.inv(lo1, la1, lo2, la2)[0])
 
 
-def _advance(points: np.ndarray, i: int, p: np.ndarray, acceptance: float) -> int:
+def _advance(points: np.ndarray, i: int, p: np.ndarray, acceptance: np.ndarray) -> int:
     """The index of the waypoint flown to after the legs done at ``p`` (``len(points)`` when all are)."""
     n = len(points)
     while i < n:
         a, b = points[i - 1], points[i]
         seg = b - a
         L = math.hypot(seg[0], seg[1])
-        if L == 0 or math.hypot(b[0] - p[0], b[1] - p[1]) <= acceptance:
+        if L == 0 or math.hypot(b[0] - p[0], b[1] - p[1]) <= acceptance[i]:
             i += 1
             continue
         if ((p[0] - a[0]) * seg[0] + (p[1] - a[1]) * seg[1]) / L >= L:
@@ -372,39 +373,46 @@ def _clip(x: float, lo: float = -1.0, hi: float = 1.0) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def fly_waypoints(points, world, *, speed: float, max_turn_rate: float, altitude: float, acceptance: float,
-                  duration: float, settings: FlightSettings | None = None, stop_when_done: bool = False) -> Flight:
+def fly_waypoints(points, world, *, speed: float, max_turn_rate: float, altitude: float, acceptance,
+                  duration: float, overrun: float = 0.0, settings: FlightSettings | None = None) -> Flight:
     """Fly the route ``points`` (N, 2) local metres of ``world`` in JSBSim (module docstring).
 
     Starts at ``points[0]``, trimmed in level flight at ``altitude`` m and
     ``speed`` m/s (true airspeed), heading along the first leg; flies
-    ``duration`` s (or until the last waypoint with ``stop_when_done``).
-    max_turn_rate : rad/s (sets the bank limit); acceptance : m.
+    ``duration`` s, and on for up to ``overrun`` s more until the last
+    waypoint is reached. max_turn_rate : rad/s (limits the turn rate);
+    acceptance : m, one radius or one per point (the first is not used).
     """
     s = settings or FlightSettings()
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2 or not np.all(np.isfinite(pts)):
         raise ValueError(f"points must be (N >= 2, 2) finite metres, got shape {pts.shape}")
-    for name, v in (("speed", speed), ("max_turn_rate", max_turn_rate), ("acceptance", acceptance),
-                    ("duration", duration)):
+    acc = np.broadcast_to(np.asarray(acceptance, dtype=float), (len(pts),))
+    if not np.all(np.isfinite(acc) & (acc >= 0)):
+        raise ValueError(f"acceptance must be radii >= 0 m, one or one per point, got {acceptance!r}")
+    for name, v in (("speed", speed), ("max_turn_rate", max_turn_rate), ("duration", duration)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v!r}")
+    if not (math.isfinite(overrun) and overrun >= 0):
+        raise ValueError(f"overrun must be a number of seconds >= 0, got {overrun!r}")
     jsbsim = _need_jsbsim()
-    geo = _Geo(world)
+    geo = LocalFrame(world)
     aircraft = s.aircraft or aircraft_for(speed)
     lon0, lat0 = geo.lonlat(pts[0])
     t0 = time.perf_counter()
     fdm = _start_fdm(jsbsim, aircraft, lon0, lat0, altitude, speed, geo.azimuth(pts[0], pts[1]), s)
-    route = np.concatenate([pts, _loiter_tail(pts, 1.5 * speed / max_turn_rate)])
-    rec = _run(fdm, geo, route, len(pts), s, speed=speed, wmax=max_turn_rate, alt=altitude, acceptance=acceptance,
-               duration=duration, stop_when_done=stop_when_done)
+    tail = _loiter_tail(pts, 1.5 * speed / max_turn_rate)
+    route = np.concatenate([pts, tail])
+    acc = np.concatenate([acc, np.zeros(len(tail))])
+    rec = _run(fdm, geo, route, len(pts), s, speed=speed, wmax=max_turn_rate, alt=altitude, acceptance=acc,
+               duration=duration, overrun=overrun)
     arr = {k: np.asarray(v, dtype=float) for k, v in rec.items() if k not in ("done", "steps")}
     return Flight(arr["t"], arr["xy"].reshape(-1, 2), arr["h"], arr["vt"], arr["phi"], arr["ll"].reshape(-1, 2),
                   rec["done"], aircraft, rec["steps"], time.perf_counter() - t0)
 
 
-def _run(fdm, geo: _Geo, route: np.ndarray, n_real: int, s: FlightSettings, *, speed, wmax, alt, acceptance,
-         duration, stop_when_done) -> dict:
+def _run(fdm, geo: LocalFrame, route: np.ndarray, n_real: int, s: FlightSettings, *, speed, wmax, alt, acceptance,
+         duration, overrun) -> dict:
     """The simulation loop: JSBSim steps, the autopilot every control period, the track every record period."""
     ap = s.autopilot
     per_ctrl = int(round(s.sim_hz / s.control_hz))
@@ -416,18 +424,18 @@ def _run(fdm, geo: _Geo, route: np.ndarray, n_real: int, s: FlightSettings, *, s
     rec = {k: [] for k in ("t", "xy", "h", "vt", "phi", "ll")}
     i, k, done, steps = 1, 0, None, 0
     n_ctrl = int(math.floor(duration * s.control_hz + 1e-9))
-    while k <= n_ctrl:
+    n_max = int(math.floor((duration + overrun) * s.control_hz + 1e-9))
+    while k <= n_max:
         t = k * dtc
         lon, lat = fdm["position/long-gc-deg"], fdm["position/lat-geod-deg"]
         p, v = geo.state(lon, lat, fdm["velocities/v-north-fps"] * FT, fdm["velocities/v-east-fps"] * FT)
         i = _advance(route, i, p, acceptance)
         if done is None and i >= n_real:
             done = t
-            if stop_when_done:
-                _record(rec, fdm, t, p, lon, lat)
-                break
-        if k % per_rec == 0:
+        if k % per_rec == 0 or (k > n_ctrl and done is not None):
             _record(rec, fdm, t, p, lon, lat)
+        if k >= n_ctrl and done is not None:
+            break
         loops.step(_rate_command(route, min(i, len(route) - 1), p, v, l1, wmax), dtc)
         for _ in range(per_ctrl):
             fdm.run()
@@ -464,5 +472,5 @@ def _rate_command(route: np.ndarray, i: int, p: np.ndarray, v: np.ndarray, l1: f
     return min(max(w, -wmax), wmax)
 
 
-__all__ = ["Autopilot", "FlightSettings", "Flight", "aircraft_for", "fly_waypoints", "circle_points",
+__all__ = ["Autopilot", "FlightSettings", "Flight", "LocalFrame", "aircraft_for", "fly_waypoints", "circle_points",
            "loiter_entry"]
