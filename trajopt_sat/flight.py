@@ -283,8 +283,9 @@ def loiter_entry(prev, center, radius: float, ccw: bool) -> float:
     if dist <= radius:
         return base
     off = math.acos(radius / dist)
-    # turning counter-clockwise the tangent is joined at base - off (the vehicle arrives moving along +90 deg)
-    return base - off if ccw else base + off
+    # at angle a on the circle a vehicle circling counter-clockwise moves along a + 90 deg: coming from prev
+    # it joins at base + off (clockwise at base - off)
+    return base + off if ccw else base - off
 
 
 def _loiter_tail(points: np.ndarray, radius: float, turns: float = 50.0) -> np.ndarray:
