@@ -79,6 +79,19 @@ def test_a_crosswind_is_held_on_a_straight_leg():
     assert f.done_time == pytest.approx(10000.0 / math.sqrt(v.speed ** 2 - 25.0), rel=0.03)
 
 
+def test_ground_speed_hold_keeps_time_in_a_headwind():
+    sc = _placed("park", 3600.0)
+    v = sc.vehicles[0]
+    pts = np.array([[20000.0, 20000.0], [26000.0, 20000.0]])
+    kw = dict(speed=v.speed, max_turn_rate=v.max_turn_rate, altitude=v.altitude, acceptance=10.0, duration=200.0,
+              overrun=300.0)
+    air = fly_waypoints(pts, sc.world, settings=FlightSettings(wind=(5.0, 90.0)), **kw)  # from the east: a headwind
+    ground = fly_waypoints(pts, sc.world, settings=FlightSettings(wind=(5.0, 90.0), ground_speed=True), **kw)
+    assert air.done_time == pytest.approx(6000.0 / (v.speed - 5.0), rel=0.03)
+    assert ground.done_time == pytest.approx(6000.0 / v.speed, rel=0.03)
+    assert ground.airspeed[30:].mean() == pytest.approx(v.speed + 5.0, abs=0.5)
+
+
 def test_a_broken_autopilot_fails_the_distance():
     sc = _placed("park", 3600.0)
     v = sc.vehicles[0]

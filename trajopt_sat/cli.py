@@ -605,7 +605,7 @@ def cmd_fly(args) -> int:
     if files is None:
         files = export_plan(plan, world, sc.vehicles, "qgc", out / "export" / "mission.plan")
     wind = None if args.wind is None else (float(args.wind[0]), float(args.wind[1]))
-    settings = FlightSettings(aircraft=args.aircraft, wind=wind)
+    settings = FlightSettings(aircraft=args.aircraft, wind=wind, ground_speed=True if args.ground_speed else None)
     metric = args.metric or ("CDP" if sc.name == "park" else "G")
     targets = sc.sample_runs(args.runs, args.targets, args.seed)
     summary, flights = check_flights(plan, sc, files, targets=targets, runs=args.runs, seed=args.seed,
@@ -705,6 +705,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --crs: the map's lower-left corner in that CRS, m")
     fl.add_argument("--wind", type=float, nargs=2, default=None, metavar=("SPEED", "DIR"),
                     help="steady wind: speed m/s and the direction it blows from, deg clockwise from north")
+    fl.add_argument("--ground-speed", action="store_true",
+                    help="hold the ground speed (default: the speed type of the mission's speed item, airspeed)")
     fl.add_argument("--aircraft", default=None, help="JSBSim model (default c172x above 30 m/s, J3Cub below)")
     fl.add_argument("--metric", default=None, choices=("G", "CDP"), help="value scored (default CDP on park, "
                                                                         "else G)")

@@ -38,11 +38,14 @@ missions.
 * *altitude hold*: a pitch command from the altitude error and the climb
   rate (limited to +-8 deg), an elevator PI-D loop on the pitch;
 * *speed hold*: a throttle PI loop on the true airspeed (the vehicle's speed:
-  in wind the ground speed differs, as on a real autopilot).
+  in wind the ground speed differs, as on a real autopilot), or with
+  ``ground_speed`` on the airspeed that holds the ground speed.
 
 A leg is done within the acceptance radius of its end or once past it (the
 line through the end perpendicular to the leg), as
-:func:`~trajopt_sat.export.fly_route` does. After the last waypoint the
+:func:`~trajopt_sat.export.fly_route` does, or once the aircraft is nearer
+the next leg than this one (the guidance looks ahead and cuts a sharp
+corner; without this rule it circles a waypoint it cut, for good). After the last waypoint the
 aircraft circles it (radius 1.5 turn radii) until the flight ends.
 
 Positions are local metres of the map (``world.crs`` and ``world.origin``,
@@ -55,6 +58,7 @@ north)``.
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from dataclasses import dataclass, field
 
@@ -140,6 +144,7 @@ class FlightSettings:
     control_hz: float = 10.0
     record_hz: float = 1.0
     wind: tuple[float, float] | None = None
+    ground_speed: bool | None = None
     autopilot: Autopilot = field(default_factory=Autopilot)
 
     def __post_init__(self) -> None:
@@ -228,8 +233,20 @@ class LocalFrame:
         return float(self.geod.inv(lo1, la1, lo2, la2)[0])
 
 
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    seg = b - a
+    L2 = seg[0] * seg[0] + seg[1] * seg[1]
+    u = 0.0 if L2 == 0 else min(max(((p[0] - a[0]) * seg[0] + (p[1] - a[1]) * seg[1]) / L2, 0.0), 1.0)
+    return math.hypot(a[0] + u * seg[0] - p[0], a[1] + u * seg[1] - p[1])
+
+
 def _advance(points: np.ndarray, i: int, p: np.ndarray, acceptance: np.ndarray) -> int:
-    """The index of the waypoint flown to after the legs done at ``p`` (``len(points)`` when all are)."""
+    """The index of the waypoint flown to after the legs done at ``p`` (``len(points)`` when all are).
+
+    A leg is done within the acceptance radius of its end, once past its end
+    (the perpendicular there), or once nearer the next leg than this one (a
+    corner cut by the guidance, which looks ahead along the route).
+    """
     n = len(points)
     while i < n:
         a, b = points[i - 1], points[i]
@@ -239,6 +256,9 @@ def _advance(points: np.ndarray, i: int, p: np.ndarray, acceptance: np.ndarray) 
             i += 1
             continue
         if ((p[0] - a[0]) * seg[0] + (p[1] - a[1]) * seg[1]) / L >= L:
+            i += 1
+            continue
+        if i + 1 < n and _segment_distance(p, b, points[i + 1]) < _segment_distance(p, a, b):
             i += 1
             continue
         break
@@ -309,11 +329,14 @@ class _Pid:
 
 
 def _start_fdm(jsbsim, aircraft: str, lon: float, lat: float, alt: float, speed: float, course: float,
-               settings: FlightSettings):
+               settings: FlightSettings, scratch: str):
+    """JSBSim trimmed in level flight at the start; ``scratch`` a folder for the output files some models open."""
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
+    fdm.set_output_path(scratch)
     if not fdm.load_model(aircraft):
         raise ValueError(f"aircraft {aircraft!r} is not a JSBSim model shipped in {jsbsim.get_default_root_dir()}")
+    fdm.disable_output()  # some models (c172x) write a CSV of every step into the working folder
     fdm.set_dt(1.0 / settings.sim_hz)
     fdm["ic/h-sl-ft"] = alt / FT
     fdm["ic/lat-geod-deg"] = lat
@@ -347,8 +370,9 @@ class _Loops:
         self.pitch_i = _Pid(0.5)
         self.speed_i = _Pid(50.0)
 
-    def step(self, rate_cmd: float, dt: float) -> None:
-        """One control step toward the turn rate ``rate_cmd`` (rad/s, counter-clockwise positive)."""
+    def step(self, rate_cmd: float, dt: float, airspeed: float) -> None:
+        """One control step toward the turn rate ``rate_cmd`` (rad/s, counter-clockwise positive) and
+        ``airspeed`` (m/s)."""
         f, ap = self.fdm, self.ap
         # JSBSim's heading is clockwise: a right bank (positive) turns clockwise
         er = -rate_cmd - f["velocities/psidot-rad_sec"]
@@ -365,7 +389,7 @@ class _Loops:
         # JSBSim: a positive elevator command pitches the nose down
         f["fcs/elevator-cmd-norm"] = _clip(-(ap.pitch_kp * e + ap.pitch_ki * self.pitch_i.add(e, dt)
                                              - ap.pitch_kd * f["velocities/q-rad_sec"]))
-        ev = self.speed - f["velocities/vt-fps"] * FT
+        ev = airspeed - f["velocities/vt-fps"] * FT
         f["fcs/throttle-cmd-norm"] = _clip(self.thr0 + ap.speed_kp * ev + ap.speed_ki * self.speed_i.add(ev, dt),
                                            0.0, 1.0)
 
@@ -401,12 +425,14 @@ def fly_waypoints(points, world, *, speed: float, max_turn_rate: float, altitude
     aircraft = s.aircraft or aircraft_for(speed)
     lon0, lat0 = geo.lonlat(pts[0])
     t0 = time.perf_counter()
-    fdm = _start_fdm(jsbsim, aircraft, lon0, lat0, altitude, speed, geo.azimuth(pts[0], pts[1]), s)
     tail = _loiter_tail(pts, 1.5 * speed / max_turn_rate)
     route = np.concatenate([pts, tail])
     acc = np.concatenate([acc, np.zeros(len(tail))])
-    rec = _run(fdm, geo, route, len(pts), s, speed=speed, wmax=max_turn_rate, alt=altitude, acceptance=acc,
-               duration=duration, overrun=overrun)
+    with tempfile.TemporaryDirectory(prefix="trajopt_sat_jsbsim_") as scratch:
+        fdm = _start_fdm(jsbsim, aircraft, lon0, lat0, altitude, speed, geo.azimuth(pts[0], pts[1]), s, scratch)
+        rec = _run(fdm, geo, route, len(pts), s, speed=speed, wmax=max_turn_rate, alt=altitude, acceptance=acc,
+                   duration=duration, overrun=overrun)
+        del fdm
     arr = {k: np.asarray(v, dtype=float) for k, v in rec.items() if k not in ("done", "steps")}
     return Flight(arr["t"], arr["xy"].reshape(-1, 2), arr["h"], arr["vt"], arr["phi"], arr["ll"].reshape(-1, 2),
                   rec["done"], aircraft, rec["steps"], time.perf_counter() - t0)
@@ -437,7 +463,8 @@ def _run(fdm, geo: LocalFrame, route: np.ndarray, n_real: int, s: FlightSettings
             _record(rec, fdm, t, p, lon, lat)
         if k >= n_ctrl and done is not None:
             break
-        loops.step(_rate_command(route, min(i, len(route) - 1), p, v, l1, wmax), dtc)
+        va = _ground_speed_airspeed(fdm, speed) if s.ground_speed else speed
+        loops.step(_rate_command(route, min(i, len(route) - 1), p, v, l1, wmax), dtc, va)
         for _ in range(per_ctrl):
             fdm.run()
         steps += per_ctrl
@@ -446,6 +473,17 @@ def _run(fdm, geo: LocalFrame, route: np.ndarray, n_real: int, s: FlightSettings
             raise ValueError(f"the JSBSim state diverged at t = {t:g} s")
     rec["done"], rec["steps"] = done, steps
     return rec
+
+
+def _ground_speed_airspeed(fdm, speed: float) -> float:
+    """The airspeed that flies ``speed`` m/s over the ground along the current course, in JSBSim's wind."""
+    wn, we = fdm["atmosphere/total-wind-north-fps"] * FT, fdm["atmosphere/total-wind-east-fps"] * FT
+    vn, ve = fdm["velocities/v-north-fps"] * FT, fdm["velocities/v-east-fps"] * FT
+    g = math.hypot(vn, ve)
+    if g < 1e-6:
+        return speed
+    need = math.hypot(speed * vn / g - wn, speed * ve / g - we)
+    return min(max(need, 0.75 * speed), 1.5 * speed)
 
 
 def _record(rec: dict, fdm, t: float, p, lon: float, lat: float) -> None:

@@ -9,7 +9,7 @@ What is flown is the exported file, parsed back -- a QGroundControl
 ``MAV_CMD_NAV_LOITER_TURNS`` 18: circle (lat, lon) param 1 turns at radius |param 3| m
                              (param 3 > 0 clockwise, < 0 counter-clockwise, MAVLink's rule)
 ``MAV_CMD_NAV_LOITER_TIME``  19: the same for param 1 seconds (turns = seconds * speed / (2 pi r))
-``MAV_CMD_DO_CHANGE_SPEED``  178: param 2 the speed (m/s)
+``MAV_CMD_DO_CHANGE_SPEED``  178: param 2 the speed (m/s), param 1 its type (0 airspeed, 1 ground speed)
 ==========================  ==================================================================
 
 Any other navigation command (16-99) is refused; other ``DO`` commands are
@@ -25,7 +25,9 @@ Results (:func:`track_metrics`, :func:`score_flights`):
   (max, 95th percentile, mean);
 * **time lag**: for each plan sample, the flown time when the aircraft is
   nearest to it (searched forward from the previous match, within
-  ``LAG_WINDOW`` s), minus the plan's time (final, largest, median);
+  ``LAG_WINDOW`` s of it: plan samples are seconds apart and the lag grows
+  slowly, while a wider window jumps to a later pass over the same place),
+  minus the plan's time (final, largest, median);
 * **value retained**: the flown tracks resampled on the scenario's look grid
   (linear in time between the recorded samples) and scored by
   :func:`trajopt_sat.evaluation.evaluate` on the same targets and detection
@@ -51,7 +53,7 @@ NAV_WAYPOINT = 16
 NAV_LOITER_TURNS = 18
 NAV_LOITER_TIME = 19
 DO_CHANGE_SPEED = 178
-LAG_WINDOW = 900.0  # s
+LAG_WINDOW = 60.0  # s
 
 
 class MissionFileError(ValueError):
@@ -146,12 +148,14 @@ def read_mission(path) -> Mission:
 
 @dataclass(frozen=True, eq=False)
 class MissionRoute:
-    """A mission as a route in local metres: points (N, 2), acceptance radii (N,), speed m/s, altitude m."""
+    """A mission as a route in local metres: points (N, 2), acceptance radii (N,), speed m/s, altitude m, and
+    whether the speed is a ground speed."""
 
     points: np.ndarray
     acceptance: np.ndarray
     speed: float
     altitude: float
+    ground_speed: bool = False
 
 
 def mission_route(mission: Mission, world, *, speed: float, turn_radius: float) -> MissionRoute:
@@ -166,9 +170,11 @@ def mission_route(mission: Mission, world, *, speed: float, turn_radius: float) 
     acc: list = []
     alts: list = []
     spd = mission.speed if mission.speed else speed
+    ground = False
     for k, it in enumerate(mission.items):
         if it.command == DO_CHANGE_SPEED:
             spd = it.params[1] if it.params[1] > 0 else spd
+            ground = _zero(it.params[0]) == 1
             continue
         if it.command not in (NAV_WAYPOINT, NAV_LOITER_TURNS, NAV_LOITER_TIME):
             if it.command < 100:
@@ -194,7 +200,7 @@ def mission_route(mission: Mission, world, *, speed: float, turn_radius: float) 
         raise MissionFileError(f"{mission.source}: altitudes from {min(alts):g} to {max(alts):g} m; the flight "
                                f"check holds one altitude")
     return MissionRoute(np.concatenate(pts), np.concatenate([np.asarray(a, dtype=float) for a in acc]),
-                        float(spd), float(alts[0]))
+                        float(spd), float(alts[0]), ground)
 
 
 def _zero(v: float) -> float:
@@ -228,13 +234,17 @@ def fly_missions(files: Sequence, world, vehicles, *, duration: float, settings:
     """
     if len(files) != len(vehicles):
         raise ValueError(f"{len(files)} mission files for {len(vehicles)} vehicles: give one per vehicle")
+    from dataclasses import replace
+
     extra = 0.25 * duration + 300.0 if overrun is None else overrun
+    s = settings or FlightSettings()
     out = []
     for f, v in zip(files, vehicles):
         r = mission_route(read_mission(f), world, speed=v.speed, turn_radius=v.turn_radius)
+        sv = s if s.ground_speed is not None else replace(s, ground_speed=r.ground_speed)
         out.append(fly_waypoints(r.points, world, speed=r.speed, max_turn_rate=v.max_turn_rate,
                                  altitude=r.altitude, acceptance=r.acceptance, duration=duration, overrun=extra,
-                                 settings=settings))
+                                 settings=sv))
     return out
 
 
@@ -291,15 +301,15 @@ def flown_plan(flights: Sequence[Flight], times: np.ndarray, names: Sequence[str
 
 
 def value_retained(plan: Plan, flown: Plan, scenario, targets, *, objective, seed: int = 0,
-                   runs: int | None = None) -> dict:
+                   runs: int | None = None, check: bool = True) -> dict:
     """G (or CDP) of the flown tracks over the plan's, both by the evaluator on ``targets`` with ``seed``.
 
-    plan : on the scenario's grid and flyable for its vehicles (checked);
-    flown : the same grid, scored as positions.
+    plan : on the scenario's grid, flyable for its vehicles (checked with
+    ``check``); flown : the same grid, scored as positions.
     """
     from .evaluation import evaluate
 
-    ep = evaluate(plan, scenario, targets, objective=objective, seed=seed, runs=runs, check=True)
+    ep = evaluate(plan, scenario, targets, objective=objective, seed=seed, runs=runs, check=check)
     ef = evaluate(flown, scenario, targets, objective=objective, seed=seed, runs=runs, check=False)
     key = "cdp" if objective.metric == "CDP" else "G"
     vp, vf = getattr(ep, key), getattr(ef, key)
@@ -312,19 +322,36 @@ def check_flights(plan: Plan, scenario, files: Sequence, *, targets, objective, 
                   runs: int | None = None, settings: FlightSettings | None = None) -> tuple[dict, list[Flight]]:
     """Fly the team's mission files (one per vehicle of ``scenario``), compare with ``plan`` and score.
 
-    scenario : its world placed on Earth, the plan on its grid; targets :
-    the evaluator's target set(s). Returns the summary (per vehicle
+    scenario : its world placed on Earth; plan : flyable for its vehicles
+    (checked), on its look grid or a whole number of times finer (compared
+    at every sample, scored at the looks); targets : the evaluator's target
+    set(s) on the look grid. Returns the summary (per vehicle
     :func:`track_metrics`, the :func:`value_retained` figures, the wind and
     the files flown) and the flights.
     """
+    from .paths import check_plan
+
+    feas = check_plan(plan, scenario.vehicles, scenario.bounds)
+    if not feas.ok:
+        raise ValueError(f"plan is not flyable for scenario {scenario.name!r}'s team: {feas.summary()}")
+    m = scenario.dt / plan.dt
+    if abs(m - round(m)) > 1e-9 or round(m) < 1:
+        raise ValueError(f"plan samples every {plan.dt:g} s: the scenario's looks every {scenario.dt:g} s must be a "
+                         f"whole number of its steps")
+    m = int(round(m))
+    if (len(plan.times) - 1) % m:
+        raise ValueError(f"plan has {len(plan.times) - 1} steps of {plan.dt:g} s: scored at the looks every "
+                         f"{scenario.dt:g} s it needs a multiple of {m} steps")
+    looks = Plan(tuple(Path(p.times[::m], p.positions[::m], p.headings[::m]) for p in plan.paths), plan.names)
     s = settings or FlightSettings()
     flights = fly_missions(files, scenario.world, scenario.vehicles, duration=float(plan.times[-1] - plan.times[0]),
                            settings=s)
     per = {n: track_metrics(f, p) for n, f, p in zip(plan.names, flights, plan.paths)}
-    flown = flown_plan(flights, plan.times, plan.names)
-    value = value_retained(plan, flown, scenario, targets, objective=objective, seed=seed, runs=runs)
+    flown = flown_plan(flights, looks.times, plan.names)
+    value = value_retained(looks, flown, scenario, targets, objective=objective, seed=seed, runs=runs, check=False)
     summary = {"files": [str(f) for f in files], "scenario": scenario.name, "crs": scenario.world.crs,
                "origin": list(scenario.world.origin), "wind": None if s.wind is None else list(s.wind),
+               "ground_speed": s.ground_speed,
                "sim_hz": s.sim_hz, "control_hz": s.control_hz, "vehicles": per, "value": value,
                "cross_track_max_m": max(v["cross_track_max_m"] for v in per.values()),
                "cross_track_p95_m": max(v["cross_track_p95_m"] for v in per.values()),

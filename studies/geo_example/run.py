@@ -89,6 +89,20 @@ def _read_back(files: dict, plan, world, routes_tol: float) -> dict:
     return out
 
 
+def area_scenario(world, *, quick: bool = False):
+    """The example's scenario on its area: two 25 m/s UAVs (6 deg/s, 1,500 m), 30 min (10 min ``quick``)."""
+    from trajopt_sat.scenario import Scenario
+    from trajopt_sat.vehicles import Vehicle
+
+    W = world.width
+    vehicles = [Vehicle("uav1", speed=25.0, max_turn_rate=math.radians(6), altitude=1500.0, start=(600.0, 600.0),
+                        heading=0.0),
+                Vehicle("uav2", speed=25.0, max_turn_rate=math.radians(6), altitude=1500.0,
+                        start=(W - 600.0, 600.0), heading=math.pi)]
+    return Scenario.build(world, vehicles=vehicles, prior={"forest": 0.4, "road": 0.4, "open": 0.2},
+                          duration=600.0 if quick else 1800.0, dt=10.0, name="geo-example")
+
+
 def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     import rasterio
 
@@ -97,10 +111,8 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     from trajopt_sat.export import FORMATS, SUFFIXES, export_plan
     from trajopt_sat.geo import WORLDCOVER_CLASSES, write_demo_area
     from trajopt_sat.planning import PlanningProblem, get_planner
-    from trajopt_sat.scenario import Scenario
     from trajopt_sat.paths import check_plan, resample_plan
     from trajopt_sat.planfile import save_plan
-    from trajopt_sat.vehicles import Vehicle
     from trajopt_sat.world import TERRAIN_NAMES, World
 
     out = Path(out)
@@ -113,13 +125,8 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     world = World.from_geotiff(files["elevation"], landcover=files["landcover"], roads=files["roads"],
                                trails=files["trails"], classes=WORLDCOVER_CLASSES)
     W = world.width
-    vehicles = [Vehicle("uav1", speed=25.0, max_turn_rate=math.radians(6), altitude=1500.0, start=(600.0, 600.0),
-                        heading=0.0),
-                Vehicle("uav2", speed=25.0, max_turn_rate=math.radians(6), altitude=1500.0,
-                        start=(W - 600.0, 600.0), heading=math.pi)]
-    duration = 600.0 if quick else 1800.0
-    sc = Scenario.build(world, vehicles=vehicles, prior={"forest": 0.4, "road": 0.4, "open": 0.2},
-                        duration=duration, dt=10.0, name="geo-example")
+    sc = area_scenario(world, quick=quick)
+    duration = sc.duration
     # the quick area (2.7 x 1.8 km) is too small to turn back in at 30 s steps: it plans on the 10 s grid
     problem = PlanningProblem.sample(sc.with_rate(360 if quick else 120), n_targets=100 if quick else 300,
                                      objective=CDP_OBJECTIVE,
