@@ -497,7 +497,12 @@ def _record(rec: dict, fdm, t: float, p, lon: float, lat: float) -> None:
 
 def _rate_command(route: np.ndarray, i: int, p: np.ndarray, v: np.ndarray, l1: float, wmax: float) -> float:
     """L1 guidance: the turn rate (rad/s, counter-clockwise positive, within ``wmax``) toward the point ``l1`` m
-    ahead on the route."""
+    ahead on the route (from the aircraft's projection on its leg, or on the leg before when it is not yet
+    abreast of its leg's start: a leg switched early, within a large acceptance radius)."""
+    if i >= 2:
+        a, b = route[i - 1], route[i]
+        if (p[0] - a[0]) * (b[0] - a[0]) + (p[1] - a[1]) * (b[1] - a[1]) < 0:
+            i -= 1
     c = _carrot(route, i, p, l1)
     d = c - p
     dist = math.hypot(d[0], d[1])
