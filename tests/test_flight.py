@@ -96,7 +96,7 @@ def test_a_broken_autopilot_fails_the_distance():
     sc = _placed("park", 3600.0)
     v = sc.vehicles[0]
     path = _u_turn(v, math.radians(10.0) / v.max_turn_rate, 100.0)
-    slow = Autopilot(bank_margin=0.5)  # half the turn rate: the u-turn is flown twice as wide
+    slow = Autopilot(turn_rate_factor=0.5)  # half the turn rate: the u-turn is flown twice as wide
     f = fly_waypoints(path.positions, sc.world, speed=v.speed, max_turn_rate=v.max_turn_rate, altitude=v.altitude,
                       acceptance=10.0, duration=float(path.times[-1]),
                       settings=FlightSettings(autopilot=slow))

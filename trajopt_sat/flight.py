@@ -30,7 +30,7 @@ missions.
   the lateral acceleration ``2 V^2 sin(eta) / d`` (``eta`` the angle from the
   ground velocity to the reference point, ``d`` its distance) becomes a turn
   rate command ``a / V``, limited to the vehicle's ``max_turn_rate`` (times
-  ``bank_margin``, default 1); a turn-rate loop makes it a bank command
+  ``turn_rate_factor``, default 1); a turn-rate loop makes it a bank command
   (the coordinated-turn bank ``atan(v omega / g)`` plus a PI correction on
   JSBSim's heading rate, so the aircraft turns at the vehicle's limit, not
   at a bank that only nominally gives it); an aileron PID loop on the bank
@@ -95,8 +95,8 @@ class Autopilot:
     per rad of pitch error, per rad s of its integral, per rad/s of pitch rate.
     alt_kp, alt_kd : pitch command per m of altitude error, per m/s of climb
     rate; max_pitch : its limit. speed_kp, speed_ki : throttle per m/s of
-    airspeed error, per m of its integral. bank_margin : the turn-rate
-    command is limited to ``bank_margin * max_turn_rate`` (1: the vehicle's
+    airspeed error, per m of its integral. turn_rate_factor : the turn-rate
+    command is limited to ``turn_rate_factor * max_turn_rate`` (1: the vehicle's
     own limit).
     """
 
@@ -116,16 +116,16 @@ class Autopilot:
     max_pitch: float = math.radians(8.0)
     speed_kp: float = 0.1
     speed_ki: float = 0.01
-    bank_margin: float = 1.0
+    turn_rate_factor: float = 1.0
 
     def __post_init__(self) -> None:
         for f in self.__dataclass_fields__:
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"autopilot {f} must be a number >= 0, got {v!r}")
-        if self.l1_period <= 0 or self.bank_margin <= 0:
-            raise ValueError(f"autopilot l1_period and bank_margin must be > 0, got {self.l1_period!r}, "
-                             f"{self.bank_margin!r}")
+        if self.l1_period <= 0 or self.turn_rate_factor <= 0:
+            raise ValueError(f"autopilot l1_period and turn_rate_factor must be > 0, got {self.l1_period!r}, "
+                             f"{self.turn_rate_factor!r}")
 
 
 @dataclass(frozen=True)
@@ -446,7 +446,7 @@ def _run(fdm, geo: LocalFrame, route: np.ndarray, n_real: int, s: FlightSettings
     per_rec = int(round(s.control_hz / s.record_hz))
     dtc = 1.0 / s.control_hz
     l1 = ap.l1_damping * ap.l1_period * speed / math.pi
-    wmax = wmax * ap.bank_margin
+    wmax = wmax * ap.turn_rate_factor
     loops = _Loops(fdm, ap, alt, speed)
     rec = {k: [] for k in ("t", "xy", "h", "vt", "phi", "ll")}
     i, k, done, steps = 1, 0, None, 0

@@ -395,7 +395,8 @@ def _figure(path, flights, plan, summary) -> None:
         ax.plot(p.positions[:, 0] / 1e3, p.positions[:, 1] / 1e3, color="0.6", lw=3, label=f"{n} planned")
         ax.plot(f.positions[:, 0] / 1e3, f.positions[:, 1] / 1e3, lw=1, label=f"{n} flown ({f.aircraft})")
     v = summary["value"]
-    wind = "still air" if summary["wind"] is None else f"wind {summary['wind'][0]:g} m/s from {summary['wind'][1]:g} deg"
+    w = summary["wind"]
+    wind = "still air" if w is None else f"wind {w[0]:g} m/s from {w[1]:g} deg"
     ax.set_title(f"JSBSim flight, {wind}: {v['metric']} retained {v['retained']:.3f}, cross-track max "
                  f"{summary['cross_track_max_m']:.0f} m", fontsize=9)
     ax.set_xlabel("x (km)")
@@ -406,6 +407,7 @@ def _figure(path, flights, plan, summary) -> None:
     plt.close(fig)
 
 
-__all__ = ["check_flights", "write_flight", "MissionFileError", "MissionItem", "Mission", "read_qgc", "read_wpl", "read_mission", "is_mission_file",
+__all__ = ["check_flights", "write_flight", "MissionFileError", "MissionItem", "Mission", "read_qgc", "read_wpl",
+           "read_mission", "is_mission_file",
            "MissionRoute", "mission_route", "fly_missions", "time_lags", "track_metrics", "flown_plan",
            "value_retained", "NAV_WAYPOINT", "NAV_LOITER_TURNS", "NAV_LOITER_TIME", "DO_CHANGE_SPEED"]
