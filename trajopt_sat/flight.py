@@ -328,9 +328,33 @@ class _Pid:
         return self.acc
 
 
+#: mixture settings tried at the start (a piston engine run full rich high up loses its power: the c172x's
+#: system leans itself, the J3Cub at 3,000 m trims only leaned)
+MIXTURES = (1.0, 0.9, 0.8, 0.7)
+
+
 def _start_fdm(jsbsim, aircraft: str, lon: float, lat: float, alt: float, speed: float, course: float,
                settings: FlightSettings, scratch: str):
-    """JSBSim trimmed in level flight at the start; ``scratch`` a folder for the output files some models open."""
+    """JSBSim trimmed in level flight at the start, the mixture leaned for best power (of :data:`MIXTURES`, the one
+    that trims with the least throttle); ``scratch`` a folder for the output files some models open."""
+    best, errors = None, []
+    for mix in MIXTURES:
+        fdm = _trimmed(jsbsim, aircraft, lon, lat, alt, speed, course, settings, scratch, mix, errors)
+        if fdm is not None and (best is None or fdm["fcs/throttle-cmd-norm"] < best["fcs/throttle-cmd-norm"]):
+            best = fdm
+    if best is None:
+        raise ValueError(f"aircraft {aircraft!r} does not trim at {speed:g} m/s and {alt:g} m (mixtures "
+                         f"{', '.join(f'{m:g}' for m in MIXTURES)}): {errors[-1]}")
+    if settings.wind is not None:
+        spd, frm = settings.wind
+        # the air moves toward frm + 180 deg
+        best["atmosphere/wind-north-fps"] = -spd * math.cos(math.radians(frm)) / FT
+        best["atmosphere/wind-east-fps"] = -spd * math.sin(math.radians(frm)) / FT
+    return best
+
+
+def _trimmed(jsbsim, aircraft, lon, lat, alt, speed, course, settings, scratch, mixture, errors):
+    """One JSBSim trimmed with ``mixture``, or None (the reason appended to ``errors``)."""
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
     fdm.set_output_path(scratch)
@@ -338,23 +362,17 @@ def _start_fdm(jsbsim, aircraft: str, lon: float, lat: float, alt: float, speed:
         raise ValueError(f"aircraft {aircraft!r} is not a JSBSim model shipped in {jsbsim.get_default_root_dir()}")
     fdm.disable_output()  # some models (c172x) write a CSV of every step into the working folder
     fdm.set_dt(1.0 / settings.sim_hz)
-    fdm["ic/h-sl-ft"] = alt / FT
-    fdm["ic/lat-geod-deg"] = lat
-    fdm["ic/long-gc-deg"] = lon
-    fdm["ic/vt-kts"] = speed / KT
-    fdm["ic/psi-true-deg"] = course
-    fdm["ic/gamma-deg"] = 0.0
-    fdm["propulsion/set-running"] = -1
+    for k, v in (("ic/h-sl-ft", alt / FT), ("ic/lat-geod-deg", lat), ("ic/long-gc-deg", lon),
+                 ("ic/vt-kts", speed / KT), ("ic/psi-true-deg", course), ("ic/gamma-deg", 0.0),
+                 ("propulsion/set-running", -1), ("fcs/mixture-cmd-norm", mixture)):
+        fdm[k] = v
     fdm.run_ic()
+    fdm["fcs/mixture-cmd-norm"] = mixture
     try:
         fdm["simulation/do_simple_trim"] = 1
     except Exception as exc:  # JSBSim raises its own TrimFailureException
-        raise ValueError(f"aircraft {aircraft!r} does not trim at {speed:g} m/s and {alt:g} m: {exc}") from None
-    if settings.wind is not None:
-        spd, frm = settings.wind
-        # the air moves toward frm + 180 deg
-        fdm["atmosphere/wind-north-fps"] = -spd * math.cos(math.radians(frm)) / FT
-        fdm["atmosphere/wind-east-fps"] = -spd * math.sin(math.radians(frm)) / FT
+        errors.append(str(exc))
+        return None
     return fdm
 
 
