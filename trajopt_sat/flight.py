@@ -13,13 +13,13 @@ below on JSBSim's own control channels (``fcs/aileron-cmd-norm``,
 **Aircraft** (:func:`aircraft_for`): ``c172x`` (Cessna 172) for vehicles
 faster than 30 m/s -- Chapter 3's 100 kt (51.4 m/s) at 3,000 m is its cruise
 at about 78 % throttle; ``J3Cub`` (Piper J-3 Cub) for slower ones -- the
-park's 50 mph (22.4 m/s) at 1,000 m is above its stall (about 17 m/s) and
-below its cruise (about 33 m/s). The park's vehicles are helicopters, but
-the toolkit plans them as fixed-wing (constant speed, 6 deg/s); JSBSim's
-``ah1s`` helicopter does not trim at 22 m/s (``simulation/do_simple_trim``
-fails and the state diverges to NaN) and flying it needs a rotorcraft
-autopilot, so a fixed-wing aircraft at the park's speed flies the park's
-missions.
+park's 50 mph (22.4 m/s) at 3,000 m trims at 67 % throttle with the mixture
+leaned (it trims from 20 to 36 m/s there). The park's vehicles are
+helicopters, but the toolkit plans them as fixed-wing (constant speed,
+6 deg/s); JSBSim's ``ah1s`` helicopter does not trim at 22 m/s
+(``simulation/do_simple_trim`` fails and the state diverges to NaN) and
+flying it needs a rotorcraft autopilot, so a fixed-wing aircraft at the
+park's speed flies the park's missions.
 
 **Autopilot** (:class:`Autopilot`), run every ``1/control_hz`` s:
 
