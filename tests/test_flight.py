@@ -90,6 +90,11 @@ def test_ground_speed_hold_keeps_time_in_a_headwind():
     assert air.done_time == pytest.approx(6000.0 / (v.speed - 5.0), rel=0.03)
     assert ground.done_time == pytest.approx(6000.0 / v.speed, rel=0.03)
     assert ground.airspeed[30:].mean() == pytest.approx(v.speed + 5.0, abs=0.5)
+    # downwind the airspeed is not lowered below the speed (the J3Cub ran out of elevator there at 3,000 m)
+    down = fly_waypoints(pts, sc.world, settings=FlightSettings(wind=(5.0, 270.0), ground_speed=True), **kw)
+    assert down.airspeed[30:].min() >= v.speed - 0.5
+    assert np.abs(down.altitude - v.altitude).max() <= 10.0
+    assert down.done_time == pytest.approx(6000.0 / (v.speed + 5.0), rel=0.03)
 
 
 def test_a_broken_autopilot_fails_the_distance():

@@ -652,10 +652,10 @@ def cmd_fly(args) -> int:
                        f"EPSG:xxxx and --origin X Y")
     world = georeference(sc.world, args.crs, None if args.origin is None else tuple(args.origin))
     sc = sc.replace(world=world)
-    if files is None:
-        files = export_plan(plan, world, sc.vehicles, "qgc", out / "export" / "mission.plan")
     wind = None if args.wind is None else (float(args.wind[0]), float(args.wind[1]))
     settings = FlightSettings(aircraft=args.aircraft, wind=wind, ground_speed=True if args.ground_speed else None)
+    if files is None:
+        files = export_plan(plan, world, sc.vehicles, "qgc", out / "export" / "mission.plan")
     metric = args.metric or ("CDP" if sc.name == "park" else "G")
     targets = sc.sample_runs(args.runs, args.targets, args.seed)
     summary, flights = check_flights(plan, sc, files, targets=targets, runs=args.runs, seed=args.seed,

@@ -39,7 +39,9 @@ park's speed flies the park's missions.
   rate (limited to +-8 deg), an elevator PI-D loop on the pitch;
 * *speed hold*: a throttle PI loop on the true airspeed (the vehicle's speed:
   in wind the ground speed differs, as on a real autopilot), or with
-  ``ground_speed`` on the airspeed that holds the ground speed.
+  ``ground_speed`` on the airspeed that holds the ground speed (within 1-1.25
+  times the mission's speed: raised into a headwind, never lowered). A flight that strays 300 m from its
+  altitude is refused (ValueError): the autopilot lost the aircraft.
 
 A leg is done within the acceptance radius of its end or once past it (the
 line through the end perpendicular to the leg), as
@@ -328,6 +330,12 @@ class _Pid:
         return self.acc
 
 
+#: the airspeeds (times the mission's speed) a ground-speed hold may command: it raises the airspeed into a
+#: headwind and never lowers it below the mission's (as ArduPlane's MIN_GNDSPD does); lowered downwind to 0.9,
+#: the J3Cub at the park's 3,000 m ran out of elevator with the throttle closed and sank to the ground
+GROUND_SPEED_AIRSPEED = (1.0, 1.25)
+#: a flight whose altitude strays this far (m) from the mission's is refused: the autopilot lost the aircraft
+MAX_ALTITUDE_ERROR = 300.0
 #: mixture settings tried at the start (a piston engine run full rich high up loses its power: the c172x's
 #: system leans itself, the J3Cub at 3,000 m trims only leaned)
 MIXTURES = (1.0, 0.9, 0.8, 0.7)
@@ -487,8 +495,10 @@ def _run(fdm, geo: LocalFrame, route: np.ndarray, n_real: int, s: FlightSettings
             fdm.run()
         steps += per_ctrl
         k += 1
-        if not math.isfinite(fdm["position/h-sl-meters"]):
-            raise ValueError(f"the JSBSim state diverged at t = {t:g} s")
+        h = fdm["position/h-sl-meters"]
+        if not math.isfinite(h) or abs(h - alt) > MAX_ALTITUDE_ERROR:
+            raise ValueError(f"the aircraft left its altitude {alt:g} m (at {h:.6g} m) at t = {t:g} s: the autopilot "
+                             f"lost it")
     rec["done"], rec["steps"] = done, steps
     return rec
 
@@ -501,7 +511,7 @@ def _ground_speed_airspeed(fdm, speed: float) -> float:
     if g < 1e-6:
         return speed
     need = math.hypot(speed * vn / g - wn, speed * ve / g - we)
-    return min(max(need, 0.75 * speed), 1.5 * speed)
+    return min(max(need, GROUND_SPEED_AIRSPEED[0] * speed), GROUND_SPEED_AIRSPEED[1] * speed)
 
 
 def _record(rec: dict, fdm, t: float, p, lon: float, lat: float) -> None:

@@ -154,9 +154,12 @@ def fly_plan(name: str, plan: dict, condition: str, out: str, quick: bool, seed:
     runs, n = (2, 300) if quick else (5, 2000)
     tseed = derive_seed(seed, f"targets/{name}")
     targets = sc.sample_runs(runs, n, tseed)
-    summary, flights = check_flights(p, sc, files, targets=targets, runs=runs, seed=tseed,
-                                     objective=_objective(name),
-                                     settings=FlightSettings(wind=wind, ground_speed=ground))
+    try:
+        summary, flights = check_flights(p, sc, files, targets=targets, runs=runs, seed=tseed,
+                                         objective=_objective(name),
+                                         settings=FlightSettings(wind=wind, ground_speed=ground))
+    except ValueError as exc:  # a flight the autopilot lost
+        return {"exported": True, "flown": False, "error": str(exc)}
     summary["targets"] = {"runs": runs, "per_run": n, "seed": tseed}
     write_flight(Path(out) / "flights" / f"{name}_{condition}", summary, flights, p)
     waypoints = [sum(1 for it in json.loads(Path(f).read_text())["mission"]["items"] if it["command"] == 16)
@@ -168,9 +171,14 @@ def _row(name: str, r: dict) -> str:
     still, windy, ground = r["still"], r["wind"], r["wind-ground"]
     if not still.get("exported"):
         return f"| {name} | does not export: {still['error'][:160]} |" + " |" * 9
+    if "value" not in still:
+        return f"| {name} | not flown: {still['error'][:160]} |" + " |" * 9
     v = still["value"]
     cells = [name, "/".join(map(str, still["waypoints"])), f"{v['metric']} {v['planned']:.4g}"]
     for x in (still, windy, ground):
+        if "value" not in x:
+            cells += [f"not flown: {x['error'][:100]}", "", ""]
+            continue
         cells += [f"{x['cross_track_max_m']:.0f} / {x['cross_track_p95_m']:.0f}", f"{x['lag_max_s']:.0f}",
                   f"**{x['retained']:.4f}**" if x is still else f"{x['retained']:.4f}"]
     return "| " + " | ".join(cells) + " |"
