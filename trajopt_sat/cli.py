@@ -12,7 +12,8 @@ Commands::
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
     trajopt-sat scenario check FILE  |  trajopt-sat scenario show FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
-                       [--scenario NAME | --map FILE | --mission FILE] [--tolerance M]
+                       [--scenario NAME | --map FILE | --mission FILE] [--tolerance M] [--acceptance M]
+                       [--loiter turns|time|none]
                        [--crs EPSG:xxxx --origin X Y] [--altitude M]
     trajopt-sat fly PLAN_FILE | MISSION_FILE ... --plan PLAN_FILE [--scenario ch3] --out DIR
                     [--crs EPSG:xxxx --origin X Y] [--wind SPEED FROM_DEG] [--ground-speed] [--aircraft NAME]
@@ -28,6 +29,7 @@ loaded only when a command needs them.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import sys
@@ -510,7 +512,7 @@ def _scenario_file_check(file: str) -> int:
     """``trajopt-sat scenario check FILE``: one line and 0 when the file is valid; the error and 2 otherwise."""
     from .scenario import Scenario
 
-    sc = Scenario.from_toml(file)
+    sc = Scenario.from_toml(Path(file))
     w = sc.world
     print(f"{file}: OK: scenario {sc.name!r}, map {w.shape[1]} x {w.shape[0]} cells ({w.width:g} x {w.height:g} m, "
           f"CRS {w.crs or 'none'}), {len(sc.vehicles)} vehicles, {sc.sensor.kind} sensor, "
@@ -526,7 +528,7 @@ def cmd_scenario(args) -> int:
     from .scenario import Scenario
     from .scenario_file import describe
 
-    print(describe(Scenario.from_toml(args.file)))
+    print(describe(Scenario.from_toml(Path(args.file))))
     return 0
 
 
@@ -602,7 +604,8 @@ def cmd_export(args) -> int:
         raise CliError(f"map {world.name!r} has no CRS (a synthetic map is not placed on Earth): give --crs "
                        f"EPSG:xxxx and --origin X Y, or a map with a CRS (--map FILE.tif)")
     files = export_plan(plan, world, vehicles, args.format, args.out, tolerance=args.tolerance, crs=args.crs,
-                        origin=None if args.origin is None else tuple(args.origin), layers=layers)
+                        origin=None if args.origin is None else tuple(args.origin), layers=layers,
+                        acceptance=args.acceptance, loiter=args.loiter)
     what = (f", {len(layers.detections)} detections, {len(layers.tracks)} tracks"
             if run and args.format == "html" else "")
     print(f"{Path(args.plan).name}: {len(plan.paths)} vehicle(s){what}, {args.format}, tolerance "
@@ -708,8 +711,35 @@ def cmd_repair(args) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that states each option's default (not for flags, nor for options whose default is None)."""
+
+    def add_argument(self, action):
+        if action.help is None and _shows_default(action):
+            action = copy.copy(action)
+            action.help = "default: %(default)s"
+        super().add_argument(action)
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        return text if not _shows_default(action) or "default" in text else super()._get_help_string(action)
+
+
+def _shows_default(action: argparse.Action) -> bool:
+    default = action.default
+    return bool(action.option_strings) and not (default is None or default is False or default is argparse.SUPPRESS)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose help shows defaults; its sub-parsers (any depth) are of this class too."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="trajopt-sat", description="UAV search-and-track route planning.")
+    p = _Parser(prog="trajopt-sat", description="UAV search-and-track route planning.")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     r = sub.add_parser("run", help="plan the built-in scenario, compare with ladders, print the table, draw the map")
@@ -793,6 +823,12 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--altitude", type=float, default=None, help="vehicles' altitude, m above sea level")
     x.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help="how far (m) the thinned route flown may stray from the plan; 0 keeps every sample")
+    x.add_argument("--acceptance", type=float, default=None, metavar="M",
+                   help="waypoint acceptance radius, m (default min(turn radius, L1 distance 4.06 s x speed), "
+                        "ArduPlane's rule)")
+    x.add_argument("--loiter", choices=("turns", "time", "none"), default="turns",
+                   help="where the plan circles a point: LOITER_TURNS items (default), LOITER_TIME items, or "
+                        "waypoints only")
     x.add_argument("--crs", default=None, help="place a map without a CRS: its projected CRS, e.g. EPSG:32633")
     x.add_argument("--origin", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="with --crs: the map's lower-left corner in that CRS, m")
