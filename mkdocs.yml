@@ -86,6 +86,7 @@ nav:
       - The planner contract: reference/planner-contract.md
       - Peer baselines: reference/peers.md
       - Exports: reference/exports.md
+      - Flight check: reference/flight-check.md
       - The html map: reference/html-map.md
       - Units: reference/units.md
       - Bad input: reference/errors.md
