@@ -509,7 +509,10 @@ class RefineResult:
     whose last iterate was not the best confirmed one of the round;
     history : best confirmed score after each round; trust_radius : m,
     the region's half-width at the end; guide_targets : guide targets per
-    round after the cut-off.
+    round after the cut-off; recorded_per_round : the iterates each round
+    recorded (its last one included); confirmed_per_round : those of them
+    that were flyable and clear of every threat once re-integrated, and so
+    scored by the evaluator.
     """
 
     plan: Plan
@@ -529,6 +532,8 @@ class RefineResult:
     history: tuple = ()
     trust_radius: float = 0.0
     guide_targets: tuple = ()
+    confirmed_per_round: tuple = ()
+    recorded_per_round: tuple = ()
 
     @property
     def improved(self) -> bool:
@@ -607,6 +612,38 @@ def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, 
     return np.flatnonzero(keep)
 
 
+def _confirmable(sc: Scenario, nlp, sol, starts: np.ndarray, models: ModelCache) -> tuple[list[Plan], int, str]:
+    """The flyable, threat-clear plans of a solve's recorded iterates and its last one, the index of the last
+    one's among them (-1: none) and a message (an iterate that could not be made flyable).
+
+    An iterate is re-integrated exactly from its headings. A solver's
+    iterates before convergence do not meet the arc constraints, so on the
+    way the re-integrated path drifts from the iterate's positions (by
+    kilometres on Chapter 3), and on a map with threats it enters kill radii
+    the iterate's positions keep out of. Such an iterate (and the last one
+    whatever the reason) is confirmed as the iterate's own positions made
+    flyable by the repair NLP (:func:`repair_plan`: least squares to them
+    under the same keep-out, ``margin`` included), when that is clear of
+    every threat.
+    """
+    cands, final_idx, msg = [], -1, ""
+    for it, wv in sol.iterates + [(sol.iterations, None)]:
+        hd, at = (sol.headings, sol.positions) if wv is None else nlp.layout.unpack(wv)
+        pos, hd, ok = make_flyable(sc, hd, starts)
+        plan = _plan(sc, pos, hd) if ok else None
+        if plan is None and (wv is None or sc.threats):
+            try:
+                rep = repair_plan(sc, at, models=models)
+                plan = rep if _clear_of_threats(sc, rep.positions[None]) else None
+            except ValueError as exc:
+                msg = f"iterate could not be made flyable: {exc}"
+        if plan is not None:
+            cands.append(plan)
+            if wv is None:
+                final_idx = len(cands) - 1
+    return cands, final_idx, msg
+
+
 def _padded(n: int) -> int:
     """Model size for ``n`` active guide targets: a multiple of 250 (few distinct models, each built once)."""
     return max(250, int(math.ceil(n / 250.0)) * 250)
@@ -658,6 +695,12 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     if not feas.ok:
         raise ValueError(f"warm start is not flyable: {feas.summary()} (repair it first with repair_plan)")
     check_start_feasible(sc)
+    if termination is not None and termination.exhausted:  # no round could start: spare the set-up
+        w = problem.score_plan(warm_start)
+        termination.spend(len(problem.score_sets))
+        return RefineResult(warm_start, Status.NOT_IMPROVED, w, w, math.nan, math.nan, 0, 0.0, 0.0, "",
+                            f"the budget was spent before the refinement ({termination.reason().value}); warm start "
+                            "returned")
     kind = objective_kind(problem.objective) if s.objective == "auto" else s.objective
     rng = np.random.default_rng(s.seed)
     if s.guide == "prior":
@@ -680,6 +723,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     best_plan, best_score = warm_start, warm_score
     status, rs, iters, t_solve, build_time, msg = Status.NOT_IMPROVED, "", 0, 0.0, 0.0, ""
     n_conf, not_best, hist, n_active = 0, 0, [], []
+    recorded, confirmed = [], []  # per round: iterates recorded, and those flyable and clear of threats
     sur0 = sur1 = float("nan")
     rounds_run = 0
     while rounds_run < s.rounds and iters < s.max_iter and radius >= s.min_trust_radius:
@@ -698,6 +742,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             msg = "no guide target is visible from the trust region"
             radius *= 2.0
             hist.append(best_score)
+            recorded.append(0)
+            confirmed.append(0)
             continue
         n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
         n_before = models.count(sc)
@@ -723,23 +769,11 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         t_solve += sol.solve_time
         rs = sol.return_status
         # candidates: the recorded iterates and the last one, each made flyable
-        cands, final_idx = [], -1
-        for it, wv in sol.iterates + [(sol.iterations, None)]:
-            hd = sol.headings if wv is None else nlp.layout.unpack(wv)[0]
-            pos, hd, ok = make_flyable(sc, hd, st)
-            if ok:
-                cands.append(_plan(sc, pos, hd))
-                if wv is None:
-                    final_idx = len(cands) - 1
-            elif wv is None:
-                try:
-                    rep = repair_plan(sc, sol.positions, models=models)
-                    if _clear_of_threats(sc, rep.positions[None]):
-                        cands.append(rep)
-                        final_idx = len(cands) - 1
-                except ValueError as exc:
-                    msg = f"iterate could not be made flyable: {exc}"
+        cands, final_idx, msg_c = _confirmable(sc, nlp, sol, st, models)
+        msg = msg_c or msg
         step = float(np.abs(sol.positions - centre.positions).max())  # largest move of the last iterate, m
+        recorded.append(len(sol.iterates) + 1)
+        confirmed.append(len(cands))
         if not cands:
             radius = 0.5 * min(radius, step)
             hist.append(best_score)
@@ -770,7 +804,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         sur1 = sur0
     return RefineResult(best_plan, status, best_score, warm_score, sur0, sur1, iters, t_solve, build_time, rs, msg,
                         rounds=rounds_run, confirmed=n_conf, final_not_best=not_best, history=tuple(hist),
-                        trust_radius=radius, guide_targets=tuple(n_active))
+                        trust_radius=radius, guide_targets=tuple(n_active), confirmed_per_round=tuple(confirmed),
+                        recorded_per_round=tuple(recorded))
 
 
 # ---------------------------------------------------------------------------
@@ -889,7 +924,8 @@ def _polish_step(problem: PlanningProblem, plan: Plan | Sequence[Plan], evaluati
 def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
     return {"refine_rounds": res.rounds, "confirmed_iterates": res.confirmed, "final_not_best": res.final_not_best,
-            "trust_radius_end": res.trust_radius, "guide_targets_active": max(res.guide_targets, default=0)}
+            "trust_radius_end": res.trust_radius, "guide_targets_active": max(res.guide_targets, default=0),
+            "confirmed_per_round": list(res.confirmed_per_round), "recorded_per_round": list(res.recorded_per_round)}
 
 
 def _refine_settings(o: RefineSettings) -> RefineSettings:
@@ -1007,6 +1043,16 @@ __all__ = ["prior_guide_targets", "visible_targets", "footprint_reach", "CUTOFF_
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 
+#: s of the starts' share a budget needs per 128 swarm particles for ``mpso-nlp`` to run its swarm (the first
+#: iteration of 128 particles with its repair model built took 6-8 s of CPU on Chapter 3)
+SWARM_SECONDS = 8.0
+#: s of the screening's share a budget needs for ``mpso-nlp`` to screen its starts (a 25-iteration refinement
+#: of one start took 4-10 s of CPU on Chapter 3)
+SCREEN_SECONDS = 12.0
+#: selection targets per minute of a seconds budget (anytime polish rounds)
+SELECT_PER_MINUTE = 20_000
+
+
 class MPSONLPPlanner(Planner):
     """The modified PSO with NLP repair (``mpso``, ``repair="nlp"``), then :func:`refine` of its best particle.
 
@@ -1111,6 +1157,7 @@ class MPSONLPPlanner(Planner):
         screen_iter: int = 25
         confirm_targets: int = 5000
         extra_objectives: tuple = ()
+        budget_split: str = "auto"
 
     def __init__(self, **options: Any) -> None:
         #: the NLP models this planner (its swarm's repairs and its refinements) built, reused by its later plans
@@ -1150,6 +1197,8 @@ class MPSONLPPlanner(Planner):
     def _validate(self, o) -> None:
         _validate_refine_options(o)
         _validate_polish_options(o)
+        if o.budget_split not in ("auto", "off"):
+            raise ValueError(f"option budget_split must be 'auto' or 'off', got {o.budget_split!r}")
         positive_int("refine_starts", o.refine_starts)
         nonnegative_int("screen_iter", o.screen_iter)
         nonnegative_int("confirm_targets", o.confirm_targets)
@@ -1196,13 +1245,17 @@ class MPSONLPPlanner(Planner):
         swarm.models = self.models  # the swarm repairs on this planner's models
         return swarm
 
-    def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination: Termination,
-              progress) -> PlanResult:
-        t0 = time.perf_counter()
-        swarm = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress, termination=termination)
-        o = self.options
-        # the swarm's best competes with the pattern plans for the refinement
-        starts: list[tuple[str, Plan]] = [("swarm", swarm.plan)]
+    def _starts(self, problem: PlanningProblem, rng, warm_start: Plan | None, termination: Termination, progress,
+                swarm: bool = True) -> tuple[PlanResult | None, list[tuple[str, Plan]], dict[str, str]]:
+        """The swarm's result, the starts (the swarm's best, then the pattern plans, then a warm start when
+        there is no swarm to take it) and the patterns skipped (``swarm=False``: no swarm, result None)."""
+        starts: list[tuple[str, Plan]] = []
+        res = None
+        if swarm:
+            res = self._swarm().plan(problem, rng=rng, warm_start=warm_start, progress=progress,
+                                     termination=termination)
+            # the swarm's best competes with the pattern plans for the refinement
+            starts.append(("swarm", res.plan))
         skipped: dict[str, str] = {}
         for name, popts in self.pattern_specs:
             label = self.pattern_label(name, popts)
@@ -1210,33 +1263,80 @@ class MPSONLPPlanner(Planner):
                 starts.append((label, get_planner(name, **popts).plan(problem, rng=rng).plan))
             except ValueError as exc:  # the pattern does not apply to this scenario
                 skipped[label] = str(exc)
-        # starts are ranked, and refinements confirmed, on a fresh sample: the swarm's best was selected on the
-        # score sets, so those sets over-rate it against any other plan
-        if o.confirm_targets > 0:
-            from .polish import polish_sample
+        if not swarm and warm_start is not None:
+            starts.append(("warm start", warm_start))
+        return res, starts, skipped
 
-            crng = np.random.default_rng([0 if not isinstance(rng, (int, np.integer)) else int(rng), 0xC0F])
-            confirm = polish_sample(problem, o.confirm_targets, crng)
-            judge = PlanningProblem(problem.scenario, problem.guide_sets, (confirm,), problem.objective, problem.seed)
-        else:
-            judge = problem
-        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))[:o.refine_starts]
+    def _swarm_affordable(self, problem: PlanningProblem, termination: Termination) -> bool:
+        """Whether the starts' share of the budget pays for the swarm's first iteration: ``SWARM_SECONDS``
+        per 128 particles of a seconds budget, or its evaluations (every particle on every score set, twice)
+        of an evaluation budget; a planner without patterns always runs its swarm."""
+        from .anytime import SECONDS_SHARES, EVALUATION_SHARES
+
+        if not self.pattern_specs:
+            return True
+        b, P, S = termination.budget, self.options.particles, len(problem.score_sets)
+        if b.seconds is not None and SECONDS_SHARES["starts"] * b.seconds < SWARM_SECONDS * P / 128:
+            return False
+        return b.evaluations is None or EVALUATION_SHARES["starts"] * b.evaluations >= 2 * P * S
+
+    def _screen_affordable(self, termination: Termination) -> bool:
+        """Whether the screening's share of a seconds budget is at least ``SCREEN_SECONDS``."""
+        from .anytime import SECONDS_SHARES
+
+        b = termination.budget
+        return b.seconds is None or SECONDS_SHARES["screen"] * b.seconds >= SCREEN_SECONDS
+
+    def _judge(self, problem: PlanningProblem, rng) -> PlanningProblem:
+        """The problem whose score set ranks the starts and confirms the iterates: ``confirm_targets`` fresh
+        targets (the swarm's best was selected on the score sets, so those sets over-rate it against any other
+        plan), or the problem itself (``confirm_targets=0``)."""
+        o = self.options
+        if o.confirm_targets <= 0:
+            return problem
+        from .polish import polish_sample
+
+        crng = np.random.default_rng([0 if not isinstance(rng, (int, np.integer)) else int(rng), 0xC0F])
+        confirm = polish_sample(problem, o.confirm_targets, crng)
+        return PlanningProblem(problem.scenario, problem.guide_sets, (confirm,), problem.objective, problem.seed)
+
+    def _refinements(self, judge: PlanningProblem, ranked: list[tuple[str, Plan]], screen_term: Termination,
+                     full_term: Termination) -> tuple[list, list[Plan]]:
+        """The refinements of the ranked starts: ``(name, start score, RefineResult)`` each, and the plan each
+        refinement started from. Successive halving when there are several starts and ``screen_iter`` > 0: a
+        short refinement of every start (under ``screen_term``), then the best one goes on with the full budget
+        (under ``full_term``); else every start gets the full budget."""
+        o = self.options
         results = []
         if len(ranked) > 1 and o.screen_iter > 0:
-            # successive halving: a short refinement of every start, then the best one goes on with the full budget
             short = replace(_refine_settings(o), max_iter=o.screen_iter, rounds=1)
-            screened = [(name, judge.score_plan(start), refine(judge, start, short, termination=termination, models=self.models))
+            screened = [(name, judge.score_plan(start), refine(judge, start, short, termination=screen_term,
+                                                                models=self.models))
                         for name, start in ranked]
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
-            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=termination, models=self.models)))
+            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=full_term,
+                                             models=self.models)))
             # where each result's refinement started (a screened one: its own plan, which went no further)
-            full_from = [r.plan for *_, r in screened] + [first.plan]
-        else:
-            for name, start in ranked:
-                results.append((name, judge.score_plan(start),
-                                refine(judge, start, _refine_settings(o), termination=termination, models=self.models)))
-            full_from = [start for _, start in ranked]
+            return results, [r.plan for *_, r in screened] + [first.plan]
+        for name, start in ranked:
+            results.append((name, judge.score_plan(start),
+                            refine(judge, start, _refine_settings(o), termination=full_term, models=self.models)))
+        return results, [start for _, start in ranked]
+
+    def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination: Termination,
+              progress) -> PlanResult:
+        from .anytime import is_limited
+
+        if self.options.budget_split == "auto" and is_limited(termination.budget):
+            return self._plan_anytime(problem, rng=rng, warm_start=warm_start, termination=termination,
+                                      progress=progress)
+        t0 = time.perf_counter()
+        swarm, starts, skipped = self._starts(problem, rng, warm_start, termination, progress)
+        o = self.options
+        judge = self._judge(problem, rng)
+        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))[:o.refine_starts]
+        results, full_from = self._refinements(judge, ranked, termination, termination)
         i_best = max(range(len(results)), key=lambda i: results[i][2].score)
         start_name, start_score, res = results[i_best]
         kinds = self.extra_objective_list()
@@ -1268,6 +1368,111 @@ class MPSONLPPlanner(Planner):
                                 "extra_refined_scores": [r.score for r in extra],
                                 "extra_refine_status": [r.status.value for r in extra]} if extra else {}),
                             **_refine_stats(res), **pol)
+
+    def _plan_anytime(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, termination: Termination,
+                      progress) -> PlanResult:
+        """The pipeline under a budget of seconds or evaluations, divided over its stages
+        (:mod:`solvers.anytime`): each stage runs under its share, and the polish rounds go on from the plan
+        kept so far until the budget is spent (:func:`solvers.polish.polish_rounds`)."""
+        from .anytime import Stopwatch, stage
+
+        t0 = time.perf_counter()
+        clock = Stopwatch()
+        o = self.options
+        swarm, starts, skipped = self._starts(problem, rng, warm_start, stage(termination, "starts"), progress,
+                                              swarm=self._swarm_affordable(problem, termination))
+        judge = self._judge(problem, rng)
+        ranked = sorted(starts, key=lambda t: -judge.score_plan(t[1]))[:o.refine_starts]
+        clock.lap("starts")
+        screen = stage(termination, "screen")
+        if not self._screen_affordable(termination):
+            ranked = ranked[:1]  # too short a share to screen: the best-ranked start gets the refinement
+        results, _ = self._refinements(judge, ranked, screen, stage(termination, "refine"))
+        clock.lap("refine")
+        i_best = max(range(len(results)), key=lambda i: results[i][2].score)
+        start_name, start_score, res = results[i_best]
+        plan, pol = self._anytime_polish(problem, res.plan, rng, termination)
+        clock.lap("polish")
+        refined_score = problem.score_plan(res.plan)
+        history = list(swarm.history) if swarm is not None else []
+        if progress is not None:
+            progress(len(history), refined_score)
+        reason = termination.reason()
+        status = reason if reason is not None else Status(pol.get("polish_stopped", res.status.value))
+        return self._finish(self.name, problem, plan, status, history + [refined_score], t0,
+                            termination.evaluations,
+                            (swarm.stats.iterations if swarm is not None else 0) + sum(r.iterations for *_, r in results),
+                            res.message, swarm_score=swarm.score if swarm is not None else None,
+                            swarm_status=swarm.status.value if swarm is not None else "skipped",
+                            refine_status=res.status.value, refined_from=start_name, refined_from_score=start_score,
+                            refined_starts=",".join(n for n, *_ in results), patterns_skipped=skipped,
+                            confirm_targets=o.confirm_targets, return_status=res.return_status,
+                            refine_time=sum(r.solve_time for *_, r in results),
+                            build_time=sum(r.build_time for *_, r in results),
+                            surrogate_before=res.surrogate_before, surrogate_after=res.surrogate_after,
+                            stage_times=clock.times, budget_seconds=termination.budget.seconds,
+                            budget_evaluations=termination.budget.evaluations,
+                            **_refine_stats(res), **pol)
+
+    def anytime_polish_settings(self, problem: PlanningProblem) -> tuple:
+        """The polish runs of one anytime round (:class:`solvers.polish.PolishSettings` each).
+
+        ``polish_runs`` runs (at least two: one with the bump and waypoint
+        moves, one also with the loop move, as ``MAIN_JOB_MOVES`` of the
+        main job) of ``polish_evaluations`` candidates on ``polish_targets``
+        fresh targets, scored on the sensor's looks: ``polish_upsample`` is
+        raised to the looks per planning step (the problem's step over the
+        sensor's ``period``, when it is a whole number) -- the evaluator
+        scores a plan at every look.
+        """
+        from .polish import PolishSettings
+
+        o = self.options
+        sc = problem.scenario
+        period = getattr(sc.sensor, "period", None)
+        m = o.polish_upsample
+        if period and period > 0:
+            r = sc.dt / float(period)
+            if abs(r - round(r)) < 1e-9 and round(r) > m:
+                m = int(round(r))
+        given = move_sets(o.polish_moves)
+        sets = given if len(given) > 1 else (given[0] + tuple(x for x in ("waypoint",) if x not in given[0]),
+                                             given[0] + tuple(x for x in ("waypoint", "loop") if x not in given[0]))
+        runs = max(2, o.polish_runs)
+        return tuple(PolishSettings(n_targets=o.polish_targets, max_evaluations=o.polish_evaluations, upsample=m,
+                                    moves=sets[i % len(sets)]) for i in range(runs))
+
+    def _anytime_polish(self, problem: PlanningProblem, plan: Plan, rng, termination: Termination
+                        ) -> tuple[Plan, dict]:
+        """Polish rounds until the budget is spent; the plan and its figures for ``stats.extra``."""
+        import os
+
+        from .polish import polish_rounds
+
+        o = self.options
+        if o.polish_evaluations <= 0 or not _clear_of_threats(problem.scenario, plan.positions[None]):
+            return plan, {}
+        seed = 0 if not isinstance(rng, (int, np.integer)) else int(rng)
+        if isinstance(rng, np.random.Generator):
+            base = rng.spawn(1)[0]
+            round_rng = lambda r, n: [np.random.default_rng([int(base.integers(2**63)), r, i]) for i in range(n)]  # noqa: E731
+        else:
+            round_rng = lambda r, n: [np.random.default_rng([seed, 0xA11, r, i]) for i in range(n)]  # noqa: E731
+        settings = self.anytime_polish_settings(problem)
+        workers = max(1, min(len(settings), o.polish_workers if o.polish_workers > 1 else (os.cpu_count() or 1)))
+        T = termination.budget.seconds
+        # the selection sample grows with a seconds budget, 20,000 targets a minute (one at least), up to the option
+        n_sel = o.polish_select_targets if T is None else min(o.polish_select_targets,
+                                                              SELECT_PER_MINUTE * max(1, int(round(T / 60))))
+        t = time.perf_counter()
+        r = polish_rounds(problem, plan, settings, round_rng=lambda k: round_rng(k, len(settings)),
+                          select_rng=np.random.default_rng([seed, 0x5E1EC7]),
+                          select_targets=n_sel, termination=termination, workers=workers)
+        return r.plan, {"polish_rounds": len(r.round_scores), "polish_round_scores": [list(x) for x in r.round_scores],
+                        "polish_round_kept": list(r.round_kept), "polish_select_input": r.input_score,
+                        "polish_select_score": r.score, "polish_evaluations": r.evaluations,
+                        "polish_round_times": list(r.round_times), "polish_time": time.perf_counter() - t,
+                        "polish_stopped": r.stopped.value, "polish_upsample": settings[0].upsample}
 
 
 __all__ += ["MPSONLPPlanner"]

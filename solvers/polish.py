@@ -64,7 +64,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Sequence
 
 import numpy as np
@@ -953,6 +953,141 @@ def polish_best_of(problem: PlanningProblem, plan: Plan | Sequence[Plan], settin
                         input_scores, i_in, tuple(more), tuple(more_scores), tuple(more_picked))
 
 
+@dataclass(frozen=True, eq=False)
+class PolishRounds:
+    """What :func:`polish_rounds` returns.
+
+    plan : the plan kept (the input when no round beat it); input_score :
+        the input's score on the selection sample; score : the kept plan's
+        there (both NaN when no round ran); round_scores : per round, every run's selection score;
+        round_kept : per round, the run kept (-1: none beat the plan kept
+        so far); evaluations : candidates the runs scored; stopped : why the
+        rounds ended (TIME_LIMIT, EVALUATION_LIMIT, or MAX_ITERATIONS at
+        ``max_rounds``); n_select : targets in the selection sample;
+        round_times : s per round (its runs and its selection).
+    """
+
+    plan: Plan
+    input_score: float
+    score: float
+    round_scores: tuple[tuple[float, ...], ...]
+    round_kept: tuple[int, ...]
+    evaluations: int
+    stopped: Status
+    n_select: int
+    round_times: tuple[float, ...] = ()
+
+
+#: with less than this many seconds left, an anytime round runs one polish run in the calling process
+PARALLEL_SECONDS = 30.0
+
+
+def _round_settings(settings: Sequence[PolishSettings], termination: Termination | None, select_cost: int
+                    ) -> tuple[PolishSettings, ...] | None:
+    """The runs' settings for the next round under an evaluation limit: candidates shared out of what is left
+    after the selection (None: fewer than one polish batch each is left)."""
+    left = math.inf if termination is None else termination.remaining_evaluations()
+    if math.isinf(left):
+        return tuple(settings)
+    each = int(left - select_cost) // len(settings)
+    if each < min(st.batch_size for st in settings) + 1:
+        return None
+    return tuple(st if st.max_evaluations <= each else replace(st, max_evaluations=each) for st in settings)
+
+
+def polish_rounds(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], *,
+                  round_rng, select_rng: np.random.Generator, select_targets: int = 100_000,
+                  termination: Termination | None = None, workers: int = 1, max_rounds: int | None = None,
+                  min_seconds: float = 2.0) -> PolishRounds:
+    """Rounds of polish runs from the plan kept so far, until the budget is spent (the anytime polish).
+
+    Each round polishes the kept plan once per entry of ``settings``
+    (``round_rng(r)`` gives round r's rngs, one per run: polish samples of
+    its own), the runs over ``workers`` processes, and keeps the round's
+    best run if it beats the kept plan on one *selection sample* of
+    ``select_targets`` fresh targets (drawn again from a copy of
+    ``select_rng`` each time, ids above every polish sample's; scored on the
+    runs' finest grid). One run stalls on its own sample, a further round on
+    fresh samples goes on gaining (``docs/concepts/anytime.md``).
+
+    The rounds stop when ``termination`` is spent, after ``max_rounds``, or
+    when a seconds limit leaves less than the longer of ``min_seconds`` and
+    the last selection's time: each round's runs stop in time to leave
+    their selection the time the last one took (the last round is a short
+    one, cut by the deadline). Under an evaluation limit a round's
+    candidates are shared out of what is left after its selection, so the
+    same seed and limit give the same plan.
+    """
+    sc_all_runs = tuple(settings)
+    if not sc_all_runs:
+        raise ValueError("polish_rounds: need at least one run's settings")
+    if isinstance(select_targets, bool) or not isinstance(select_targets, (int, np.integer)) or select_targets < 1:
+        raise ValueError(f"select_targets must be a positive integer, got {select_targets!r}")
+    from solvers.anytime import StageTermination
+
+    floor = _ids_above(_top_id(problem.guide_sets + problem.score_sets)) + max(st.n_targets for st in sc_all_runs)
+    if max(st.check_targets for st in sc_all_runs):
+        floor = _ids_above(floor) + max(st.check_targets for st in sc_all_runs)
+    offset = _ids_above(floor)
+    gen0 = copy.deepcopy(select_rng)
+    up = max(int(st.upsample) for st in sc_all_runs)
+    n_chunks = int(math.ceil(select_targets / SELECT_CHUNK))
+
+    def select(plans: Sequence[Plan]) -> tuple[tuple[float, ...], float]:
+        t = time.perf_counter()
+        s = selection_scores(problem, list(plans), int(select_targets), copy.deepcopy(gen0), upsample=up,
+                             id_offset=offset, termination=termination)
+        return tuple(float(x) for x in s), time.perf_counter() - t
+
+    best, best_score, input_score, t_sel = plan, -math.inf, math.nan, None
+    evals, scores, kept, times = 0, [], [], []
+    stopped = Status.MAX_ITERATIONS
+    r = 0
+    while max_rounds is None or r < max_rounds:
+        reason = None if termination is None else termination.reason()
+        left = math.inf if termination is None else termination.remaining_seconds()
+        n_sel = len(sc_all_runs) + (1 if r == 0 else 0)  # round 0 scores the input plan too
+        run_settings = _round_settings(sc_all_runs, termination, n_chunks * n_sel)
+        if reason is not None or left < max(min_seconds, 2 * (t_sel or 0.0)) or run_settings is None:
+            stopped = reason or (Status.TIME_LIMIT if left < math.inf else Status.EVALUATION_LIMIT)
+            break
+        t0 = time.perf_counter()
+        # the runs stop in time for their selection: as long as the last one took, or 15 % of what is left
+        reserve = 0.15 * left if t_sel is None else 1.5 * t_sel
+        term = None if termination is None else StageTermination(
+            termination, seconds=None if math.isinf(left) else left - reserve)
+        # little time left: one run in this process (worker processes take seconds to start), the runs'
+        # selections taking turns over the rounds
+        few = left < PARALLEL_SECONDS
+        pick = [r % len(run_settings)] if few else list(range(len(run_settings)))
+        rngs = round_rng(r)
+        got = _run_round(problem, best, [run_settings[i] for i in pick], [rngs[i] for i in pick],
+                         1 if few else workers, term)
+        evals += sum(g.evaluations for g in got)
+        sc_r, t_sel = select(([plan] if r == 0 else []) + [g.plan for g in got])
+        if r == 0:
+            input_score = best_score = sc_r[0]
+            sc_r = sc_r[1:]
+        k = int(np.argmax(sc_r))
+        keep = k if sc_r[k] > best_score else -1
+        if keep >= 0:
+            best, best_score = got[k].plan, sc_r[k]
+        scores.append(tuple(sc_r))
+        kept.append(pick[keep] if keep >= 0 else -1)
+        times.append(time.perf_counter() - t0)
+        r += 1
+    return PolishRounds(best, float(input_score), float(best_score) if scores else math.nan, tuple(scores),
+                        tuple(kept), evals, stopped, int(select_targets), tuple(times))
+
+
+def _run_round(problem: PlanningProblem, plan: Plan, settings: Sequence[PolishSettings], rngs, workers: int,
+               termination: Termination | None) -> tuple[PolishResult, ...]:
+    """One polish run per settings entry from ``plan``, in ``workers`` processes (1: in this one, in turn)."""
+    if workers <= 1 or len(settings) == 1:
+        return tuple(polish(problem, plan, st, rng=r, termination=termination) for st, r in zip(settings, rngs))
+    return _parallel_runs(problem, (plan,), settings, rngs, min(workers, len(settings)), termination)
+
+
 # ---------------------------------------------------------------------------
 # planner
 
@@ -997,4 +1132,4 @@ class PolishPlanner(Planner):
 
 
 __all__ = ["MOVES", "PolishSettings", "PolishResult", "PolishPlanner", "polish", "polish_sample", "BestOfPolish",
-           "polish_best_of", "selection_scores"]
+           "polish_best_of", "selection_scores", "PolishRounds", "polish_rounds"]

@@ -2,11 +2,11 @@
 
 Commands::
 
-    trajopt-sat run [--scenario ch3] [--out DIR] [--planner NAME] [--quick]
+    trajopt-sat run [--scenario ch3] [--out DIR] [--planner NAME] [--quick] [--budget SECONDS]
     trajopt-sat evaluate PLAN_FILE [--scenario ch3] [--targets N] [--runs R] [--seed S] [--memory MIB]
                          [--workers W | --scheduler ADDRESS] [--store DIR] [--progress]
     trajopt-sat plan --planner NAME [--scenario ch3] --out PLAN_FILE [--iterations I] [--particles P]
-                     [--seed S] [--option key=value ...]
+                     [--seed S] [--option key=value ...] [--budget SECONDS]
     trajopt-sat planners [-v]
     trajopt-sat mission run FILE --out DIR [--seed S]  |  trajopt-sat mission check FILE
     trajopt-sat export PLAN_FILE|RUN_DIR --format geojson|qgc|wpl|kml|html --out FILE
@@ -71,6 +71,17 @@ def _rate_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text!r}") from None
     if not (0 < v <= 3600):
         raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text}")
+    return v
+
+
+def _seconds_arg(text: str) -> float:
+    """A planning budget in seconds: a positive, finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
     return v
 
 
@@ -247,7 +258,10 @@ def cmd_evaluate(args) -> int:
 
 
 def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int, options: dict,
-               n_targets: int = 500, quiet: bool = False):
+               n_targets: int = 500, quiet: bool = False, budget=None):
+    """Plan ``scenario_name`` at ``rate`` samples/h with ``planner_name`` (``budget``: a
+    :class:`~trajopt_sat.planning.Budget`, or None); returns the result, the plan on the scenario's grid and
+    that scenario."""
     from .planning import PlanningProblem, get_planner
 
     from .evaluation import G1_OBJECTIVE
@@ -264,7 +278,7 @@ def _plan_with(planner_name: str, scenario_name: str, *, rate: float, seed: int,
     planner = get_planner(planner_name, **options)
     total = options.get("iterations", getattr(planner.options, "iterations", None))
     cb = None if quiet else _progress(planner_name, total)
-    res = planner.plan(problem, rng=seed, progress=cb)
+    res = planner.plan(problem, rng=seed, progress=cb, budget=budget)
     plan = res.plan
     ratio = coarse.dt / full.dt
     if abs(ratio - round(ratio)) < 1e-9 and round(ratio) > 1:
@@ -282,7 +296,13 @@ def cmd_plan(args) -> int:
     from .planfile import save_plan
 
     out = check_output(args.out, option="--out")
-    res, plan, full = _plan_with(args.planner, args.scenario, rate=args.rate, seed=args.seed, options=opts)
+    budget = None
+    if args.budget is not None:
+        from .planning import Budget
+
+        budget = Budget(seconds=args.budget)
+    res, plan, full = _plan_with(args.planner, args.scenario, rate=args.rate, seed=args.seed, options=opts,
+                                 budget=budget)
     save_plan(plan, out)
     print(f"{args.planner}: status {res.status.value}, score {res.score:.6g} (evaluator, planning targets), "
           f"{res.stats.wall_time:.2f} s, {res.stats.evaluations} evaluations -> {out}")
@@ -361,6 +381,33 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
             "polish_workers": max(1, min(runs, os.cpu_count() or 1))}
 
 
+#: the main job's budget for a planner that divides one over its stages (``budget_split`` among its options):
+#: evaluator calls, so the plan is the same to the bit on any machine
+MAIN_JOB_EVALUATIONS = 12_000
+
+
+def _main_job_plan(planner_name: str, scenario, *, quick: bool, seconds: float | None) -> tuple[dict, object]:
+    """The main job's planner options and budget.
+
+    A planner that divides a budget over its stages (``budget_split`` among
+    its options, e.g. ``mpso-nlp``) gets its defaults and the budget alone:
+    ``Budget(seconds=seconds)``, or ``MAIN_JOB_EVALUATIONS`` evaluator calls
+    without ``seconds``. Any other gets ``seconds`` as its budget and
+    :func:`_main_job_options`. ``quick``: small budgets, for a smoke test.
+    """
+    from dataclasses import fields
+
+    from .planning import Budget, planner_class
+
+    known = {f.name for f in fields(planner_class(planner_name).Options)}
+    budget = None if seconds is None else Budget(seconds=seconds)
+    if quick:  # small budgets, for the options this planner has
+        return {k: v for k, v in {"iterations": 3, "particles": 32}.items() if k in known}, budget
+    if "budget_split" in known:
+        return {}, budget if budget is not None else Budget(evaluations=MAIN_JOB_EVALUATIONS)
+    return _main_job_options(planner_name, scenario, rate=120), budget
+
+
 def cmd_run(args) -> int:
     """The main job: plan the built-in scenario, compare with the ladders, print the table, draw the map."""
     import matplotlib
@@ -368,12 +415,10 @@ def cmd_run(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dataclasses import fields
-
     from .evaluation import evaluate, metrics_table
     from .files import atomic_write_text, check_output
     from .planfile import save_plan
-    from .planning import available_planners, planner_class
+    from .planning import available_planners
     from .plotting import plot_world, save_figure
 
     out = check_output(args.out, option="--out", folder=True)
@@ -383,13 +428,11 @@ def cmd_run(args) -> int:
     if args.planner:
         if args.planner not in available_planners():
             raise CliError(f"unknown planner {args.planner!r}; available: {available_planners()}")
-        opts = {}
-        if args.quick:  # small budgets, for the options this planner has
-            known = {f.name for f in fields(planner_class(args.planner).Options)}
-            opts = {k: v for k, v in {"iterations": 3, "particles": 32}.items() if k in known}
-        else:
-            opts = _main_job_options(args.planner, sc, rate=120)
-        res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts)
+        opts, budget = _main_job_plan(args.planner, sc, quick=args.quick, seconds=args.budget)
+        res, plan, _ = _plan_with(args.planner, args.scenario, rate=120, seed=args.seed, options=opts, budget=budget)
+        if budget is not None:
+            print(f"{args.planner}: status {res.status.value}, planned in {res.stats.wall_time:.1f} s "
+                  f"({res.stats.evaluations} evaluations)")
         plans.append((args.planner, plan))
     plans.append(("ladder with prior", _pattern_plan("ladder", sc)))
     plans.append(("ladder without prior", _pattern_plan("ladder-noprior", sc)))
@@ -571,6 +614,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-planner", action="store_true", help="evaluate the ladders only")
     r.add_argument("--seed", type=_int_arg(0), default=0)
     r.add_argument("--quick", action="store_true", help="small budgets (for a smoke test)")
+    r.add_argument("--budget", type=_seconds_arg, default=None, metavar="SECONDS",
+                   help="wall-time budget of the planning, s (default: the main job's fixed budget of evaluations, "
+                        "reproducible to the bit); the evaluation comes on top")
     r.set_defaults(func=cmd_run)
 
     e = sub.add_parser("evaluate", help="print the metrics table of a plan file")
@@ -598,6 +644,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--seed", type=_int_arg(0), default=0)
     pl.add_argument("--rate", type=_rate_arg, default=120.0, help="samples/h while planning (the plan is written at the scenario's rate)")
     pl.add_argument("--option", action="append", help="planner option key=value (repeatable)")
+    pl.add_argument("--budget", type=_seconds_arg, default=None, metavar="SECONDS",
+                    help="wall-time budget of the planning, s (Budget(seconds=...)); an anytime planner returns its "
+                         "best plan when it is spent")
     pl.set_defaults(func=cmd_plan)
 
     ls = sub.add_parser("planners", help="list the planners")
