@@ -511,8 +511,9 @@ class RefineResult:
     the region's half-width at the end; guide_targets : guide targets per
     round after the cut-off; recorded_per_round : the iterates each round
     recorded (its last one included); confirmed_per_round : those of them
-    that were flyable and clear of every threat once re-integrated, and so
-    scored by the evaluator.
+    that were flyable and clear of every threat once re-integrated (or
+    repaired, see :func:`_confirmable`), and so scored by the evaluator;
+    repaired_per_round : those of them the repair made.
     """
 
     plan: Plan
@@ -534,6 +535,7 @@ class RefineResult:
     guide_targets: tuple = ()
     confirmed_per_round: tuple = ()
     recorded_per_round: tuple = ()
+    repaired_per_round: tuple = ()
 
     @property
     def improved(self) -> bool:
@@ -612,9 +614,11 @@ def visible_targets(scenario: Scenario, targets: TargetSet, centre: np.ndarray, 
     return np.flatnonzero(keep)
 
 
-def _confirmable(sc: Scenario, nlp, sol, starts: np.ndarray, models: ModelCache) -> tuple[list[Plan], int, str]:
+def _confirmable(sc: Scenario, nlp, sol, starts: np.ndarray, models: ModelCache
+                 ) -> tuple[list[Plan], int, int, str]:
     """The flyable, threat-clear plans of a solve's recorded iterates and its last one, the index of the last
-    one's among them (-1: none) and a message (an iterate that could not be made flyable).
+    one's among them (-1: none), how many of them the repair made, and a message (an iterate that could not
+    be made flyable).
 
     An iterate is re-integrated exactly from its headings. A solver's
     iterates before convergence do not meet the arc constraints, so on the
@@ -626,7 +630,7 @@ def _confirmable(sc: Scenario, nlp, sol, starts: np.ndarray, models: ModelCache)
     under the same keep-out, ``margin`` included), when that is clear of
     every threat.
     """
-    cands, final_idx, msg = [], -1, ""
+    cands, final_idx, repaired, msg = [], -1, 0, ""
     for it, wv in sol.iterates + [(sol.iterations, None)]:
         hd, at = (sol.headings, sol.positions) if wv is None else nlp.layout.unpack(wv)
         pos, hd, ok = make_flyable(sc, hd, starts)
@@ -635,13 +639,14 @@ def _confirmable(sc: Scenario, nlp, sol, starts: np.ndarray, models: ModelCache)
             try:
                 rep = repair_plan(sc, at, models=models)
                 plan = rep if _clear_of_threats(sc, rep.positions[None]) else None
+                repaired += plan is not None
             except ValueError as exc:
                 msg = f"iterate could not be made flyable: {exc}"
         if plan is not None:
             cands.append(plan)
             if wv is None:
                 final_idx = len(cands) - 1
-    return cands, final_idx, msg
+    return cands, final_idx, repaired, msg
 
 
 def _padded(n: int) -> int:
@@ -723,7 +728,8 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     best_plan, best_score = warm_start, warm_score
     status, rs, iters, t_solve, build_time, msg = Status.NOT_IMPROVED, "", 0, 0.0, 0.0, ""
     n_conf, not_best, hist, n_active = 0, 0, [], []
-    recorded, confirmed = [], []  # per round: iterates recorded, and those flyable and clear of threats
+    # per round: iterates recorded, those flyable and clear of threats, and those of them the repair made
+    recorded, confirmed, repaired = [], [], []
     sur0 = sur1 = float("nan")
     rounds_run = 0
     while rounds_run < s.rounds and iters < s.max_iter and radius >= s.min_trust_radius:
@@ -744,6 +750,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
             hist.append(best_score)
             recorded.append(0)
             confirmed.append(0)
+            repaired.append(0)
             continue
         n_model = _padded(act.size) if (s.cutoff and bounded) else pool.n
         n_before = models.count(sc)
@@ -769,8 +776,9 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
         t_solve += sol.solve_time
         rs = sol.return_status
         # candidates: the recorded iterates and the last one, each made flyable
-        cands, final_idx, msg_c = _confirmable(sc, nlp, sol, st, models)
+        cands, final_idx, n_rep, msg_c = _confirmable(sc, nlp, sol, st, models)
         msg = msg_c or msg
+        repaired.append(n_rep)
         step = float(np.abs(sol.positions - centre.positions).max())  # largest move of the last iterate, m
         recorded.append(len(sol.iterates) + 1)
         confirmed.append(len(cands))
@@ -805,7 +813,7 @@ def refine(problem: PlanningProblem, warm_start: Plan, settings: RefineSettings 
     return RefineResult(best_plan, status, best_score, warm_score, sur0, sur1, iters, t_solve, build_time, rs, msg,
                         rounds=rounds_run, confirmed=n_conf, final_not_best=not_best, history=tuple(hist),
                         trust_radius=radius, guide_targets=tuple(n_active), confirmed_per_round=tuple(confirmed),
-                        recorded_per_round=tuple(recorded))
+                        recorded_per_round=tuple(recorded), repaired_per_round=tuple(repaired))
 
 
 # ---------------------------------------------------------------------------
@@ -925,7 +933,8 @@ def _refine_stats(res: RefineResult) -> dict:
     """The refinement's trust-region figures for a planner's ``stats.extra``."""
     return {"refine_rounds": res.rounds, "confirmed_iterates": res.confirmed, "final_not_best": res.final_not_best,
             "trust_radius_end": res.trust_radius, "guide_targets_active": max(res.guide_targets, default=0),
-            "confirmed_per_round": list(res.confirmed_per_round), "recorded_per_round": list(res.recorded_per_round)}
+            "confirmed_per_round": list(res.confirmed_per_round), "recorded_per_round": list(res.recorded_per_round),
+            "repaired_per_round": list(res.repaired_per_round)}
 
 
 def _refine_settings(o: RefineSettings) -> RefineSettings:

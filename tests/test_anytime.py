@@ -79,3 +79,43 @@ def test_no_budget_keeps_the_stages_of_the_options(ch3_short):
                                                                      budget=Budget(evaluations=10**6))
     assert "stage_times" not in res.stats.extra and "stage_times" not in off.stats.extra
     assert np.array_equal(res.plan.positions, off.plan.positions)
+
+
+def test_cli_budget_is_checked(tmp_path, capsys):
+    from trajopt_sat.cli import main
+
+    for bad in ("0", "-3", "nan", "inf", "soon"):
+        with pytest.raises(SystemExit) as exc:
+            main(["plan", "--planner", "ladder", "--out", str(tmp_path / "p.json"), "--budget", bad])
+        assert exc.value.code == 2 and "argument --budget: must be a positive number of seconds" in \
+            capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--budget", "-1", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+def test_cli_plan_passes_the_budget(tmp_path, capsys):
+    """``plan --budget`` is a Budget(seconds=...): a swarm of many iterations stops at it, and says so."""
+    from trajopt_sat.cli import main
+    from trajopt_sat.planfile import read_plan
+
+    out = tmp_path / "p.json"
+    argv = ["plan", "--planner", "pso", "--scenario", "ch3", "--out", str(out), "--budget", "1",
+            "--iterations", "100000", "--particles", "8"]
+    assert main(argv) == 0
+    assert "status time_limit" in capsys.readouterr().out
+    from trajopt_sat.scenario import builtin_scenario
+
+    sc = builtin_scenario("ch3")
+    assert check_plan(read_plan(out), sc.vehicles, sc.bounds).ok
+
+
+def test_main_job_gives_an_anytime_planner_the_budget_alone(ch3):
+    from trajopt_sat.cli import MAIN_JOB_EVALUATIONS, _main_job_options, _main_job_plan
+
+    assert _main_job_plan("mpso-nlp", ch3, quick=False, seconds=None) == ({}, Budget(evaluations=MAIN_JOB_EVALUATIONS))
+    assert _main_job_plan("mpso-nlp", ch3, quick=False, seconds=150.0) == ({}, Budget(seconds=150.0))
+    # a planner that does not divide a budget keeps the main job's options, and gets the seconds as its limit
+    opts, b = _main_job_plan("nlp-refine", ch3, quick=False, seconds=60.0)
+    assert opts == _main_job_options("nlp-refine", ch3, rate=120) and b == Budget(seconds=60.0)
+    assert _main_job_plan("mpso", ch3, quick=True, seconds=None) == ({"iterations": 3, "particles": 32}, None)
