@@ -21,8 +21,9 @@ from trajopt_sat.planning import Budget, Status, Termination
 #: the pattern starts, the screening refinements (all starts together), the full refinement
 SECONDS_SHARES = {"starts": 0.10, "screen": 0.12, "refine": 0.18}
 #: the same for a ``Budget(evaluations=E)`` (an evaluation is a plan scored on one target set, whatever its size:
-#: a swarm scores many plans on 500 targets, the polish fewer on 10,000, so the shares differ from the seconds')
-EVALUATION_SHARES = {"starts": 0.25, "screen": 0.02, "refine": 0.03}
+#: a swarm scores many plans on 500 targets, the polish fewer on 10,000, and the NLP's iterations cost none, so
+#: the shares differ from the seconds')
+EVALUATION_SHARES = {"starts": 0.05, "screen": 0.02, "refine": 0.03}
 
 
 class StageTermination(Termination):

@@ -383,7 +383,7 @@ def _main_job_options(planner_name: str, scenario, *, rate: float) -> dict:
 
 #: the main job's budget for a planner that divides one over its stages (``budget_split`` among its options):
 #: evaluator calls, so the plan is the same to the bit on any machine
-MAIN_JOB_EVALUATIONS = 12_000
+MAIN_JOB_EVALUATIONS = 9_000
 
 
 def _main_job_plan(planner_name: str, scenario, *, quick: bool, seconds: float | None) -> tuple[dict, object]:

@@ -40,6 +40,14 @@ _CENTRAL = ["ladder", ["ladder", {"quantile": 0.1, "sweeps": 2.5}], ["ladder", {
             ["ladder", {"quantile": 0.15}], "trail"]
 
 VARIANTS: dict[str, dict] = {
+    # the main job as ``trajopt-sat run`` plans now: the planner's defaults and a budget it divides itself
+    # (``trajopt_sat.cli.MAIN_JOB_EVALUATIONS`` evaluator calls); ``budget_evaluations`` / ``budget_seconds``
+    # give another budget
+    "anytime": {"budget": "main job"},
+    "anytime-6000": {"budget_evaluations": 6000},
+    "anytime-12000": {"budget_evaluations": 12000},
+    "anytime-150s": {"budget_seconds": 150.0},
+    # the main job before it had a budget: three polish rounds of two runs of 2,000 candidates on 20,000 targets
     "defaults": {},
     "polish-2runs": {**ONE_ROUND, "polish_finish": 0},
     "g1info": {**ONE_ROUND, "objective": "g1info"},
@@ -86,6 +94,21 @@ def _key(label: str, seed: int) -> str:
     return f"ch3__{label}__s{seed}"
 
 
+def _budget(extra: dict, quick: bool):
+    """The row's :class:`~trajopt_sat.planning.Budget` (popped from the variant's ``extra``), or None."""
+    from trajopt_sat.cli import MAIN_JOB_EVALUATIONS
+    from trajopt_sat.planning import Budget
+
+    main_job = extra.pop("budget", None) == "main job"
+    ev = extra.pop("budget_evaluations", MAIN_JOB_EVALUATIONS if main_job else None)
+    sec = extra.pop("budget_seconds", None)
+    if ev is None and sec is None:
+        return None
+    if quick:
+        return Budget(evaluations=600)
+    return Budget(evaluations=ev, seconds=sec)
+
+
 def _patterns(p):
     return None if p is None else tuple(e if isinstance(e, str) else (e[0], dict(e[1])) for e in p)
 
@@ -101,14 +124,17 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
     if "patterns" in extra:
         extra["patterns"] = _patterns(extra["patterns"])
     sc = _scenario("ch3")
-    opts = _main_job_options("mpso-nlp", sc, rate=rate)
+    budget = _budget(extra, quick)
+    opts = {} if budget is not None else _main_job_options("mpso-nlp", sc, rate=rate)
     opts.update(extra)
     if quick:  # tiny budgets, whatever the variant's
         opts.update(particles=4, iterations=1, max_iter=5, polish_evaluations=16, confirm_targets=500,
-                    polish_targets=500, polish_select_targets=2000, polish_finish=min(opts.get("polish_finish", 0), 8))
+                    polish_targets=500, polish_select_targets=2000)
+        if budget is None:
+            opts["polish_finish"] = min(opts.get("polish_finish", 0), 8)
     t0 = time.perf_counter()
     res, plan, full = _plan_with("mpso-nlp", "ch3", rate=rate, seed=seed, options=opts, quiet=True,
-                                 n_targets=n_targets)
+                                 n_targets=n_targets, budget=budget)
     wall = time.perf_counter() - t0
     n = 2_000 if quick else N_TUNING
     runs = 10 if quick else RUNS
@@ -122,8 +148,10 @@ def run_row(label: str, seed: int, *, quick: bool = False) -> dict:
             "refined_from": res.stats.extra.get("refined_from"), "status": res.status.value,
             "polish_picked": res.stats.extra.get("polish_picked"),
             "polish_select_scores": res.stats.extra.get("polish_select_scores"),
+            "evaluations": res.stats.evaluations, "stage_times": res.stats.extra.get("stage_times"),
             **{k: res.stats.extra[k] for k in ("polish_round_scores", "polish_round_picked", "polish_finish_kept",
-                                                "polish_finish_score") if k in res.stats.extra}}
+                                                "polish_finish_score", "polish_round_kept", "polish_round_times",
+                                                "polish_stopped") if k in res.stats.extra}}
 
 
 def _table(rows: list[dict]) -> str:
@@ -151,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from studies.rows import run_rows
 
     seeds = range(1 if a.quick else a.seeds)
-    labels = a.only or (["defaults", "nlp-200"] if a.quick else list(VARIANTS))
+    labels = a.only or (["anytime", "defaults", "nlp-200"] if a.quick else list(VARIANTS))
     tasks = [Task(_key(label, seed), run_row, {"label": label, "seed": seed, "quick": a.quick})
              for label in labels for seed in seeds]
     return run_rows(tasks, Path(a.out),
