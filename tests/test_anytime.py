@@ -119,3 +119,26 @@ def test_main_job_gives_an_anytime_planner_the_budget_alone(ch3):
     opts, b = _main_job_plan("nlp-refine", ch3, quick=False, seconds=60.0)
     assert opts == _main_job_options("nlp-refine", ch3, rate=120) and b == Budget(seconds=60.0)
     assert _main_job_plan("mpso", ch3, quick=True, seconds=None) == ({"iterations": 3, "particles": 32}, None)
+
+
+def test_polish_rounds_keep_a_round_only_when_it_wins_on_the_selection_sample(ch3_short):
+    from solvers.patterns import ladder_plan
+    from solvers.polish import PolishSettings, polish_rounds
+
+    problem = PlanningProblem.sample(ch3_short, n_targets=60, seed=2)
+    lad = ladder_plan(ch3_short)
+    st = [PolishSettings(n_targets=800, max_evaluations=70), PolishSettings(n_targets=800, max_evaluations=70,
+                                                                          moves=("shift", "loop"))]
+    out = polish_rounds(problem, lad, st, round_rng=lambda r: [np.random.default_rng([r, i]) for i in range(2)],
+                        select_rng=np.random.default_rng(9), select_targets=3000, max_rounds=3)
+    assert len(out.round_scores) == 3 and out.stopped is Status.MAX_ITERATIONS
+    assert out.score >= out.input_score and out.evaluations <= 3 * 2 * 70
+    best = out.input_score
+    for sc_r, k in zip(out.round_scores, out.round_kept):  # a round is kept only if it beats the plan kept so far
+        assert (k >= 0) == (max(sc_r) > best)
+        best = max(best, max(sc_r))
+    assert out.score == pytest.approx(best, rel=1e-12)
+    assert check_plan(out.plan, ch3_short.vehicles, ch3_short.bounds, tol=1e-6).ok
+    with pytest.raises(ValueError, match="select_targets"):
+        polish_rounds(problem, lad, st, round_rng=lambda r: [0, 1], select_rng=np.random.default_rng(0),
+                      select_targets=0)
