@@ -1052,11 +1052,14 @@ __all__ = ["prior_guide_targets", "visible_targets", "footprint_reach", "CUTOFF_
            "check_start_feasible", "objective_kind", "guide_targets", "NLPRefinePlanner"]
 
 
-#: s of the starts' share a budget needs per 128 swarm particles for ``mpso-nlp`` to run its swarm (the first
-#: iteration of 128 particles with its repair model built took 6-8 s of CPU on Chapter 3)
+#: s of the starts' share a budget needs per 128 swarm particles for ``mpso-nlp`` to run its swarm: on
+#: Chapter 3 the first iteration of 128 particles took 1.7 s of CPU in the planner's process, plus the C
+#: compilation of its repair model by gcc the first time (68 s wall on a machine loaded ten times over), and
+#: the three iterations 11.9-31.6 s wall in main-job runs with the machine loaded
 SWARM_SECONDS = 8.0
-#: s of the screening's share a budget needs for ``mpso-nlp`` to screen its starts (a 25-iteration refinement
-#: of one start took 4-10 s of CPU on Chapter 3)
+#: s of the screening's share a budget needs for ``mpso-nlp`` to screen its starts: its three 25-iteration
+#: refinements took 41-76 s wall in main-job runs on Chapter 3 with the machine loaded, of the 70.7 s of CPU
+#: that the swarm, the screening and the full refinement took together
 SCREEN_SECONDS = 12.0
 #: selection targets per minute of a seconds budget (anytime polish rounds)
 SELECT_PER_MINUTE = 20_000
@@ -1122,6 +1125,17 @@ class MPSONLPPlanner(Planner):
     (run 0 from the first refinement, run 1 from the next, ...); the
     selection sample picks among all of them (so ``polish_runs`` must be at
     least one more than the extra objectives, and the polish must run).
+
+    ``budget_split="auto"`` (the default): given a :class:`~trajopt_sat.planning.Budget` with seconds or
+    evaluations, the planner divides it over its stages itself (:mod:`solvers.anytime`): the starts (the
+    patterns, and the swarm when its share pays for its first iteration), the screening and the full
+    refinement each under a share of the budget, then rounds of polish runs
+    (:meth:`anytime_polish_settings`, :func:`solvers.polish.polish_rounds`) from the plan kept so far until
+    the budget is spent; ``stats.extra`` then holds ``stage_times`` (s per stage) and the rounds' figures
+    (``polish_round_scores``, ``polish_round_kept``, ``polish_round_times``). The polish options above
+    (rounds, finish, runs' moves) are then not used, but ``polish_evaluations`` and ``polish_targets`` (each
+    run's candidates and sample) and ``polish_select_targets`` are. ``budget_split="off"``, or no budget:
+    the stages the options give, each stopped by the budget as it runs (the swarm may then use it all).
 
     The swarm (128 particles, 3 iterations by default) repairs its 16 best
     particles of each step by the NLP and the others geometrically
