@@ -1324,12 +1324,14 @@ class MPSONLPPlanner(Planner):
         return PlanningProblem(problem.scenario, problem.guide_sets, (confirm,), problem.objective, problem.seed)
 
     def _refinements(self, judge: PlanningProblem, ranked: list[tuple[str, Plan]], screen_term: Termination,
-                     full_term: Termination) -> tuple[list, list[Plan]]:
+                     full_term) -> tuple[list, list[Plan]]:
         """The refinements of the ranked starts: ``(name, start score, RefineResult)`` each, and the plan each
         refinement started from. Successive halving when there are several starts and ``screen_iter`` > 0: a
         short refinement of every start (under ``screen_term``), then the best one goes on with the full budget
-        (under ``full_term``); else every start gets the full budget."""
+        (under ``full_term``, or what it returns when it is a callable: a stage whose clock starts then); else
+        every start gets the full budget."""
         o = self.options
+        full_of = full_term if callable(full_term) else (lambda: full_term)
         results = []
         if len(ranked) > 1 and o.screen_iter > 0:
             short = replace(_refine_settings(o), max_iter=o.screen_iter, rounds=1)
@@ -1338,13 +1340,14 @@ class MPSONLPPlanner(Planner):
                         for name, start in ranked]
             results += screened
             name, s0, first = max(screened, key=lambda t: t[2].score)
-            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=full_term,
+            results.append((name, s0, refine(judge, first.plan, _refine_settings(o), termination=full_of(),
                                              models=self.models)))
             # where each result's refinement started (a screened one: its own plan, which went no further)
             return results, [r.plan for *_, r in screened] + [first.plan]
+        full = full_of()
         for name, start in ranked:
             results.append((name, judge.score_plan(start),
-                            refine(judge, start, _refine_settings(o), termination=full_term, models=self.models)))
+                            refine(judge, start, _refine_settings(o), termination=full, models=self.models)))
         return results, [start for _, start in ranked]
 
     def _plan(self, problem: PlanningProblem, *, rng, warm_start: Plan | None, initial, termination: Termination,
@@ -1410,7 +1413,7 @@ class MPSONLPPlanner(Planner):
         screen = stage(termination, "screen")
         if not self._screen_affordable(termination):
             ranked = ranked[:1]  # too short a share to screen: the best-ranked start gets the refinement
-        results, _ = self._refinements(judge, ranked, screen, stage(termination, "refine"))
+        results, _ = self._refinements(judge, ranked, screen, lambda: stage(termination, "refine"))
         clock.lap("refine")
         i_best = max(range(len(results)), key=lambda i: results[i][2].score)
         start_name, start_score, res = results[i_best]
