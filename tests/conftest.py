@@ -32,3 +32,14 @@ def park():
     from trajopt_sat.scenario import builtin_scenario
 
     return builtin_scenario("park")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """Benchmarks run in one process: ``--benchmark-only`` / ``--benchmark-enable`` turn off the ``-n 2`` of the
+    pytest settings (timings taken beside another test process would measure the other process too)."""
+    timing = config.getoption("benchmark_only", False) or config.getoption("benchmark_enable", False)
+    if timing and getattr(config.option, "numprocesses", None):
+        config.option.numprocesses = 0
+        config.option.dist = "no"
+        config.option.tx = []

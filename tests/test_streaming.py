@@ -209,7 +209,6 @@ def _start_cluster(tmp_path):
     import os
     import subprocess
     import sys
-    import time as _time
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[1]
@@ -219,15 +218,34 @@ def _start_cluster(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                "--port", "0", "--no-dashboard", "--scheduler-file", str(sfile)],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    deadline = _time.monotonic() + 60
-    while not sfile.exists() and _time.monotonic() < deadline:
-        _time.sleep(0.2)
+    try:
+        _scheduler_address(sfile, procs[0])
+    except AssertionError:
+        procs[0].kill()
+        procs[0].wait()
+        raise
     for _ in range(2):
         procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
                                        str(sfile), "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
                                        "--memory-limit", "2GiB"],
                                       env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     return procs, sfile
+
+
+def _scheduler_address(sfile, scheduler, timeout=120.0):
+    """The address in the scheduler's file once it is complete (the scheduler writes it in place, not atomically:
+    the file exists, empty or half written, before it can be read)."""
+    import json
+    import time as _time
+
+    deadline = _time.monotonic() + timeout
+    while True:
+        try:
+            return json.loads(sfile.read_text())["address"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            if scheduler.poll() is not None or _time.monotonic() > deadline:
+                raise AssertionError(f"the Dask scheduler wrote no address to {sfile} (exit code {scheduler.poll()})")
+            _time.sleep(0.2)
 
 
 def test_dask_cluster_equals_local_bit_for_bit(tmp_path, capsys):
@@ -245,7 +263,7 @@ def test_dask_cluster_equals_local_bit_for_bit(tmp_path, capsys):
     assert main(argv + ["--json", str(tmp_path / "local.json")]) == 0
     procs, sfile = _start_cluster(tmp_path)
     try:
-        address = json.loads(sfile.read_text())["address"]
+        address = _scheduler_address(sfile, procs[0])
         with distributed.Client(address, timeout=60) as client:
             client.wait_for_workers(2, timeout=120)
             assert len(client.scheduler_info()["workers"]) == 2
