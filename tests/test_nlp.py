@@ -376,12 +376,13 @@ def test_planners_under_the_contract(park):
 
 
 def test_sqpmethod_backend_selectable(park):
-    pr = PlanningProblem.sample(park, n_targets=60, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
-    warm = ladder_plan(park)
+    sc = park.replace(duration=30 * units.MIN)  # 31 steps: the back end is the point, not the size of the NLP
+    pr = PlanningProblem.sample(sc, n_targets=60, n_guide=1, n_score=1, objective=CDP_OBJECTIVE, seed=4)
+    warm = ladder_plan(sc)
     res = refine(pr, warm, RefineSettings(solver="sqpmethod", max_iter=3, max_guide_targets=60))
     assert isinstance(res.status, Status)
     assert res.score >= res.warm_score
-    assert check_plan(res.plan, park.vehicles, park.bounds, tol=1e-6).ok
+    assert check_plan(res.plan, sc.vehicles, sc.bounds, tol=1e-6).ok
 
 
 def test_mpso_nlp_never_below_its_best_pattern():
