@@ -213,6 +213,11 @@ def _env() -> dict:
     return env
 
 
+def _records(runs: Path) -> list[Path]:
+    """The stored records in ``runs``: not the ``.tmp-*.json`` file a killed writer may leave half written."""
+    return [p for p in runs.glob("*.json") if not p.name.startswith(".tmp-")] if runs.exists() else []
+
+
 def test_study_killed_and_resumed_gives_identical_results(tmp_path):
     killed, clean = tmp_path / "killed", tmp_path / "clean"
     # the uninterrupted reference runs alongside the run that gets killed
@@ -224,7 +229,7 @@ def test_study_killed_and_resumed_gives_identical_results(tmp_path):
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline:
-            done = [p for p in runs.glob("*.json")] if runs.exists() else []
+            done = _records(runs)
             if len(done) >= 3 or victim.poll() is not None:
                 break
             time.sleep(0.05)
@@ -234,17 +239,17 @@ def test_study_killed_and_resumed_gives_identical_results(tmp_path):
         victim.wait()
     assert victim.returncode == -signal.SIGKILL, "the study finished before it could be killed"
     assert not (killed / "results.json").exists()
-    n_before = len(list(runs.glob("*.json")))
+    n_before = len(_records(runs))
     assert n_before >= 3
     # every record left behind is complete JSON (writes are atomic)
-    for p in runs.glob("*.json"):
+    for p in _records(runs):
         json.loads(p.read_text())
     resumed = subprocess.run(_study_cmd(killed, 2), cwd=REPO, env=_env(), capture_output=True, text=True,
                              timeout=180)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     # the resumed run did not redo the finished tasks
     redone = [line for line in resumed.stderr.splitlines() if line.startswith("[")]
-    n_total = len(list(runs.glob("*.json")))
+    n_total = len(_records(runs))
     assert len(redone) == n_total - n_before
     _, err = ref.communicate(timeout=180)
     assert ref.returncode == 0, err.decode()[-2000:]
