@@ -182,19 +182,58 @@ def test_mission_check_estimates_planning_time_and_refuses_huge_iterations(tmp_p
     assert "about 5 s (the planner's budget)" in capsys.readouterr().out
 
 
-def test_estimate_tracks_a_real_run():
-    """The extrapolated estimate of a swarm lands within a factor 3 of its measured time (a loose invariant)."""
-    from trajopt_sat.mission.estimate import estimate_replan_seconds
-    from trajopt_sat.mission.loop import first_window_problem
-    from trajopt_sat.planning import get_planner
+class _Clock:
+    """A fake clock: planners advance it by what their work would cost."""
 
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class _CostedPlanner(SleepyPlanner):
+    """Costs ``fixed`` seconds plus ``per`` per iteration on a fake clock; its options ask for ``iterations``."""
+
+    name = "costed"
+    iteration_unit, iteration_units = "iteration", "iterations"
+    clock = None
+
+    @dataclass(frozen=True)
+    class Options:
+        iterations: int = 50
+        fixed: float = 1.0
+        per: float = 0.25
+        sleep: float = 0.0
+
+    def _plan(self, problem, *, rng, warm_start, initial, termination, progress):
+        n = termination.iterations(self.options.iterations)
+        self.clock.now += self.options.fixed + self.options.per * n
+        return super()._plan(problem, rng=rng, warm_start=warm_start, initial=initial, termination=termination,
+                             progress=progress)
+
+
+def test_estimate_extrapolates_the_iterations_the_options_ask_for(monkeypatch):
+    """Known answer: fixed + per x N from probes at 1 and n iterations (a fake clock, nothing timed)."""
+    from trajopt_sat.mission import estimate
+    from trajopt_sat.mission.loop import first_window_problem
+
+    clock = _Clock()
+    monkeypatch.setattr(estimate.time, "perf_counter", clock)
+    _CostedPlanner.clock = clock
     sc = builtin_scenario("ch3", duration_h=0.5)
-    planner = get_planner("mpso", particles=8, iterations=12)
+    planner = _CostedPlanner(iterations=1000, fixed=2.0, per=0.01)
     problem = first_window_problem(sc, planner, "poisson", target_mean=20.0, seed=1,
-                                   planning=PlanningSettings(samples_per_hour=120, targets=100))
-    est = estimate_replan_seconds(planner, problem)
-    assert est["iterations"] == [12]
-    t0 = time.perf_counter()
-    planner.plan(problem, rng=0)
-    real = time.perf_counter() - t0
-    assert real / 3 <= est["seconds"] <= 3 * real
+                                   planning=PlanningSettings(samples_per_hour=120, targets=50))
+    est = estimate.estimate_replan_seconds(planner, problem, min_span=0.25)
+    assert est["source"] == "extrapolated" and est["iterations"] == [1000]
+    # 1, 2, 4, 8, 16 iterations probed: 10.31 s of probing passes max_probe = 10 s before the 0.25 s span
+    assert est["probe_iterations"] == 16
+    est = estimate.estimate_replan_seconds(planner, problem, min_span=0.25, max_probe=100.0)
+    assert est["probe_iterations"] == 32  # the first doubling whose probe is 0.25 s longer than one iteration's
+    assert est["seconds"] == pytest.approx(2.0 + 0.01 * 1000, rel=1e-9)
+    est = estimate.estimate_replan_seconds(planner, problem)
+    assert est["seconds"] == pytest.approx(2.0 + 0.01 * 1000, rel=1e-9)
+    small = _CostedPlanner(iterations=8, fixed=2.0, per=0.5)
+    est = estimate.estimate_replan_seconds(small, problem)
+    assert est["source"] == "timed" and est["seconds"] == pytest.approx(2.0 + 0.5 * 8)
