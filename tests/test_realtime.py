@@ -236,4 +236,6 @@ def test_estimate_extrapolates_the_iterations_the_options_ask_for(monkeypatch):
     assert est["seconds"] == pytest.approx(2.0 + 0.01 * 1000, rel=1e-9)
     small = _CostedPlanner(iterations=8, fixed=2.0, per=0.5)
     est = estimate.estimate_replan_seconds(small, problem)
+    assert est["source"] == "extrapolated" and est["seconds"] == pytest.approx(2.0 + 0.5 * 8)
+    est = estimate.estimate_replan_seconds(small, problem, min_span=10.0)  # probes up to all 8: the run itself
     assert est["source"] == "timed" and est["seconds"] == pytest.approx(2.0 + 0.5 * 8)
