@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from studies.solver_comparison.run import Config as ComparisonConfig
-from studies.solver_comparison.run import _eval_targets, _problem, objective_of
+from studies.solver_comparison.run import evaluation_targets, objective_of, planning_problem
 from trajopt_sat.evaluation import evaluate
 from trajopt_sat.files import output_folder
 from trajopt_sat.paths import resample_plan
@@ -94,7 +94,7 @@ def row_task(scenario: str, planner: str, seconds: float | None, seed: int, n_ta
                            plan_rate=plan_rate, eval_rate=eval_rate)
     sc = get_scenario(scenario).with_rate(plan_rate)
     sc_eval = get_scenario(scenario).with_rate(eval_rate)
-    pr = _problem(sc, cfg, seed)
+    pr = planning_problem(sc, cfg, seed)
     budget = None if seconds is None else Budget(seconds=float(seconds))
     t0 = time.perf_counter()
     res = get_planner("ladder" if seconds is None else planner).plan(pr, rng=seed, budget=budget)
@@ -105,7 +105,7 @@ def row_task(scenario: str, planner: str, seconds: float | None, seed: int, n_ta
     (Path(out_dir) / "plans").mkdir(parents=True, exist_ok=True)
     save_plan(res.plan, Path(out_dir) / "plans" / f"{key}.json", sc.length_unit)
     obj = objective_of(scenario)
-    ev = evaluate(plan_eval, sc_eval, _eval_targets(sc_eval, cfg, seed), objective=obj, seed=seed, runs=10)
+    ev = evaluate(plan_eval, sc_eval, evaluation_targets(sc_eval, cfg, seed), objective=obj, seed=seed, runs=10)
     return {"key": key, "scenario": scenario, "planner": planner, "budget": seconds, "seed": seed,
             "metric": obj.metric if obj.metric == "CDP" else "G1", "score": float(ev.score), "cdp": float(ev.cdp),
             "G1": float(ev.G1), "planner_score": float(res.score), "wall_time": wall, "status": res.status.value,

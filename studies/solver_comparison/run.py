@@ -176,12 +176,12 @@ def _file_digest(spec: str) -> str | None:
     return hashlib.sha256(Path(spec).read_bytes()).hexdigest() if str(spec).endswith(".toml") else None
 
 
-def _problem(sc: Scenario, cfg: Config, seed: int) -> PlanningProblem:
+def planning_problem(sc: Scenario, cfg: Config, seed: int) -> PlanningProblem:
     return PlanningProblem.sample(sc, n_targets=cfg.n_targets, n_guide=3, n_score=3,
                                   objective=objective_of(sc.name), seed=seed)
 
 
-def _eval_targets(sc_eval: Scenario, cfg: Config, seed: int):
+def evaluation_targets(sc_eval: Scenario, cfg: Config, seed: int):
     return sc_eval.sample_targets(cfg.n_eval, np.random.default_rng(10_000 + seed), id_offset=50_000_000)
 
 
@@ -190,8 +190,8 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     """Plan, save the plan, score it on the evaluation sample; return the row."""
     sc = cache.setdefault(("sc", name), get_scenario(name).with_rate(cfg.plan_rate))
     sc_eval = cache.setdefault(("sce", name), get_scenario(name).with_rate(cfg.eval_rate))
-    pr = cache.get(("pr", name, seed)) or cache.setdefault(("pr", name, seed), _problem(sc, cfg, seed))
-    ev_t = cache.get(("ev", name, seed)) or cache.setdefault(("ev", name, seed), _eval_targets(sc_eval, cfg, seed))
+    pr = cache.get(("pr", name, seed)) or cache.setdefault(("pr", name, seed), planning_problem(sc, cfg, seed))
+    ev_t = cache.get(("ev", name, seed)) or cache.setdefault(("ev", name, seed), evaluation_targets(sc_eval, cfg, seed))
     t0 = time.perf_counter()
     res = get_planner(planner, **opts).plan(pr, rng=seed)
     wall = time.perf_counter() - t0
@@ -201,7 +201,7 @@ def run_row(name: str, planner: str, budget: str, opts: dict, seed: int, cfg: Co
     key = _key(label, planner, budget, seed)
     (out / "plans").mkdir(parents=True, exist_ok=True)
     save_plan(res.plan, out / "plans" / f"{key}.json", sc.length_unit)
-    obj = objective_of(sc.name)  # as planned (_problem): a scenario file is ranked by its scenario's name
+    obj = objective_of(sc.name)  # as planned (planning_problem): a scenario file is ranked by its scenario's name
     ev = evaluate(plan_eval, sc_eval, ev_t, objective=obj, seed=seed, runs=10)
     bound = cache[("bound", name)]
     path_bound = cache.get(("path_bound", name), float("nan"))
