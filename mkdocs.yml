@@ -75,6 +75,7 @@ nav:
       - The Poisson horizon: concepts/horizon.md
       - The NLP and its surrogates: concepts/surrogates.md
       - The polish: concepts/polish.md
+      - Anytime planning: concepts/anytime.md
       - Real-time missions: concepts/realtime-missions.md
   - Reference:
       - Command line: reference/cli.md
