@@ -127,27 +127,15 @@ def _progress(label: str, total: int | None):
     return cb
 
 
-def _parse_value(text: str):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low in ("none", "null"):
-        return None
-    return text
-
-
 def _options(pairs) -> dict:
+    from .planning import option_value
+
     out = {}
     for p in pairs or ():
         if "=" not in p:
             raise CliError(f"--option expects key=value, got {p!r}")
         k, v = p.split("=", 1)
-        out[k.strip()] = _parse_value(v.strip())
+        out[k.strip()] = option_value(v.strip())
     return out
 
 

@@ -423,6 +423,19 @@ def _within_planning_limit(plan: Plan, scenario: Scenario) -> Plan:
     return Plan(tuple(Path(plan.times, P[i], H[i]) for i in range(len(scenario.vehicles))), plan.names)
 
 
+def option_value(text: str):
+    """A planner option's value from text (``--option k=v``): an int, a float, true/false, none/null, or the text."""
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return None if low in ("none", "null") else text
+
+
 def positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"option {name} must be a positive integer, got {value!r}")

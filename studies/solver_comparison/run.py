@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from trajopt_sat.files import output_folder
-from trajopt_sat.planning import PlanningProblem, available_planners, get_planner
+from trajopt_sat.planning import PlanningProblem, available_planners, get_planner, option_value
 from solvers.bounds import cdp_path_bound, cdp_upper_bound
 from trajopt_sat.evaluation import CDP_OBJECTIVE, G1_OBJECTIVE, G2_OBJECTIVE, Objective, evaluate
 from trajopt_sat.paths import resample_plan
@@ -594,17 +594,5 @@ def _parse_options(pairs: Sequence[str]) -> dict:
         key, sep, text = p.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"--option expects KEY=VALUE, got {p!r}")
-        out[key.strip()] = _value(text.strip())
+        out[key.strip()] = option_value(text.strip())
     return out
-
-
-def _value(text: str):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    return None if low in ("none", "null") else text
