@@ -62,14 +62,26 @@ def _int_arg(lo: int, hi: int | None = None):
     return conv
 
 
-def _mib_arg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of MiB, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of MiB, got {text!r}")
-    return v
+def _positive_arg(what: str):
+    """An argparse type: a positive, finite number; ``what`` names it in the error ("number of seconds")."""
+
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a positive {what}, got {text!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"must be a positive {what}, got {text!r}")
+        return v
+
+    return conv
+
+
+_mib_arg = _positive_arg("number of MiB")
+#: a planning budget in seconds
+_seconds_arg = _positive_arg("number of seconds")
+#: a distance in the scenario's length unit
+_distance_arg = _positive_arg("distance")
 
 
 def _rate_arg(text: str) -> float:
@@ -80,17 +92,6 @@ def _rate_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text!r}") from None
     if not (0 < v <= 3600):
         raise argparse.ArgumentTypeError(f"must be a number of samples per hour in (0, 3600], got {text}")
-    return v
-
-
-def _seconds_arg(text: str) -> float:
-    """A planning budget in seconds: a positive, finite number."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
     return v
 
 
@@ -807,17 +808,6 @@ def cmd_fly(args) -> int:
           f"{summary['lag_max_s']:.1f} s; {v['metric']} planned {v['planned']:.6g}, flown {v['flown']:.6g}, "
           f"retained {v['retained']:.4f} -> {', '.join(str(f) for f in written)}")
     return 0
-
-
-def _distance_arg(text: str) -> float:
-    """A positive, finite distance (in the scenario's length unit)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive distance, got {text!r}")
-    return v
 
 
 def cmd_repair(args) -> int:
