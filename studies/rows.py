@@ -36,3 +36,23 @@ def run_rows(tasks: Sequence, out: Path, *, line: Callable[[dict], str], table: 
     (out / "table.txt").write_text(t + "\n")
     print(t)
     return 0
+
+
+def run_cells(tasks: Sequence, out: Path, *, workers: int | None, recompute: bool = False) -> dict | None:
+    """Run (or resume) ``tasks`` over ``workers`` local processes into ``out``, each reported on stderr as it ends.
+
+    Returns the results by key, or None (one line on stderr) when the folder holds results that other
+    code computed and ``recompute`` is False.
+    """
+    from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, run_tasks
+
+    def progress(done: int, total: int, key: str, wall: float) -> None:
+        print(f"[{done}/{total}] {key} {wall:.1f} s", file=sys.stderr, flush=True)
+
+    try:
+        with LocalExecutor(workers) as ex:
+            return run_tasks(tasks, RunStore(out), ex, progress=progress,
+                             on_code_change="recompute" if recompute else "error")
+    except StaleResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -38,8 +37,10 @@ import numpy as np
 from scipy import stats
 
 from trajopt_sat.files import output_folder
-from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, json_clean, run_tasks
+from trajopt_sat.executor import Task, json_clean
 from trajopt_sat.mission import load_mission, run_mission
+
+from ..rows import run_cells
 
 HERE = Path(__file__).resolve().parent
 MISSIONS = ("ch3_popup", "park")
@@ -134,18 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(1, n_seeds + 1))
     tasks = [Task(f"{m}/{p}/{s}", run_one, {"mission": m, "policy": p, "seed": s, "quick": bool(args.quick)})
              for m in MISSIONS for p in POLICIES for s in seeds]
-    store = RunStore(out)
     t0 = time.perf_counter()
-
-    def progress(done: int, total: int, key: str, wall: float) -> None:
-        print(f"[{done}/{total}] {key} {wall:.1f} s", file=sys.stderr, flush=True)
-
-    try:
-        with LocalExecutor(args.workers) as ex:
-            results = run_tasks(tasks, store, ex, progress=progress,
-                                on_code_change="recompute" if args.recompute else "error")
-    except StaleResultsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    results = run_cells(tasks, out, workers=args.workers, recompute=args.recompute)
+    if results is None:
         return 2
     summary = summarise(results, seeds)
     doc = {"missions": list(MISSIONS), "policies": POLICIES, "seeds": seeds, "quick": bool(args.quick),

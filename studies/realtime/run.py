@@ -33,18 +33,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from trajopt_sat.executor import LocalExecutor, RunStore, StaleResultsError, Task, json_clean, run_tasks
+from trajopt_sat.executor import Task, json_clean
 from trajopt_sat.files import output_folder
 from trajopt_sat.mission import load_mission, run_mission
 
 from ..horizon_policies.run import HERE as MISSION_HOME
 from ..horizon_policies.run import interval
+from ..rows import run_cells
 
 DEFAULT_OUT = Path("out/realtime")
 HORIZONS: dict[str, dict] = {
@@ -172,16 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                                                    "horizon": c[4], "seed": s, "quick": bool(args.quick)})
              for c in cells for s in seeds]
     t0 = time.perf_counter()
-
-    def progress(done: int, total: int, key: str, wall: float) -> None:
-        print(f"[{done}/{total}] {key} {wall:.1f} s", file=sys.stderr, flush=True)
-
-    try:
-        with LocalExecutor(args.workers) as ex:
-            results = run_tasks(tasks, RunStore(out), ex, progress=progress,
-                                on_code_change="recompute" if args.recompute else "error")
-    except StaleResultsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    results = run_cells(tasks, out, workers=args.workers, recompute=args.recompute)
+    if results is None:
         return 2
     summary = summarise(results, cells, seeds)
     doc = {"cells": [cell_key(*c) for c in cells], "seeds": seeds, "quick": bool(args.quick), "summary": summary,
