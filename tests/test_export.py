@@ -16,11 +16,12 @@ shapely = pytest.importorskip("shapely")
 from solvers.patterns import ladder_plan  # noqa: E402
 from mission_files import check_qgc_plan, check_wpl  # noqa: E402
 from trajopt_sat import cli  # noqa: E402
-from trajopt_sat.export import (export_plan, fly_route, route_deviation, thin_path, thin_plan,  # noqa: E402
+from trajopt_sat.export import (chord_factor, export_plan, fly_route, polyline_deviation, route_deviation,  # noqa: E402
+                                route_polyline, thin_path, thin_plan,
                                 vehicles_from_plan)
 from trajopt_sat.geo import WORLDCOVER_CLASSES, georeference, write_demo_area  # noqa: E402
 from trajopt_sat.scenario import Scenario, builtin_scenario  # noqa: E402
-from trajopt_sat.paths import Path, check_path  # noqa: E402
+from trajopt_sat.paths import Path, check_path, resample_path  # noqa: E402
 from trajopt_sat.planfile import save_plan  # noqa: E402
 from trajopt_sat.vehicles import Vehicle  # noqa: E402
 from trajopt_sat.world import World  # noqa: E402
@@ -65,15 +66,20 @@ def test_thinned_route_flown_stays_within_tolerance(tol):
     cases += [(_random_path(v, 181, s), v) for s in range(3)]
     for path, veh in cases:
         r = thin_path(path, veh, tol)
+        assert r.factor == chord_factor(path, tol)
+        path = resample_path(path, veh, r.factor) if r.factor > 1 else path  # the samples the route indexes
+        assert chord_factor(path, tol) == 1  # one step of the resampled path holds half the tolerance
         assert r.indices[0] == 0 and r.indices[-1] == len(path) - 1
-        assert len(r.indices) < len(path)
+        assert len(r.indices) < (len(path) if veh is not v else len(path) + 1)  # random paths turn everywhere
         np.testing.assert_array_equal(r.waypoints, path.positions[r.indices])
         flown, done = fly_route(veh, r.waypoints, path.dt, start_heading=float(path.headings[0]),
                                 acceptance=r.acceptance, max_steps=4 * len(path), loiters=r.loiters)
         assert done
         assert check_path(flown, veh, check_start=False).ok  # flyable at the vehicle's speed and turn rate
         d = route_deviation(flown, path)
-        assert d <= tol + 1e-9 and d == pytest.approx(r.deviation)
+        # the straight legs between the waypoints (what a line-following autopilot flies) too
+        d_line = polyline_deviation(route_polyline(r), path, 0.5)
+        assert max(d, d_line) <= tol + 1e-9 and max(d, d_line) == pytest.approx(r.deviation, abs=0.05 * tol)
         # every plan sample lies within tol of the flown track
         assert shapely.distance(shapely.points(path.positions), shapely.LineString(flown.positions)).max() <= tol
 
@@ -106,14 +112,14 @@ def test_export_round_trip_every_format(area_plan, tmp_path):
         r = routes[name]
         assert len(xy) == len(r.indices)
         # each exported waypoint, back in the map's CRS, is the plan's sample at its time (mm)
-        np.testing.assert_allclose(xy, samples[name].positions[r.indices], atol=1e-3)
+        np.testing.assert_allclose(xy, r.samples.positions[r.indices], atol=1e-3)
         if times is not None:
-            np.testing.assert_allclose(times, samples[name].times[r.indices])
+            np.testing.assert_allclose(times, r.samples.times[r.indices])
         # and the route through them, flown, is within the tolerance of every plan sample
-        flown, done = fly_route(sc.vehicles[plan.names.index(name)], xy, plan.dt,
+        flown, done = fly_route(sc.vehicles[plan.names.index(name)], xy, r.samples.dt,
                                 start_heading=float(samples[name].headings[0]), acceptance=r.acceptance,
-                                max_steps=4 * len(plan.times), loiters=r.loiters)
-        assert done and route_deviation(flown, samples[name]) <= tol + 0.01
+                                max_steps=4 * len(r.samples), loiters=r.loiters)
+        assert done and route_deviation(flown, r.samples) <= tol + 0.01
 
     gj = json.loads(files["geojson"][0].read_text())
     assert gj["type"] == "FeatureCollection" and len(gj["features"]) == 2

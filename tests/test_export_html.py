@@ -29,7 +29,8 @@ pytest.importorskip("js_lib_leaflet")
 from PIL import Image  # noqa: E402
 
 from trajopt_sat import cli  # noqa: E402
-from trajopt_sat.export import export_plan  # noqa: E402
+from trajopt_sat.export import DEFAULT_TOLERANCE, chord_factor, export_plan  # noqa: E402
+from trajopt_sat.paths import resample_path  # noqa: E402
 from trajopt_sat.geo import georeference, to_lonlat  # noqa: E402
 from trajopt_sat.planfile import save_plan  # noqa: E402
 from trajopt_sat.planning import PlanningProblem, get_planner  # noqa: E402
@@ -119,17 +120,20 @@ def test_page_holds_the_routes_coordinates(park_page):
     d = _data(page)
     world = georeference(sc.world, CRS, ORIGIN)
     assert [r["name"] for r in d["routes"]] == list(plan.names)
-    for r, path in zip(d["routes"], plan.paths):
+    for r, path, v in zip(d["routes"], plan.paths, sc.vehicles):
         lon, lat = to_lonlat(world, path.positions)
         got = np.asarray(r["line"])
         assert got.shape == (len(path), 2)
         np.testing.assert_allclose(got, np.stack([lat, lon], axis=1), atol=2e-7)  # every plan sample, lat/lon
-        # the thinned waypoints: plan samples at their times, from the first to the last, far fewer
+        # the thinned waypoints: samples of the plan's track (resampled as the thinning does) at their times,
+        # from the first to the last, far fewer
+        fine = resample_path(path, v, chord_factor(path, DEFAULT_TOLERANCE))
         wp = np.asarray(r["waypoints"])
-        idx = np.rint((wp[:, 2] - path.times[0]) / path.dt).astype(int)
-        np.testing.assert_allclose(path.times[idx], wp[:, 2], atol=1e-3)
-        assert idx[0] == 0 and idx[-1] == len(path) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 3
-        np.testing.assert_allclose(wp[:, :2], got[idx], atol=2e-7)
+        idx = np.rint((wp[:, 2] - fine.times[0]) / fine.dt).astype(int)
+        np.testing.assert_allclose(fine.times[idx], wp[:, 2], atol=1e-3)
+        assert idx[0] == 0 and idx[-1] == len(fine) - 1 and np.all(np.diff(idx) > 0) and len(idx) < len(path) / 2
+        lon, lat = to_lonlat(world, fine.positions[idx])
+        np.testing.assert_allclose(wp[:, :2], np.stack([lat, lon], axis=1), atol=2e-7)
     (s, w), (n, e) = d["bounds"]
     corners = to_lonlat(world, np.array([[0, 0], [world.width, 0], [0, world.height], [world.width, world.height]]))
     assert w <= corners[0].min() and e >= corners[0].max() and s <= corners[1].min() and n >= corners[1].max()

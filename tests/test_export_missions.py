@@ -20,7 +20,7 @@ pytest.importorskip("pymavlink")
 from mission_files import check_qgc_plan, check_wpl  # noqa: E402
 from trajopt_sat import cli  # noqa: E402
 from trajopt_sat.export import (default_acceptance, export_plan, find_orbits, fly_route, route_deviation,  # noqa: E402
-                                thin_path, thin_plan)
+                                polyline_deviation, route_polyline, thin_path, thin_plan)
 from trajopt_sat.geo import georeference  # noqa: E402
 from trajopt_sat.mission import load_mission  # noqa: E402
 from trajopt_sat.mission.setup import mission_scenario  # noqa: E402
@@ -31,7 +31,7 @@ from trajopt_sat.vehicles import Vehicle  # noqa: E402
 
 ROOT = FsPath(__file__).resolve().parents[1]
 MISSION = ROOT / "studies" / "horizon_policies" / "missions" / "ch3_popup.toml"
-FLOWN = ROOT / "tests" / "data" / "ch3_popup_flown_plan.json"  # `mission run` of MISSION (turn margin 0)
+FLOWN = ROOT / "tests" / "data" / "ch3_popup_flown_plan.json"  # `mission run` of MISSION (its steering turns at the limit)
 CRS, ORIGIN = "EPSG:32633", (450_000.0, 5_050_000.0)
 SUFFIX = {"qgc": "plan", "wpl": "waypoints", "geojson": "geojson", "kml": "kml"}
 
@@ -65,13 +65,16 @@ def _route_from_items(world, items):
     return np.array(wps), loiters
 
 
-def _fly_back(vehicle, path, items, world, acceptance):
-    """The deviation (m) from ``path`` of the mission read back from a file, flown by the exports' model."""
+def _fly_back(vehicle, route, items, world):
+    """The deviation (m) from the plan's track of the mission read back from a file: flown by the exports'
+    model, and as the straight lines (and loiter circles) a line-following autopilot flies."""
     wps, loiters = _route_from_items(world, items)
-    flown, done = fly_route(vehicle, wps, path.dt, start_heading=float(path.headings[0]), acceptance=acceptance,
-                            max_steps=4 * len(path) + 100, loiters=loiters)
+    path = route.samples
+    flown, done = fly_route(vehicle, wps, path.dt, start_heading=float(path.headings[0]),
+                            acceptance=route.acceptance, max_steps=4 * len(path) + 100, loiters=loiters)
     assert done and check_path(flown, vehicle, check_start=False).ok
-    return route_deviation(flown, path)
+    lines = route_polyline(replace(route, waypoints=wps, loiters=tuple(loiters)))
+    return max(route_deviation(flown, path), polyline_deviation(lines, path, 1.0))
 
 
 def test_ch3_popup_flown_plan_exports_in_every_format(ch3_popup, tmp_path):
@@ -84,19 +87,19 @@ def test_ch3_popup_flown_plan_exports_in_every_format(ch3_popup, tmp_path):
     routes = {r.name: r for r in thin_plan(plan, vehicles, tol)}
     for name, p, v in zip(plan.names, plan.paths, vehicles):
         r = routes[name]
-        assert r.deviation <= tol and r.acceptance == pytest.approx(default_acceptance(v))
-        assert 2 < len(r.indices) < len(p) / 2  # thinned, though S-turns at the limit need dense waypoints
+        assert r.deviation <= tol and r.acceptance == pytest.approx(default_acceptance(v, r.samples.dt))
+        assert 2 < len(r.indices) < len(p)  # thinned, though S-turns at the limit need dense waypoints
     files = {f: export_plan(plan, world, vehicles, f, tmp_path / f"ch3.{s}", tolerance=tol) for f, s in SUFFIX.items()}
     paths = dict(zip(plan.names, plan.paths))
     vmap = dict(zip(plan.names, vehicles))
     for fpath, name in zip(files["wpl"], plan.names):
         nav = check_wpl(fpath, routes[name], world)
         items = [(it.command, it.x, it.y, it.param1, it.param3) for it in nav]
-        assert _fly_back(vmap[name], paths[name], items, world, routes[name].acceptance) <= tol + 0.01
+        assert _fly_back(vmap[name], routes[name], items, world) <= tol + 0.01
     for fpath, name in zip(files["qgc"], plan.names):
         nav = check_qgc_plan(json.loads(fpath.read_text()), routes[name], world)
         items = [(it["command"], it["params"][4], it["params"][5], it["params"][0], it["params"][2]) for it in nav]
-        assert _fly_back(vmap[name], paths[name], items, world, routes[name].acceptance) <= tol + 0.01
+        assert _fly_back(vmap[name], routes[name], items, world) <= tol + 0.01
     for f in json.loads(files["geojson"][0].read_text())["features"]:
         pr = f["properties"]
         c = np.asarray(f["geometry"]["coordinates"])
@@ -129,10 +132,11 @@ def test_a_plan_circling_a_point_becomes_a_loiter_item(sign, tmp_path):
     assert (orbit.start, orbit.end, orbit.turns, orbit.clockwise) == (20, 40, 3, sign < 0)
     assert orbit.radius == pytest.approx(v.speed / abs(rate), abs=0.01)
     r = thin_path(path, v, 25.0)
-    assert list(r.indices) == [0, 20, len(path) - 1] and len(r.loiters) == 1
+    assert r.factor == 2  # one step of 54 deg cuts the circle by 29 m: thinned on 5 s samples
+    assert list(r.indices) == [0, 40, len(r.samples) - 1] and len(r.loiters) == 1
     lo = r.loiters[0]
     assert lo.after == 1 and lo.command == 18 and lo.signed_radius == pytest.approx(-sign * orbit.radius)
-    assert r.deviation <= 1.0  # the model flies the circle from its tangent entry
+    assert r.deviation <= 5.0  # the circle from its tangent entry (the line's 10 deg points, the plan's 27 deg)
     plain = thin_path(path, v, 25.0, loiter="none")
     assert plain.loiters == () and len(plain.indices) > len(r.indices) + 3  # the orbit as waypoints
     timed = thin_path(path, v, 25.0, loiter="time")
@@ -146,7 +150,7 @@ def test_a_plan_circling_a_point_becomes_a_loiter_item(sign, tmp_path):
         assert [it.command for it in nav] == [16, 16, lo.command if mode == "turns" else 19, 16]
         assert math.copysign(1, nav[2].param3) == -sign  # MAVLink: positive radius is clockwise
         items = [(it.command, it.x, it.y, it.param1, it.param3) for it in nav]
-        assert _fly_back(v, path, items, world, route.acceptance) <= 25.0
+        assert _fly_back(v, route, items, world) <= 25.0
         (qf,) = export_plan(plan, world, [v], "qgc", tmp_path / f"{mode}.plan", loiter=mode)
         check_qgc_plan(json.loads(qf.read_text()), route, world)
 

@@ -82,6 +82,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from .files import atomic_write_text, check_output
+from .flight import circle_points, loiter_entry
 from .paths import Path, Plan, check_plan, integrate_headings, resample_path, wrap_angle
 from .steering import Loiter, _fly_leg, _fly_loiter, fly_route
 from .vehicles import Vehicle
@@ -116,12 +117,18 @@ QGC_ALTITUDE_MODE_ABSOLUTE = 2
 class Route:
     """One vehicle's thinned mission (immutable).
 
-    indices : (M,) plan sample of each waypoint (first and last included);
-    waypoints : (M, 2) local metres; times : (M,) s; flown : the route flown
-    by :func:`fly_route` (flyable); deviation : its Hausdorff distance to the
-    plan's track, m; acceptance : the acceptance radius it was flown with, m;
-    loiters : the :class:`~trajopt_sat.steering.Loiter` items, each flown on
-    reaching the waypoint ``after`` (written after it).
+    indices : (M,) sample of each waypoint (first and last included) on the
+    path resampled ``factor`` times finer (exactly, on its arcs: ``factor``
+    is 1 unless one step of the plan turns too far for its chord to hold the
+    tolerance, :func:`chord_factor`); waypoints : (M, 2) local metres; times :
+    (M,) s; flown : the route flown by :func:`fly_route` (flyable);
+    deviation : the larger Hausdorff distance to the plan's track of that
+    flight and of the route's polyline (:func:`route_polyline`, what a
+    line-following autopilot flies), m; acceptance : the acceptance radius
+    it was flown with, m; loiters : the
+    :class:`~trajopt_sat.steering.Loiter` items, each flown on reaching the
+    waypoint ``after`` (written after it); samples : the path ``indices``
+    index (the plan's path, resampled ``factor`` times).
     """
 
     name: str
@@ -134,6 +141,8 @@ class Route:
     deviation: float
     flown: Path | None
     loiters: tuple[Loiter, ...] = ()
+    factor: int = 1
+    samples: Path | None = None
 
 
 def default_acceptance(vehicle: Vehicle, step: float | None = None) -> float:
@@ -159,12 +168,18 @@ def default_acceptance(vehicle: Vehicle, step: float | None = None) -> float:
 
 
 def _track_distances(points: np.ndarray, track: np.ndarray) -> np.ndarray:
-    """Distance of each point (N, 2) to the polyline ``track`` (M, 2)."""
+    """Distance of each point (N, 2) to the polyline ``track`` (M, 2) (many points: through an R-tree of its
+    segments)."""
     import shapely
 
     if len(track) < 2:
         return np.hypot(*(np.asarray(points) - np.asarray(track)[0]).T)
-    return shapely.distance(shapely.points(points), shapely.LineString(track))
+    pts = shapely.points(points)
+    if len(points) * len(track) < 200_000:
+        return shapely.distance(pts, shapely.LineString(track))
+    segments = shapely.linestrings(np.stack([track[:-1], track[1:]], axis=1))
+    _, dist = shapely.STRtree(segments).query_nearest(pts, return_distance=True, all_matches=False)
+    return dist
 
 
 def route_deviation(flown: Path, path: Path) -> float:
@@ -172,6 +187,61 @@ def route_deviation(flown: Path, path: Path) -> float:
     d1 = _track_distances(path.positions, flown.positions)
     d2 = _track_distances(flown.positions, path.positions)
     return float(max(d1.max(), d2.max()))
+
+
+def loiter_ring(loiter: Loiter, prev, speed: float) -> np.ndarray:
+    """The points a line-following autopilot flies for ``loiter`` coming from ``prev``: the tangent entry on its
+    circle, then a point every 10 deg of its turns (its seconds at ``speed``, for a timed loiter)."""
+    r = loiter.radius
+    turns = loiter.turns if loiter.seconds is None else loiter.seconds * speed / (2 * math.pi * r)
+    a0 = loiter_entry(prev, loiter.center, r, not loiter.clockwise)
+    start = np.asarray(loiter.center) + r * np.array([math.cos(a0), math.sin(a0)])
+    ring = circle_points(loiter.center, r, a0, (-1 if loiter.clockwise else 1) * 2 * math.pi * turns)
+    return np.concatenate([start[None], ring])
+
+
+def route_polyline(route: Route) -> np.ndarray:
+    """(N, 2) the route as a line-following (L1) autopilot flies it: its waypoints joined by straight legs, each
+    loiter's circle (:func:`loiter_ring`) after its waypoint -- the route the flight check flies."""
+    rings = {lo.after: lo for lo in route.loiters}
+    pts = []
+    for k, w in enumerate(route.waypoints):
+        pts.append(np.asarray(w, dtype=float)[None])
+        if k in rings:
+            pts.append(loiter_ring(rings[k], w, route.vehicle.speed))
+    return np.concatenate(pts)
+
+
+def _densified(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline ``points`` (N, 2) with points added along each segment at most ``spacing`` m apart."""
+    out = [points[:1]]
+    for a, b in zip(points[:-1], points[1:]):
+        n = max(1, int(math.ceil(math.hypot(*(b - a)) / spacing)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
+
+
+def polyline_deviation(points: np.ndarray, path: Path, spacing: float = 1.0) -> float:
+    """Hausdorff distance (m) between the polyline ``points`` (its segments, to ``spacing / 2`` m: measured at
+    points ``spacing`` apart) and the plan's track (the polyline of its samples)."""
+    d1 = _track_distances(path.positions, points)
+    d2 = _track_distances(_densified(points, spacing), path.positions)
+    return float(max(d1.max(), d2.max()))
+
+
+def chord_factor(path: Path, tolerance: float) -> int:
+    """How many times finer ``path`` is resampled before thinning: the least ``f`` for which every step's
+    chord (straight across the arc of its turn, as a line-following autopilot cuts it) strays at most half
+    the tolerance from the arc, so that waypoints one step apart hold it with room to spare."""
+    if tolerance <= 0 or len(path) < 2:
+        return 1
+    dpsi = np.abs(wrap_angle(np.diff(path.headings)))
+    step = float(np.hypot(*(path.positions[1] - path.positions[0])))
+    a = float(dpsi.max())
+    for f in range(1, 64):  # a chord of length about s across an arc turning a strays s (1 - cos(a/2)) / a
+        if a <= 1e-12 or step / f * (1 - math.cos(a / f / 2)) / (a / f) <= 0.5 * tolerance:
+            return f
+    return 64
 
 
 def _check_tolerance(tolerance) -> None:
@@ -224,10 +294,14 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
     _check_loiter(loiter)
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    factor = chord_factor(path, float(tolerance))
+    if factor > 1:
+        path = resample_path(path, vehicle, factor)
     acc = default_acceptance(vehicle, path.dt / substeps) if acceptance is None else _check_acceptance(acceptance)
     if tolerance == 0:
         idx = np.arange(len(path))
-        return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None)
+        return Route(label, idx, path.positions.copy(), path.times.copy(), vehicle, 0.0, acc, 0.0, None,
+                     factor=factor, samples=path)
     found, err = None, None
     for hold, heading in SEARCHES:  # the search is chaotic in its settings: a few of them, the fewest items kept
         try:
@@ -239,7 +313,7 @@ def thin_path(path: Path, vehicle: Vehicle, tolerance: float = DEFAULT_TOLERANCE
             found = r
     if found is None:
         raise err
-    return found
+    return replace(found, factor=factor, samples=path)
 
 
 def _fit_circle(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -274,6 +348,9 @@ def find_orbits(path: Path, vehicle: Vehicle, fit: float) -> list[Loiter]:
     out: list[Loiter] = []
     i = 0
     while i < n - 2:
+        if s[i] == 0:  # an orbit starts where the turning does
+            i += 1
+            continue
         sg = +1 if nxt[+1][i] <= nxt[-1][i] else -1
         e = min(nxt[-sg][i], n - 2)  # samples i..e turn one way (the last sample is never an orbit's end)
         turned = np.abs(h[i:e + 1] - h[i])
@@ -330,7 +407,7 @@ class _Thinning:
             out[i] = j if same and abs(h[j] - h[i]) < 2 * math.pi / 3 else i + 1
         return out
 
-    def leg(self, node, j):
+    def leg(self, node, j, dpsi_max=None, chord=True):
         """``(state, covered)`` at sample ``j`` flying the leg from ``node`` when it holds, else None.
 
         The plan's samples from the node's (unless its arriving leg or loiter covered it) up to ``j``
@@ -340,8 +417,11 @@ class _Thinning:
         """
         m, p = self.m, self.p
         A, B = node[4] * m, j * m
+        if chord and not self._chord_holds(node[5], A, B):
+            return None
         end, hs, ok = _fly_leg(self.v, node[1], node[5], p[B], self.dt, self.acc, 4 * (B - A) + 20 * m)
-        if not ok or abs(float(wrap_angle(end[2] - self.h[B]))) > self.dpsi_max:
+        limit = self.dpsi_max if dpsi_max is None else dpsi_max
+        if not ok or abs(float(wrap_angle(end[2] - self._heading_near(end, B)))) > limit:
             return None
         flown = integrate_headings(np.array(node[1][:2]), np.array([node[1][2]] + hs), self.v.speed, self.dt)
         lo, hi = max(A - m, 0), min(B + m + 1, len(p))
@@ -352,6 +432,32 @@ class _Thinning:
         if (d[:-1] > self.target).any() or (j == self.n - 1 and not covered):
             return None
         return end, covered
+
+    def _heading_near(self, state, B) -> float:
+        """The plan's heading where a leg to sample ``B`` ending at ``state`` (up to the acceptance radius short
+        of it) is: on the arc into ``B``, as far before it as ``state`` is from it."""
+        if B == 0:
+            return float(self.h[0])
+        short = math.hypot(state[0] - self.p[B, 0], state[1] - self.p[B, 1]) / (self.v.speed * self.dt)
+        return float(self.h[B] - min(short, 1.0) * wrap_angle(self.h[B] - self.h[B - 1]))
+
+    def _chord_holds(self, a, A, B) -> bool:
+        """The straight line from ``a`` to the plan's sample ``B`` (what a line-following autopilot flies) within
+        the tolerance of the plan's samples ``A..B``, and they of it.
+
+        From the plan's sample ``A`` the second follows from the first: the plan's polyline from ``A`` to ``B``
+        passes within the tolerance of the line at every point of it (the distance to a line is convex along a
+        segment). From elsewhere (a loiter's end) the line is checked at points ``spacing`` apart, against
+        the tolerance less half the spacing (the distance changes at most that much between them).
+        """
+        p, spacing = self.p, 0.1 * self.target
+        line = np.stack([np.asarray(a, dtype=float), p[B]])
+        if _track_distances(p[A:B + 1], line).max() > self.target:
+            return False
+        if math.hypot(*(line[0] - p[A])) <= 1e-9:
+            return True
+        lo, hi = max(A - self.m, 0), min(B + self.m + 1, len(p))
+        return _track_distances(_densified(line, spacing), p[lo:hi]).max() <= self.target - 0.5 * spacing
 
     def _holds(self, flown, A, B) -> bool:
         """Flown samples within the tolerance of the plan near ``A..B``, and the plan's there of the flown track."""
@@ -400,13 +506,38 @@ class _Thinning:
         return best
 
     def along_arcs(self, node, limit):
-        """The leg along the plan's own arc from ``node`` (exact from the plan's state), else the one-sample leg."""
+        """The nodes of the leg along the plan's own arc from ``node`` (exact from the plan's state), through
+        the fewest samples on it that keep the straight lines between them within the tolerance
+        (:meth:`_stops`: a line-following autopilot flies those lines), each leg flown by the model from
+        the last; else the one-sample leg; None if neither holds."""
         i = node[4]
         for j in dict.fromkeys((min(int(self.arc_end[i]), limit), i + 1)):
-            end = self.leg(node, j)
-            if end is not None:
-                return j, end
+            via = self._stops(node[5], i, j)
+            if via is None:
+                continue
+            out, last = [], node
+            for k in via + [j]:
+                got = self.leg(last, k, MAX_HEADING_ERROR, chord=False)
+                if got is None:
+                    break
+                last = [k, got[0], self.exact(k, got[0]), None, k, self.p[k * self.m], None, got[1], self.n - 1]
+                out.append((k, got))
+            else:
+                return out
         return None
+
+    def _stops(self, a, i, j):
+        """The fewest samples between ``i`` and ``j`` (greedily, each the farthest whose line from the last
+        holds, :meth:`_chord_holds`) for the line from ``a`` through them to ``j``; None if none does."""
+        m, via, start = self.m, [], a
+        while True:
+            if self._chord_holds(start, i * m, j * m):
+                return via
+            k = next((k for k in range(j - 1, i, -1) if self._chord_holds(start, i * m, k * m)), None)
+            if k is None:
+                return None
+            via.append(k)
+            i, start = k, self.p[k * m]
 
     def exact(self, j, state) -> bool:
         P, psi = self.p[j * self.m], self.h[j * self.m]
@@ -423,13 +554,14 @@ class _Thinning:
             node, du = nodes[-1], st["dense_until"]
             i = node[4]
             limit = min([s for s in self.orbits if s > i and s >= du] + [n - 1])
-            got = None
+            legs = None
             if i < du:
-                got = self.along_arcs(node, limit)
+                legs = self.along_arcs(node, limit)
             elif min(limit, node[8]) > i:
                 got = self.farthest(node, min(limit, node[8]))
-            if got is not None:
-                nodes.append(self._node(got, du))
+                legs = None if got is None else [got]
+            if legs is not None:
+                nodes += [self._node(got, du) for got in legs]
             else:
                 self.stuck += 1
                 self._dead_end(nodes, i, st)
@@ -486,12 +618,14 @@ class _Thinning:
         path, v = self.path, self.v
         flown, done = fly_route(v, path.positions[idx], self.dt, start_heading=float(self.h[0]), acceptance=self.acc,
                                 max_steps=4 * len(self.p) + 100, t0=float(path.times[0]), loiters=loiters)
-        worst = route_deviation(flown, self.fine) if done else math.inf
+        route = Route(self.label, idx, path.positions[idx].copy(), path.times[idx].copy(), v, self.tol, self.acc,
+                      math.inf, flown, loiters)
+        line = polyline_deviation(route_polyline(route), self.fine, 0.05 * self.tol) if done else math.inf
+        worst = max(route_deviation(flown, self.fine), line) if done else math.inf
         if worst > self.tol * (1 + 1e-9):
             raise ValueError(f"vehicle {self.label!r}: the thinned route strays {worst:.3g} m from the plan, more "
                              f"than the tolerance {self.tol:g} m; raise the tolerance")
-        return Route(self.label, idx, path.positions[idx].copy(), path.times[idx].copy(), v, self.tol, self.acc,
-                     worst, flown, loiters)
+        return replace(route, deviation=worst)
 
 
 def _check_flyable(plan: Plan, vehicles: Sequence[Vehicle]) -> None:
@@ -761,6 +895,7 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
 
 
 __all__ = ["FORMATS", "SUFFIXES", "DEFAULT_TOLERANCE", "LOITER_MODES", "Loiter", "Route", "default_acceptance",
-           "find_orbits", "fly_route", "route_deviation", "thin_path", "thin_plan", "vehicles_from_plan",
+           "find_orbits", "fly_route", "route_deviation", "route_polyline", "polyline_deviation", "chord_factor",
+           "loiter_ring", "thin_path", "thin_plan", "vehicles_from_plan",
            "geojson_dict", "mission_items", "qgc_plan_dict", "wpl_text", "kml_text", "per_vehicle_paths",
            "export_plan"]
