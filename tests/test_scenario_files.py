@@ -134,6 +134,8 @@ radius = 2.0
      r"expected \[x, y\]"),
     ("radius = 2.0", "radius = 2.0\nwidth = 3", "sensor.width", 15, "unknown key"),
     ("duration = 1800.0", "duration = 1805.0", "scenario.duration", 3, "whole number"),
+    ("duration = 1800.0", "duration = 1800.0\nturn_margin = 1.2", "scenario.turn_margin", 4,
+     r"turn_margin must be a fraction in \[0, 1\) of the turn-rate limit, got 1.2"),
     ("radius = 2.0", "radius = 2.0\n[prior]\nshares = { forest = 1.0 }\n[extra]", "extra", 17, "unknown table"),
 ])
 def test_bad_values_name_file_line_field_and_value(tmp_path, old, new, field, line, message):

@@ -50,21 +50,23 @@ one file per vehicle, ``STEM_VEHICLE.SUFFIX`` beside it (``area.plan`` ->
 ``OUT`` itself.
 
 **Thinning.** An autopilot needs far fewer waypoints than the plan's samples.
-:func:`thin_path` keeps the samples that a modelled autopilot needs to stay
-within ``tolerance`` metres of the plan: flying from waypoint to waypoint at
-the vehicle's speed and turn rate, steering once per plan step along the
-pure-pursuit arc through the next waypoint, switching legs within the
-acceptance radius (default :func:`default_acceptance`, ArduPlane's rule) or
-once past a waypoint, and flying loiter items around their circle
-(:func:`~trajopt_sat.steering.fly_route`), the Hausdorff distance between its
-track and the plan's (both as polylines through their samples) is at most
-``tolerance``; every export measures it and a tolerance that cannot be met is
-an error. Where no long leg holds (S-turns at the turn limit) the waypoints
-follow the plan's own arcs; where the plan circles a point it becomes a
-loiter item (:func:`find_orbits`). ``tolerance=0`` keeps every sample. A real
-autopilot's guidance (L1, turn anticipation, wind) differs from this model:
-the tolerance is the model's. ``docs/reference/exports.md`` has the details
-and the figures.
+:func:`thin_path` keeps the samples needed for two things to stay within
+``tolerance`` metres of the plan's track (Hausdorff distance, both as
+polylines): the route's straight lines and loiter circles
+(:func:`route_polyline`, what a line-following L1 autopilot flies and what
+the JSBSim flight check flies), and a modelled autopilot flying it (from
+waypoint to waypoint at the vehicle's speed and turn rate, steering once
+per plan step along the pure-pursuit arc through the next waypoint,
+switching legs within the acceptance radius, default
+:func:`default_acceptance`, ArduPlane's rule, or once past a waypoint, and
+flying loiter items around their circle: :func:`~trajopt_sat.steering.fly_route`).
+A plan whose single steps turn too far for their chords is thinned on its
+track resampled finer (:func:`chord_factor`). Every export measures both
+distances and a tolerance that cannot be met is an error. Where no long leg
+holds (S-turns at the turn limit) the waypoints follow the plan's own arcs;
+where the plan circles a point it becomes a loiter item
+(:func:`find_orbits`). ``tolerance=0`` keeps every sample.
+``docs/reference/exports.md`` has the details and the figures.
 
 A plan on a map without a CRS (the built-in synthetic maps) is placed with
 :func:`trajopt_sat.geo.georeference` (``crs=`` and ``origin=``) or refused.

@@ -46,7 +46,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .flight import Flight, FlightSettings, LocalFrame, circle_points, fly_waypoints, loiter_entry
+from .flight import Flight, FlightSettings, LocalFrame, fly_waypoints
 from .paths import Path, Plan
 
 NAV_WAYPOINT = 16
@@ -218,10 +218,10 @@ def _loiter_points(mission, k, it, center, prev, speed, turn_radius) -> np.ndarr
     if turns <= 0:
         raise MissionFileError(f"{mission.source}: item {k} (command {it.command}) loiters for "
                                f"{it.params[0]!r}; give a positive number of turns or seconds")
-    a0 = loiter_entry(prev, center, r, ccw)
-    start = center + r * np.array([math.cos(a0), math.sin(a0)])
-    ring = circle_points(center, r, a0, (1 if ccw else -1) * 2 * math.pi * turns)
-    return np.concatenate([start[None], ring])
+    from .export import Loiter, loiter_ring
+
+    return loiter_ring(Loiter(after=0, center=(float(center[0]), float(center[1])), radius=r, clockwise=not ccw,
+                              turns=turns), prev, speed)
 
 
 def fly_missions(files: Sequence, world, vehicles, *, duration: float, settings: FlightSettings | None = None,

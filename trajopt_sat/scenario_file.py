@@ -32,7 +32,7 @@ from . import units
 from .sensors import CameraSensor, DiskSensor, default_camera
 from .targets import ROAD, TABLE_3_3, Motion, Prior, RasterPrior
 from .tomlfile import _NUM, MissionFileError, _finite, _pair, _positive, _Reader, check_tables, load_toml, read_text
-from .vehicles import Vehicle, VehicleError
+from .vehicles import Vehicle, VehicleError, check_turn_margin
 from .world import TERRAIN_NAMES, World
 
 
@@ -61,7 +61,7 @@ MOTION_KEYS = {"kind": (str, True), "speeds": (dict, False)}
 
 SCHEMA: dict[str, dict[str, tuple[Any, bool]]] = {
     "scenario": {"name": (str, False), **MAP_KEYS, "map": (str, True), "duration": (_NUM, False),
-                 "dt": (_NUM, False), "length_unit": (str, False)},
+                 "dt": (_NUM, False), "length_unit": (str, False), "turn_margin": (_NUM, False)},
     "vehicles": VEHICLE_KEYS,
     "sensor": SENSOR_KEYS,
     "prior": PRIOR_KEYS,
@@ -383,8 +383,16 @@ def _parts(data: dict, r: _Reader, base_dir, samples_per_hour, duration_h) -> Sc
               "motion": motion_table(r, data["motion"]) if "motion" in data else None,
               "name": sc.get("name", Path(r.path).stem if r.path != "<scenario>" else world.name),
               "length_unit": lu,
+              **({"turn_margin": _turn_margin(r, sc["turn_margin"])} if "turn_margin" in sc else {}),
               **{k: _positive(r, "tracker", k, v, allow_zero=k == "accel_var") for k, v in tracker.items()}}
     return ScenarioParts(r.path, kwargs, tuple(threat_entries(r, data, f, duration)), r)
+
+
+def _turn_margin(r: _Reader, value) -> float:
+    try:
+        return check_turn_margin(value)
+    except ValueError as exc:
+        raise r.fail("scenario", "turn_margin", str(exc)) from None
 
 
 def _grid(r: _Reader, sc: dict, samples_per_hour, duration_h) -> tuple[float, float | None]:
@@ -513,7 +521,7 @@ def scenario_to_toml(sc, map: str | dict | None = None, prior_raster: str | None
         ref = {"map": name}
     f = units.length_factor(sc.length_unit)
     head = {"name": sc.name, **{k: str(v) if isinstance(v, Path) else v for k, v in ref.items()},
-            "duration": sc.duration, "dt": sc.dt, "length_unit": sc.length_unit}
+            "duration": sc.duration, "dt": sc.dt, "length_unit": sc.length_unit, "turn_margin": sc.turn_margin}
     parts = [_section("[scenario]", head),
              _section("[tracker]", {"accel_var": sc.accel_var, "velocity_prior_std": sc.velocity_prior_std}),
              _section("[sensor]", sensor_items(sc.sensor, f)),
