@@ -25,6 +25,13 @@ def test_flight_check_quick_trail(tmp_path, capsys):
     assert r["wind"]["wind"] == [5.0, 270.0] and r["wind-ground"]["ground_speed"] is True
     for c in CONDITIONS:
         assert (out / "flights" / f"park-trail_{c}" / "summary.json").exists()
+    # every format exports; the routes written, read back as lines, are within the tolerance (+ 2 m: the plan's
+    # track is resampled 4 times for the measure, the export's own measure on its thinning's samples)
+    fm = r["formats"]
+    assert all(fm[f]["exported"] for f in ("qgc", "wpl", "geojson", "kml")) and fm["qgc"]["files"] == 2
+    for f in ("qgc", "wpl", "geojson"):
+        assert max(fm[f]["deviation_m"]) <= fm[f]["tolerance_m"] + 2.0, (f, fm[f])
+    assert fm["qgc"]["deviation_m"] == pytest.approx(fm["wpl"]["deviation_m"], abs=0.05)
     table = (out / "table.md").read_text()
     assert table.startswith("| plan |") and "| park-trail |" in table
     # a second run resumes: every task is read from the store, the table is the same

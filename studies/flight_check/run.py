@@ -167,6 +167,42 @@ def fly_plan(name: str, plan: dict, condition: str, out: str, quick: bool, seed:
     return json_clean({"exported": True, "waypoints": waypoints, **summary})
 
 
+FORMATS = ("qgc", "wpl", "geojson", "kml")
+
+
+def export_formats(name: str, plan: dict, out: str, quick: bool, seed: int) -> dict:
+    """Export ``plan`` in every ground-station and GIS format (default settings) and measure, per format, how far
+    the route written strays from the plan's track: QGC and WPL read back and flown as lines (the flight
+    check's route, loiters as circles), GeoJSON's ``max_deviation_m`` (the export's own measure)."""
+    from trajopt_sat.export import DEFAULT_TOLERANCE, export_plan, polyline_deviation
+    from trajopt_sat.flightcheck import mission_route, read_mission
+    from trajopt_sat.paths import resample_path
+    from trajopt_sat.planfile import plan_from_dict
+
+    sc = _scenario(name, out, quick)
+    p = plan_from_dict(plan)
+    track = [resample_path(q, v, 4) for q, v in zip(p.paths, sc.vehicles)]  # the plan's arcs, to 1-2 m
+    rows = {}
+    for fmt in FORMATS:
+        target = Path(out) / "formats" / name / f"mission{'.plan' if fmt == 'qgc' else '.' + fmt}"
+        try:
+            files = export_plan(p, sc.world, sc.vehicles, fmt, target)
+        except ValueError as exc:
+            rows[fmt] = {"exported": False, "error": str(exc)}
+            continue
+        if fmt == "geojson":
+            feats = json.loads(files[0].read_text())["features"]
+            dev = [float(ft["properties"]["max_deviation_m"]) for ft in feats]
+        elif fmt == "kml":
+            dev = None
+        else:
+            dev = [polyline_deviation(mission_route(read_mission(f), sc.world, speed=v.speed,
+                                                    turn_radius=v.turn_radius).points, t)
+                   for f, v, t in zip(files, sc.vehicles, track)]
+        rows[fmt] = {"exported": True, "files": len(files), "deviation_m": dev, "tolerance_m": DEFAULT_TOLERANCE}
+    return rows
+
+
 def _row(name: str, r: dict) -> str:
     still, windy, ground = r["still"], r["wind"], r["wind-ground"]
     if not still.get("exported"):
@@ -191,6 +227,23 @@ def table(results: dict) -> str:
             f"{w}, airspeed hold: cross-track, m | lag, s | retained | {w}, ground-speed hold: cross-track, m | "
             "lag, s | retained |\n" + "| --- " * 12 + "|")
     return "\n".join([head, *(_row(n, results[n]) for n in results)]) + "\n"
+
+
+def formats_table(results: dict) -> str:
+    """Per plan and format: exported, and the largest distance of the written route from the plan (m)."""
+    lines = ["| plan | " + " | ".join(FORMATS) + " |", "| --- " * (len(FORMATS) + 1) + "|"]
+    for n, r in results.items():
+        cells = []
+        for fmt in FORMATS:
+            x = r["formats"][fmt]
+            if not x["exported"]:
+                cells.append(f"does not export: {x['error'][:80]}")
+            elif x["deviation_m"] is None:
+                cells.append(f"{x['files']} file(s)")
+            else:
+                cells.append(f"{max(x['deviation_m']):.1f} m")
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
@@ -219,14 +272,18 @@ def main(argv=None) -> int:
                                                     **common})
                    for n in names for c in CONDITIONS]
         flown = run_tasks(flights, store, LocalExecutor(1), progress=progress, on_code_change=mode)
+        exports = run_tasks([Task(f"formats/{n}", export_formats, {"name": n, "plan": plans[f"plan/{n}"]["plan"],
+                                                                    **common}) for n in names],
+                            store, LocalExecutor(1), progress=progress, on_code_change=mode)
     except StaleResultsError as exc:
         print(f"flight_check: error: {exc}", file=__import__("sys").stderr)
         return 2
     results = {n: {"how": plans[f"plan/{n}"]["how"], "flyable": plans[f"plan/{n}"]["flyable"],
-                   **{c: flown[f"fly/{n}/{c}"] for c in CONDITIONS}} for n in names}
+                   **{c: flown[f"fly/{n}/{c}"] for c in CONDITIONS}, "formats": exports[f"formats/{n}"]}
+               for n in names}
     (out / "results.json").write_text(json.dumps({"wind": list(WIND), "crs": CRS, "origin": list(ORIGIN),
                                                   "quick": a.quick, "plans": results}, indent=2))
-    text = table(results)
+    text = table(results) + "\n" + formats_table(results)
     (out / "table.md").write_text(text)
     print(text)
     return 0
