@@ -231,17 +231,18 @@ def polyline_deviation(points: np.ndarray, path: Path, spacing: float = 1.0) -> 
     return float(max(d1.max(), d2.max()))
 
 
-def chord_factor(path: Path, tolerance: float) -> int:
+def chord_factor(path: Path, tolerance: float, fraction: float = 0.5) -> int:
     """How many times finer ``path`` is resampled before thinning: the least ``f`` for which every step's
-    chord (straight across the arc of its turn, as a line-following autopilot cuts it) strays at most half
-    the tolerance from the arc, so that waypoints one step apart hold it with room to spare."""
+    chord (straight across the arc of its turn, as a line-following autopilot cuts it) strays at most
+    ``fraction`` of the tolerance from the arc (half: waypoints one step apart hold it with room to spare;
+    the thinner measures on a track resampled to 4 % of it, so that its polyline is the plan's arcs)."""
     if tolerance <= 0 or len(path) < 2:
         return 1
     dpsi = np.abs(wrap_angle(np.diff(path.headings)))
     step = float(np.hypot(*(path.positions[1] - path.positions[0])))
     a = float(dpsi.max())
     for f in range(1, 64):  # a chord of length about s across an arc turning a strays s (1 - cos(a/2)) / a
-        if a <= 1e-12 or step / f * (1 - math.cos(a / f / 2)) / (a / f) <= 0.5 * tolerance:
+        if a <= 1e-12 or step / f * (1 - math.cos(a / f / 2)) / (a / f) <= fraction * tolerance:
             return f
     return 64
 
@@ -393,6 +394,8 @@ class _Thinning:
         self.fine = resample_path(path, vehicle, substeps) if substeps > 1 else path
         self.p, self.h, self.dt = self.fine.positions, self.fine.headings, self.fine.dt
         self.n = len(path)
+        self.r = chord_factor(self.fine, tolerance, 0.04)  # the plan's track, measured: its arcs to 4 % of tol
+        self.ref = resample_path(self.fine, vehicle, self.r) if self.r > 1 else self.fine
         self.dpsi_max = heading * min(self.target / vehicle.turn_radius, MAX_HEADING_ERROR)
         self.orbits = {} if loiter == "none" else {o.start: o for o in find_orbits(path, vehicle, tolerance)}
         self.arc_end = self._arc_ends()
@@ -452,14 +455,14 @@ class _Thinning:
         segment). From elsewhere (a loiter's end) the line is checked at points ``spacing`` apart, against
         the tolerance less half the spacing (the distance changes at most that much between them).
         """
-        p, spacing = self.p, 0.1 * self.target
-        line = np.stack([np.asarray(a, dtype=float), p[B]])
-        if _track_distances(p[A:B + 1], line).max() > self.target:
+        q, r, spacing = self.ref.positions, self.r, 0.1 * self.target  # the track on its arcs
+        line = np.stack([np.asarray(a, dtype=float), q[B * r]])
+        if _track_distances(q[A * r:B * r + 1], line).max() > self.target:
             return False
-        if math.hypot(*(line[0] - p[A])) <= 1e-9:
+        if math.hypot(*(line[0] - q[A * r])) <= 1e-9:
             return True
-        lo, hi = max(A - self.m, 0), min(B + self.m + 1, len(p))
-        return _track_distances(_densified(line, spacing), p[lo:hi]).max() <= self.target - 0.5 * spacing
+        lo, hi = max(A - self.m, 0) * r, min((B + self.m) * r + 1, len(q))
+        return _track_distances(_densified(line, spacing), q[lo:hi]).max() <= self.target - 0.5 * spacing
 
     def _holds(self, flown, A, B) -> bool:
         """Flown samples within the tolerance of the plan near ``A..B``, and the plan's there of the flown track."""
@@ -622,8 +625,8 @@ class _Thinning:
                                 max_steps=4 * len(self.p) + 100, t0=float(path.times[0]), loiters=loiters)
         route = Route(self.label, idx, path.positions[idx].copy(), path.times[idx].copy(), v, self.tol, self.acc,
                       math.inf, flown, loiters)
-        line = polyline_deviation(route_polyline(route), self.fine, 0.05 * self.tol) if done else math.inf
-        worst = max(route_deviation(flown, self.fine), line) if done else math.inf
+        line = polyline_deviation(route_polyline(route), self.ref, 0.05 * self.tol) if done else math.inf
+        worst = max(route_deviation(flown, self.ref), line) if done else math.inf
         if worst > self.tol * (1 + 1e-9):
             raise ValueError(f"vehicle {self.label!r}: the thinned route strays {worst:.3g} m from the plan, more "
                              f"than the tolerance {self.tol:g} m; raise the tolerance")
