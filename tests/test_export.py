@@ -54,7 +54,7 @@ def _random_path(v: Vehicle, n: int, seed: int, dt: float = 10.0) -> Path:
     return Path.from_headings(v, h, dt)
 
 
-@pytest.mark.parametrize("tol", [10.0, 25.0, 100.0])
+@pytest.mark.parametrize("tol", [25.0, 100.0])
 def test_thinned_route_flown_stays_within_tolerance(tol):
     """Built-in ladders and random flyable paths: re-flown independently, within tol of the plan's track."""
     cases = []

@@ -19,8 +19,8 @@ pytest.importorskip("pymavlink")
 
 from mission_files import check_qgc_plan, check_wpl  # noqa: E402
 from trajopt_sat import cli  # noqa: E402
-from trajopt_sat.export import (default_acceptance, export_plan, find_orbits, fly_route, route_deviation,  # noqa: E402
-                                polyline_deviation, route_polyline, thin_path, thin_plan)
+from trajopt_sat.export import (chord_factor, default_acceptance, export_plan, find_orbits, fly_route,  # noqa: E402
+                                polyline_deviation, route_deviation, route_polyline, thin_path, thin_plan)
 from trajopt_sat.geo import georeference  # noqa: E402
 from trajopt_sat.mission import load_mission  # noqa: E402
 from trajopt_sat.mission.setup import mission_scenario  # noqa: E402
@@ -132,8 +132,8 @@ def test_a_plan_circling_a_point_becomes_a_loiter_item(sign, tmp_path):
     assert (orbit.start, orbit.end, orbit.turns, orbit.clockwise) == (20, 40, 3, sign < 0)
     assert orbit.radius == pytest.approx(v.speed / abs(rate), abs=0.01)
     r = thin_path(path, v, 25.0)
-    assert r.factor == 2  # one step of 54 deg cuts the circle by 29 m: thinned on 5 s samples
-    assert list(r.indices) == [0, 40, len(r.samples) - 1] and len(r.loiters) == 1
+    assert r.factor == chord_factor(path, 25.0) > 1  # one step of 54 deg cuts the circle by 29 m: finer samples
+    assert list(r.indices) == [0, 20 * r.factor, len(r.samples) - 1] and len(r.loiters) == 1
     lo = r.loiters[0]
     assert lo.after == 1 and lo.command == 18 and lo.signed_radius == pytest.approx(-sign * orbit.radius)
     assert r.deviation <= 5.0  # the circle from its tangent entry (the line's 10 deg points, the plan's 27 deg)

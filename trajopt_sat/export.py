@@ -98,6 +98,8 @@ SEARCHES = ((1.0, 1.0), (1.0, 0.25), (0.7, 0.5))
 GALLOP_WITHOUT_A_LEG = 8  # samples on: the gallop gives up when no leg up to this one held
 BACKTRACK = 8  # shorter legs tried at a dead end before flying the plan's own arcs from the last anchor
 MAX_HEADING_ERROR = 0.1  # rad: a leg holds only if it ends this close to the plan's heading (or tolerance/R)
+#: plans are thinned on samples whose polyline is within this fraction of the tolerance of their arcs
+CHORD_FRACTION = 0.1
 
 #: ArduPlane's L1 navigation defaults (NAVL1_PERIOD, s; NAVL1_DAMPING): :func:`default_acceptance`
 L1_PERIOD = 17.0
@@ -231,20 +233,29 @@ def polyline_deviation(points: np.ndarray, path: Path, spacing: float = 1.0) -> 
     return float(max(d1.max(), d2.max()))
 
 
-def chord_factor(path: Path, tolerance: float, fraction: float = 0.5) -> int:
-    """How many times finer ``path`` is resampled before thinning: the least ``f`` for which every step's
-    chord (straight across the arc of its turn, as a line-following autopilot cuts it) strays at most
-    ``fraction`` of the tolerance from the arc (half: waypoints one step apart hold it with room to spare;
-    the thinner measures on a track resampled to 4 % of it, so that its polyline is the plan's arcs)."""
+def step_sag(path: Path) -> float:
+    """The most (m) the polyline of ``path``'s samples cuts inside its arcs: over its steps, ``s (1 - cos(a/2)) / a``
+    for a step of length ``s`` turning ``a``."""
+    if len(path) < 2:
+        return 0.0
+    a = float(np.abs(wrap_angle(np.diff(path.headings))).max())
+    return _sag(float(np.hypot(*(path.positions[1] - path.positions[0]))), a)
+
+
+def _sag(s: float, a: float) -> float:
+    return 0.0 if a <= 1e-12 else s * (1 - math.cos(a / 2)) / a
+
+
+def chord_factor(path: Path, tolerance: float, fraction: float = CHORD_FRACTION) -> int:
+    """How many times finer ``path`` is resampled (exactly, on its arcs) before thinning: the least ``f`` for
+    which every step's chord strays at most ``fraction`` of the tolerance from the arc (:func:`step_sag`), so
+    that the thinner, measuring against the polyline of those samples, measures the plan's arcs to that much
+    (and holds the tolerance less it)."""
     if tolerance <= 0 or len(path) < 2:
         return 1
-    dpsi = np.abs(wrap_angle(np.diff(path.headings)))
-    step = float(np.hypot(*(path.positions[1] - path.positions[0])))
-    a = float(dpsi.max())
-    for f in range(1, 64):  # a chord of length about s across an arc turning a strays s (1 - cos(a/2)) / a
-        if a <= 1e-12 or step / f * (1 - math.cos(a / f / 2)) / (a / f) <= fraction * tolerance:
-            return f
-    return 64
+    a = float(np.abs(wrap_angle(np.diff(path.headings))).max())
+    s = float(np.hypot(*(path.positions[1] - path.positions[0])))
+    return next((f for f in range(1, 64) if _sag(s / f, a / f) <= fraction * tolerance), 64)
 
 
 def _check_tolerance(tolerance) -> None:
@@ -389,13 +400,12 @@ class _Thinning:
 
     def __init__(self, path, vehicle, tolerance, acc, substeps, loiter, label, hold=1.0, heading=1.0):
         self.path, self.v, self.tol, self.acc, self.m, self.label = path, vehicle, tolerance, acc, substeps, label
-        self.target = hold * tolerance  # legs and loiters hold to this (the route is checked at the tolerance)
-        self.mode = loiter
         self.fine = resample_path(path, vehicle, substeps) if substeps > 1 else path
+        self.sag = step_sag(self.fine)  # the samples' polyline is within this of the plan's arcs
+        self.target = hold * tolerance - self.sag  # legs and loiters hold to this (the route: the tolerance)
+        self.mode = loiter
         self.p, self.h, self.dt = self.fine.positions, self.fine.headings, self.fine.dt
         self.n = len(path)
-        self.r = chord_factor(self.fine, tolerance, 0.04)  # the plan's track, measured: its arcs to 4 % of tol
-        self.ref = resample_path(self.fine, vehicle, self.r) if self.r > 1 else self.fine
         self.dpsi_max = heading * min(self.target / vehicle.turn_radius, MAX_HEADING_ERROR)
         self.orbits = {} if loiter == "none" else {o.start: o for o in find_orbits(path, vehicle, tolerance)}
         self.arc_end = self._arc_ends()
@@ -455,14 +465,14 @@ class _Thinning:
         segment). From elsewhere (a loiter's end) the line is checked at points ``spacing`` apart, against
         the tolerance less half the spacing (the distance changes at most that much between them).
         """
-        q, r, spacing = self.ref.positions, self.r, 0.1 * self.target  # the track on its arcs
-        line = np.stack([np.asarray(a, dtype=float), q[B * r]])
-        if _track_distances(q[A * r:B * r + 1], line).max() > self.target:
+        p, spacing = self.p, 0.1 * self.target
+        line = np.stack([np.asarray(a, dtype=float), p[B]])
+        if _track_distances(p[A:B + 1], line).max() > self.target:
             return False
-        if math.hypot(*(line[0] - q[A * r])) <= 1e-9:
+        if math.hypot(*(line[0] - p[A])) <= 1e-9:
             return True
-        lo, hi = max(A - self.m, 0) * r, min((B + self.m) * r + 1, len(q))
-        return _track_distances(_densified(line, spacing), q[lo:hi]).max() <= self.target - 0.5 * spacing
+        lo, hi = max(A - self.m, 0), min(B + self.m + 1, len(p))
+        return _track_distances(_densified(line, spacing), p[lo:hi]).max() <= self.target - 0.5 * spacing
 
     def _holds(self, flown, A, B) -> bool:
         """Flown samples within the tolerance of the plan near ``A..B``, and the plan's there of the flown track."""
@@ -625,8 +635,8 @@ class _Thinning:
                                 max_steps=4 * len(self.p) + 100, t0=float(path.times[0]), loiters=loiters)
         route = Route(self.label, idx, path.positions[idx].copy(), path.times[idx].copy(), v, self.tol, self.acc,
                       math.inf, flown, loiters)
-        line = polyline_deviation(route_polyline(route), self.ref, 0.05 * self.tol) if done else math.inf
-        worst = max(route_deviation(flown, self.ref), line) if done else math.inf
+        line = polyline_deviation(route_polyline(route), self.fine, 0.05 * self.tol) if done else math.inf
+        worst = max(route_deviation(flown, self.fine), line) + self.sag if done else math.inf  # to the arcs
         if worst > self.tol * (1 + 1e-9):
             raise ValueError(f"vehicle {self.label!r}: the thinned route strays {worst:.3g} m from the plan, more "
                              f"than the tolerance {self.tol:g} m; raise the tolerance")
@@ -901,6 +911,7 @@ def export_plan(plan: Plan, world, vehicles: Sequence[Vehicle], fmt: str, out, *
 
 __all__ = ["FORMATS", "SUFFIXES", "DEFAULT_TOLERANCE", "LOITER_MODES", "Loiter", "Route", "default_acceptance",
            "find_orbits", "fly_route", "route_deviation", "route_polyline", "polyline_deviation", "chord_factor",
+           "step_sag",
            "loiter_ring", "thin_path", "thin_plan", "vehicles_from_plan",
            "geojson_dict", "mission_items", "qgc_plan_dict", "wpl_text", "kml_text", "per_vehicle_paths",
            "export_plan"]
