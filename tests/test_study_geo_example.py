@@ -22,7 +22,7 @@ def test_geo_example_quick(tmp_path):
     assert set(back) == {"geojson", "qgc", "wpl", "kml"}
     for rows in back.values():
         for row in rows:
-            assert row["max_error_m"] < 1e-3  # each exported waypoint is a plan sample
+            assert row["max_error_m"] < 1e-3  # each exported waypoint is a sample of the plan's track
     assert r["export"]["cli_exit_code"] == 0
     assert r["mission"]["cli_exit_code"] == 0 and r["mission"]["metrics"]["flyable"]
     assert json.loads((tmp_path / "results.json").read_text())["quick"] is True

@@ -32,13 +32,19 @@ TOLERANCE = 25.0  # m
 HERE = Path(__file__).resolve().parent
 
 
-def _read_back(files: dict, plan, world, routes_tol: float) -> dict:
-    """Read every exported file back and compare its waypoints with the plan's samples (metres)."""
+def _read_back(files: dict, plan, vehicles, world, routes_tol: float) -> dict:
+    """Read every exported file back and compare its waypoints with the samples of the plan's track they were
+    thinned from (the plan resampled on its arcs as the export does, :func:`trajopt_sat.export.chord_factor`;
+    metres)."""
     import pyproj
     import shapely
 
+    from trajopt_sat.export import chord_factor
+    from trajopt_sat.paths import resample_path
+
     to_map = pyproj.Transformer.from_crs("EPSG:4326", world.crs, always_xy=True)
-    samples = {n: p.positions for n, p in zip(plan.names, plan.paths)}
+    samples = {n: resample_path(p, v, chord_factor(p, routes_tol)).positions
+               for n, p, v in zip(plan.names, plan.paths, vehicles)}
 
     def err(name, lon, lat):
         X, Y = to_map.transform(np.asarray(lon, dtype=float), np.asarray(lat, dtype=float))
@@ -146,7 +152,7 @@ def run(out: Path, *, quick: bool = False, seed: int = 0) -> dict:
     plan_file = save_plan(plan, out / "plan.json")
     written = {fmt: export_plan(plan, world, sc.vehicles, fmt, out / f"export/area{SUFFIXES[fmt]}",
                                 tolerance=TOLERANCE) for fmt in FORMATS}
-    back = _read_back(written, plan, world, TOLERANCE)
+    back = _read_back(written, plan, sc.vehicles, world, TOLERANCE)
     # the same export from the command line
     rc_export = cli.main(["export", str(plan_file), "--map", str(files["elevation"]), "--altitude", "1500",
                           "--format", "qgc", "--out",
