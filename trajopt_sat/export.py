@@ -236,10 +236,13 @@ def polyline_deviation(points: np.ndarray, path: Path, spacing: float = 1.0) -> 
 def step_sag(path: Path) -> float:
     """The most (m) the polyline of ``path``'s samples cuts inside its arcs: over its steps, ``s (1 - cos(a/2)) / a``
     for a step of length ``s`` turning ``a``."""
-    if len(path) < 2:
-        return 0.0
-    a = float(np.abs(wrap_angle(np.diff(path.headings))).max())
-    return _sag(float(np.hypot(*(path.positions[1] - path.positions[0]))), a)
+    return 0.0 if len(path) < 2 else _sag(*_step_turn(path))
+
+
+def _step_turn(path: Path) -> tuple[float, float]:
+    """``(s, a)``: the length of ``path``'s steps (m) and the most one of them turns (rad)."""
+    return (float(np.hypot(*(path.positions[1] - path.positions[0]))),
+            float(np.abs(wrap_angle(np.diff(path.headings))).max()))
 
 
 def _sag(s: float, a: float) -> float:
@@ -253,8 +256,7 @@ def chord_factor(path: Path, tolerance: float, fraction: float = CHORD_FRACTION)
     (and holds the tolerance less it)."""
     if tolerance <= 0 or len(path) < 2:
         return 1
-    a = float(np.abs(wrap_angle(np.diff(path.headings))).max())
-    s = float(np.hypot(*(path.positions[1] - path.positions[0])))
+    s, a = _step_turn(path)
     return next((f for f in range(1, 64) if _sag(s / f, a / f) <= fraction * tolerance), 64)
 
 
@@ -535,7 +537,7 @@ class _Thinning:
                 got = self.leg(last, k, MAX_HEADING_ERROR, chord=False)
                 if got is None:
                     break
-                last = [k, got[0], self.exact(k, got[0]), None, k, self.p[k * self.m], None, got[1], self.n - 1]
+                last = self._plain_node(k, *got)
                 out.append((k, got))
             else:
                 return out
@@ -616,10 +618,14 @@ class _Thinning:
         del nodes[k + 1:]
         st["dense_until"] = max(st["dense_until"], i + 1)
 
+    def _plain_node(self, j, end, covered):
+        """The node of a waypoint at sample ``j`` left in state ``end`` (no loiter)."""
+        return [j, end, self.exact(j, end), None, j, self.p[j * self.m], None, covered, self.n - 1]
+
     def _node(self, got, dense_until):
         """The node reached by a leg ``got = (j, state)``, with the loiter of an orbit starting there if it holds."""
         j, (end, covered) = got
-        nd = [j, end, self.exact(j, end), None, j, self.p[j * self.m], None, covered, self.n - 1]
+        nd = self._plain_node(j, end, covered)
         if j in self.orbits and j >= dense_until:
             lo = self.loiter(nd, self.orbits[j])
             if lo is not None:
